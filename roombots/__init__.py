@@ -1,0 +1,1 @@
+"""Roombots metamodule model and its algorithms (pure: numpy, no I/O)."""
