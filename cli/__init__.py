@@ -21,7 +21,10 @@ _MODULES = [model_cmds]
 def _optional_modules() -> list[object]:
     """Subcommand modules of the other layers, registered when present."""
     found: list[object] = []
-    for name in ("cli.cloud_cmds", "cli.db_cmds", "cli.server_cmds", "cli.viewer_cmds"):
+    for name in (
+        "cli.cloud_cmds", "cli.db_cmds", "cli.server_cmds", "cli.viewer_cmds",
+        "cli.program_cmds",
+    ):
         try:
             found.append(__import__(name, fromlist=["register"]))
         except ModuleNotFoundError as exc:
