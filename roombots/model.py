@@ -15,13 +15,17 @@ import enum
 import hashlib
 import json
 import math
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
 import numpy.typing as npt
 
-FloatArray = npt.NDArray[np.float64]
-IntArray = npt.NDArray[np.int64]
+FloatArray = npt.NDArray[np.floating[Any]]
+"""An array of floats (shapes are given in docstrings)."""
+IntArray = npt.NDArray[np.integer[Any]]
+"""An array of integers."""
+BoolArray = npt.NDArray[np.bool_]
+"""An array of booleans."""
 
 # --- Sizes -----------------------------------------------------------------
 CUBE: Final = 0.11
@@ -80,7 +84,7 @@ S_SHAPE_STEPS: Final = (-1, 0, 1)
 M_SHAPE_STEPS: Final = (-1, 0, 1, 2)
 
 
-class Connection(str, enum.Enum):
+class Connection(enum.StrEnum):
     """How module 1 is connected to module 0: the roll about the connection axis X."""
 
     PAR = "PAR"

@@ -25,7 +25,7 @@ from roombots.kinematics import as_joint_batch
 from roombots.model import FloatArray, IntArray
 
 
-class MotionLaw(str, enum.Enum):
+class MotionLaw(enum.StrEnum):
     """How the servos move between two joint vectors."""
 
     SERVO = "servo"

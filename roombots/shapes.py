@@ -14,7 +14,7 @@ import numpy as np
 
 from roombots import model
 from roombots.kinematics import forward_kinematics
-from roombots.model import Connection, FloatArray, IntArray
+from roombots.model import BoolArray, Connection, FloatArray, IntArray
 
 SHAPE_KINDS = ("I", "L", "S", "3dS", "U")
 
@@ -77,7 +77,7 @@ class ShapeTable:
     end_position: FloatArray
     kinds: tuple[str, ...]
     names: tuple[str, ...]
-    overlapping: npt_bool
+    overlapping: BoolArray
 
     def __len__(self) -> int:
         return len(self.q_move)
@@ -99,9 +99,6 @@ class ShapeTable:
         canon = (k - low) % period + low
         hits = np.nonzero((self.q_move == canon).all(axis=1))[0]
         return int(hits[0]) if len(hits) else None
-
-
-npt_bool = np.ndarray
 
 
 @lru_cache(maxsize=8)

@@ -55,7 +55,8 @@ def sweep_clouds(q_from: FloatArray, q_to: FloatArray, conn: Connection, setting
         base = np.rint(c / BOX).astype(np.int64)
         cand = (base[:, None, :] + offs[None]).reshape(-1, 3)
         cc = np.repeat(c, len(offs), axis=0)
-        d = np.linalg.norm(np.maximum(np.abs(cc - cand * BOX) - BOX / 2 + settings.tolerance, 0), axis=1)
+        gap = np.abs(cc - cand * BOX) - BOX / 2 + settings.tolerance
+        d = np.linalg.norm(np.maximum(gap, 0), axis=1)
         hit = d < BALL_RADIUS + margin
         boxes = np.unique(cand[hit], axis=0)
         out.append(Cloud(boxes=boxes, duration_s=float(traj.durations[i])))
