@@ -171,7 +171,9 @@ class SupervisorClient:
         try:
             data = response.json()
         except ValueError:
-            raise SupervisorError(f"{what}: expected a JSON reply, got {response.text[:200]!r}")
+            raise SupervisorError(
+                f"{what}: expected a JSON reply, got {response.text[:200]!r}"
+            ) from None
         if not isinstance(data, dict):
             raise SupervisorError(f"{what}: expected a JSON object, got {type(data).__name__}")
         return data
@@ -192,7 +194,9 @@ class SupervisorClient:
             lo = tuple(int(x) for x in g["lo"])
             shape = tuple(int(x) for x in g["shape"])
         except (KeyError, TypeError, ValueError):
-            raise SupervisorError(f"GET /v1/info: expected grid.lo and grid.shape, got {g!r}")
+            raise SupervisorError(
+                f"GET /v1/info: expected grid.lo and grid.shape, got {g!r}"
+            ) from None
         if len(lo) != 3 or len(shape) != 3:
             raise SupervisorError(f"GET /v1/info: expected 3 grid axes, got {g!r}")
         return GridInfo(lo, shape)  # type: ignore[arg-type]

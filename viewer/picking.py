@@ -79,7 +79,7 @@ def pick_box(
         return floor
 
     p = o + d * (t_enter + 1e-9)
-    cell = [int(math.floor(p[a] / BOX + 0.5)) for a in range(3)]
+    cell = [math.floor(p[a] / BOX + 0.5) for a in range(3)]
     cell = [min(max(cell[a], lo[a]), hi[a]) for a in range(3)]
     step = [1 if d[a] > 0 else -1 for a in range(3)]
     t_max = []
@@ -122,7 +122,7 @@ def _floor_place(
     if t > settings.max_distance:
         return Pick(None, None, math.inf)
     p = o + t * d
-    i, j = int(math.floor(p[0] / BOX + 0.5)), int(math.floor(p[1] / BOX + 0.5))
+    i, j = math.floor(p[0] / BOX + 0.5), math.floor(p[1] / BOX + 0.5)
     if not (lo[0] <= i <= hi[0] and lo[1] <= j <= hi[1] and lo[2] <= 0 <= hi[2]):
         return Pick(None, None, math.inf)
     return Pick(None, (i, j, 0), float(t))

@@ -372,7 +372,7 @@ class RobotScene:
         cam.position = tuple(c + np.array([0.75, -0.95, 0.55]))
         cam.up = (0.0, 0.0, 1.0)
 
-    # --- helpers ------------------------------------------------------------------------------------
+    # --- helpers -----------------------------------------------------------------
     def _batched_boxes(
         self, name: str, boxes: IntArray, fill: float, colours: npt.NDArray[np.uint8],
         opacity: float | None = None, cast_shadow: bool = True,
