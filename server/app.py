@@ -1,0 +1,63 @@
+"""The FastAPI application of the supervisor: ``create_app(settings) -> FastAPI``.
+
+The lifespan opens the database read-only through ``db.store.open_store`` (which checks the
+schema version, the model hash and the file's integrity) and loads the roadmaps; a problem
+there stops the start-up with the store's message. Run it with
+``uvicorn --factory server.app:app_from_env`` or ``roombots serve``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI
+
+from server.errors import install_error_handlers
+from server.middleware import GuardMiddleware, Metrics, MetricsMiddleware
+from server.routes import ROUTERS
+from server.settings import ServerSettings
+from server.state import Supervisor
+
+API_VERSION = "1"
+
+
+def create_app(settings: ServerSettings | None = None,
+               supervisor: Supervisor | None = None) -> FastAPI:
+    """The supervisor app. With ``supervisor`` given it serves that (already open) state,
+    otherwise the lifespan opens ``settings.db``."""
+    s = settings if settings is not None else ServerSettings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        owned = supervisor is None
+        app.state.supervisor = Supervisor.open(s) if owned else supervisor
+        try:
+            yield
+        finally:
+            if owned:
+                app.state.supervisor.close()
+            app.state.supervisor = None
+
+    app = FastAPI(
+        title="Roombots supervisor",
+        version=API_VERSION,
+        description="Collision clouds, collision checks and milestone path planning for "
+        "Roombots metamodules (see docs/api.md).",
+        lifespan=lifespan,
+    )
+    app.state.settings = s
+    app.state.supervisor = None
+    metrics = Metrics()
+    app.state.metrics = metrics
+    install_error_handlers(app)
+    for router in ROUTERS:
+        app.include_router(router)
+    app.add_middleware(GuardMiddleware, token=s.token, max_body=s.max_body_bytes)
+    app.add_middleware(MetricsMiddleware, metrics=metrics)
+    return app
+
+
+def app_from_env() -> FastAPI:
+    """App factory for uvicorn (``--factory``): settings from the ``ROOMBOTS_*`` environment."""
+    return create_app(ServerSettings())

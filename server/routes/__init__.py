@@ -1,0 +1,19 @@
+"""One router per resource; :data:`ROUTERS` is what ``create_app`` mounts."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from server.routes.check import router as check_router
+from server.routes.cloud import router as cloud_router
+from server.routes.health import router as health_router
+from server.routes.info import router as info_router
+from server.routes.kinematics import router as kinematics_router
+from server.routes.milestones import router as milestones_router
+from server.routes.path import router as path_router
+from server.routes.programs import router as programs_router
+
+ROUTERS: list[APIRouter] = [
+    health_router, info_router, milestones_router, cloud_router, check_router, path_router,
+    kinematics_router, programs_router,
+]

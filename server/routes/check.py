@@ -1,0 +1,69 @@
+"""``POST /v1/check``: is a move (or a path of moves) free in an occupancy?
+
+Each segment's cloud comes from the database when the segment is a roadmap edge (or a
+stored direct pair), else it is computed (and cached); the check is then one bitwise AND
+with the occupancy, and the colliding boxes are returned.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from fastapi import APIRouter
+from starlette.concurrency import run_in_threadpool
+
+from server.deps import SupervisorDep
+from server.occupancy import occupied_boxes_of, words_from_occupancy
+from server.routes.cloud import self_collision_out
+from server.schemas import CheckIn, CheckOut, SegmentOut
+from server.state import ServedCloud
+from server.units import rad_from_units, units_from_rad
+
+router = APIRouter(prefix="/v1", tags=["clouds"])
+
+
+@router.post("/check", response_model=CheckOut)
+async def check(body: CheckIn, sup: SupervisorDep) -> CheckOut:
+    """``free`` when no segment's cloud meets the occupancy and no segment self-collides."""
+    conn = body.connection
+    name = "path" if body.path is not None else "to"
+    q = rad_from_units(body.joint_path(), body.units, name)
+    n_seg = len(q) - 1
+    limit = sup.settings.max_segments
+    if n_seg > limit:
+        raise ValueError(f"path: expected at most {limit + 1} joint vectors, got {len(q)}")
+    occ = words_from_occupancy(body.occupancy, sup.grid)
+
+    clouds: list[ServedCloud | None] = [sup.lookup(conn, q[k], q[k + 1]) for k in range(n_seg)]
+    missing = [k for k, c in enumerate(clouds) if c is None]
+    if missing:
+        budget = sup.settings.max_computed_segments
+        if len(missing) > budget:
+            raise ValueError(f"{name}: at most {budget} segments per request may be moves that "
+                             f"are not in the database, got {len(missing)}")
+        for k in missing:
+            sup.check_computable(q[k], q[k + 1], f"{name}[{k + 1}]" if body.path else name)
+
+        def compute_missing() -> None:
+            for k in missing:
+                clouds[k] = sup.compute(conn, q[k], q[k + 1])
+
+        await run_in_threadpool(compute_missing)
+
+    segments: list[SegmentOut] = []
+    all_free = True
+    for k, c in enumerate(clouds):
+        assert c is not None
+        if c.words is not None:
+            meets = bool(np.bitwise_and(c.words, occ).any())
+            hits = occupied_boxes_of(c.boxes, occ, sup.grid) if meets else np.zeros((0, 3))
+        else:
+            hits = occupied_boxes_of(c.boxes, occ, sup.grid)
+        free = len(hits) == 0 and c.self_collision is None
+        all_free &= free
+        segments.append(SegmentOut.model_validate({
+            "from": units_from_rad(q[k], body.units), "to": units_from_rad(q[k + 1], body.units),
+            "free": free, "colliding_boxes": hits.astype(int).tolist(), "size": c.size,
+            "duration_s": c.duration_s, "self_collision": self_collision_out(c),
+            "source": c.source,
+        }))
+    return CheckOut(free=all_free, segments=segments)

@@ -1,0 +1,82 @@
+"""``GET /v1/cloud``: the cloud of one move, by joint vectors or by milestone ids."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import numpy as np
+from fastapi import APIRouter, Query
+from starlette.concurrency import run_in_threadpool
+
+from roombots import model
+from server.deps import SupervisorDep
+from server.schemas import CloudOut, SelfCollisionOut, Units
+from server.state import ServedCloud, Supervisor
+from server.units import parse_joint_list, rad_from_units, units_from_rad
+
+router = APIRouter(prefix="/v1", tags=["clouds"])
+
+
+def self_collision_out(c: ServedCloud) -> SelfCollisionOut | Literal[False]:
+    if c.self_collision is None:
+        return False
+    a, b, t = c.self_collision
+    return SelfCollisionOut(submodules=[a, b], time_s=t)
+
+
+async def served_cloud(sup: Supervisor, conn: model.Connection, q_from: np.ndarray,
+                       q_to: np.ndarray) -> ServedCloud:
+    """Database or cache inline; a computation in the thread pool (it takes milliseconds)."""
+    hit = sup.lookup(conn, q_from, q_to)
+    if hit is not None:
+        return hit
+    sup.check_computable(q_from, q_to)
+    return await run_in_threadpool(sup.compute, conn, q_from, q_to)
+
+
+@router.get("/cloud", response_model=CloudOut)
+async def cloud(
+    sup: SupervisorDep,
+    connection: Annotated[model.Connection, Query()] = model.DEFAULT_CONNECTION,
+    units: Annotated[Units, Query()] = "move",
+    from_: Annotated[str | None, Query(
+        alias="from", max_length=200,
+        description="start joint vector, 6 comma-separated values")] = None,
+    to: Annotated[str | None, Query(
+        max_length=200, description="end joint vector, 6 comma-separated values")] = None,
+    from_id: Annotated[int | None, Query(ge=0, le=2**31, description="start milestone id")] = None,
+    to_id: Annotated[int | None, Query(ge=0, le=2**31, description="end milestone id")] = None,
+) -> CloudOut:
+    """The boxes the metamodule sweeps moving from ``from`` to ``to`` (``source`` says
+    whether the database had it or it was computed)."""
+    if from_ is not None and from_id is not None:
+        raise ValueError("from, from_id: expected one of them, got both")
+    if to is not None and to_id is not None:
+        raise ValueError("to, to_id: expected one of them, got both")
+    if from_ is None and from_id is None:
+        raise ValueError("from: expected a joint vector 'from' or a milestone id 'from_id'")
+    if to is None and to_id is None:
+        raise ValueError("to: expected a joint vector 'to' or a milestone id 'to_id'")
+
+    def end(text: str | None, mid: int | None, name: str) -> np.ndarray:
+        if text is not None:
+            return rad_from_units(parse_joint_list(text, name), units, name)
+        assert mid is not None
+        row = sup.row_from_id(connection, mid, f"{name}_id")
+        return np.asarray(sup.connection(connection).roadmap.q_rad[row], dtype=np.float64)
+
+    q_from = end(from_, from_id, "from")
+    q_to = end(to, to_id, "to")
+    if from_id is not None and to_id is not None:
+        # Between two milestones the move turns each joint by the wrapped difference.
+        q_to = q_from + model.wrap_angle(q_to - q_from)
+    c = await served_cloud(sup, connection, q_from, q_to)
+    return CloudOut.model_validate({
+        "connection": connection.value, "units": units,
+        "from": units_from_rad(q_from, units), "to": units_from_rad(q_to, units),
+        "from_id": c.from_id, "to_id": c.to_id,
+        "boxes": c.boxes.tolist(),
+        "bits": None if c.words is None else sup.grid.hex_from_words(c.words),
+        "size": c.size, "duration_s": c.duration_s, "self_collision": self_collision_out(c),
+        "source": c.source,
+    })

@@ -1,0 +1,108 @@
+"""``POST /v1/path``: a collision-free path of milestones between two milestones.
+
+``astar`` masks every edge whose cloud meets the occupancy and runs A* on the rest
+(:func:`roombots.planner.astar`); ``report`` is the report's greedy depth-first search
+(:func:`roombots.planner.greedy_report`), kept for comparison. Every path found is
+re-verified against the occupancy (its edges chained, each cloud AND the occupancy zero,
+the start's boxes free) before it is sent.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from fastapi import APIRouter
+from starlette.concurrency import run_in_threadpool
+
+from roombots import model, planner
+from server.deps import SupervisorDep
+from server.occupancy import words_from_occupancy
+from server.schemas import PathIn, PathOut, StepOut
+from server.state import Supervisor
+from server.units import rad_from_units, units_from_rad
+
+router = APIRouter(prefix="/v1", tags=["planning"])
+
+
+class UnsafePath(RuntimeError):
+    """A planner returned a path that is not free: a bug, never sent to a client."""
+
+
+def plan(sup: Supervisor, body: PathIn) -> PathOut:
+    """Run the query (sync: the greedy search may take a while)."""
+    t0 = time.perf_counter()
+    conn = body.connection
+    q_start = rad_from_units(body.start, body.units, "start")
+    q_goal = rad_from_units(body.goal, body.units, "goal")
+    data = sup.connection(conn)
+    rm = data.roadmap
+    s = sup.milestone_row(conn, q_start)
+    if s is None:
+        raise ValueError(f"start: {body.start} ({body.units}) is not a milestone of "
+                         f"{conn.value}; see GET /v1/milestones?connection={conn.value}")
+    g = sup.milestone_row(conn, q_goal)
+    if g is None:
+        raise ValueError(f"goal: {body.goal} ({body.units}) is not a milestone of "
+                         f"{conn.value}; see GET /v1/milestones?connection={conn.value}")
+    occ = words_from_occupancy(body.occupancy, sup.grid)
+    if body.algorithm == "astar":
+        res = planner.astar(rm, s, g, occ, body.cost, sup.planner_settings)
+    else:
+        res = planner.greedy_report(rm, s, g, occ, body.cost, sup.planner_settings)
+    steps: list[StepOut] = []
+    path_out: list[list[float]] = []
+    ids: list[int] = []
+    duration = 0.0
+    if res.found:
+        edges = np.asarray(res.edge_ids, dtype=np.int64)
+        if len(edges) > sup.settings.max_path_steps:
+            raise ValueError(f"path: the path found has {len(edges)} steps, more than the "
+                             f"limit {sup.settings.max_path_steps}")
+        verify(sup, conn, np.asarray(res.path, dtype=np.int64), edges, occ)
+        # The path starts at the start as given; each step turns by its edge's wrapped
+        # difference, so consecutive absolute moves sweep exactly the edge clouds.
+        qs = [q_start]
+        for e in edges.tolist():
+            qs.append(qs[-1] + model.wrap_angle(rm.q_rad[rm.dst[e]] - rm.q_rad[rm.src[e]]))
+        q_arr = np.asarray(qs)
+        path_out = units_from_rad(q_arr, body.units)  # type: ignore[assignment]
+        ext = data.external_ids
+        ids = [int(ext[r]) for r in np.asarray(res.path).tolist()]
+        for k, e in enumerate(edges.tolist()):
+            d = float(rm.duration[e])
+            duration += d
+            steps.append(StepOut.model_validate({
+                "from": path_out[k], "to": path_out[k + 1], "from_id": ids[k],
+                "to_id": ids[k + 1], "cloud": sup.grid.boxes_from_words(rm.words[e]).tolist(),
+                "duration_s": d,
+            }))
+    return PathOut(
+        status=res.status.value, algorithm=body.algorithm, cost_kind=body.cost,
+        path=path_out, milestone_ids=ids, steps=steps,
+        cost=float(res.cost) if np.isfinite(res.cost) else None, duration_s=duration,
+        edges_checked=int(res.edges_checked), elapsed_ms=(time.perf_counter() - t0) * 1e3,
+        verified=res.found,
+    )
+
+
+def verify(sup: Supervisor, conn: model.Connection, path: np.ndarray, edges: np.ndarray,
+           occ: np.ndarray) -> None:
+    """Independent re-check of a path before it is sent; a failure is a planner bug."""
+    rm = sup.connection(conn).roadmap
+    ok = planner.verify_path(rm, edges, occ, path)
+    if ok and len(edges):
+        ok = (bool(np.array_equal(rm.src[edges], path[:-1]))
+              and bool(np.array_equal(rm.dst[edges], path[1:]))
+              and not bool((rm.words[edges] & occ[None, :]).any()))
+    if not ok:
+        raise UnsafePath("path: the planner returned a path that fails re-verification "
+                         "against the occupancy; not sent")
+
+
+@router.post("/path", response_model=PathOut)
+async def path(body: PathIn, sup: SupervisorDep) -> PathOut:
+    """A collision-free path of milestones from ``start`` to ``goal`` in ``occupancy``."""
+    if body.algorithm == "astar":
+        return plan(sup, body)
+    return await run_in_threadpool(plan, sup, body)

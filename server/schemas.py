@@ -1,0 +1,258 @@
+"""Request and response models of the HTTP API (pydantic; used at the edge only).
+
+Joint vectors are in the request's ``units`` (``move``, the default, or ``rad``).
+The field names are the contract of ``docs/api.md``.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from roombots.model import Connection
+
+Units = Literal["move", "rad"]
+JointValue = Annotated[float, Field(ge=-1.0e4, le=1.0e4, allow_inf_nan=False)]
+JointVector = Annotated[list[JointValue], Field(min_length=6, max_length=6)]
+Coordinate = Annotated[int, Field(ge=-(2**31), le=2**31)]
+Box = Annotated[list[Coordinate], Field(min_length=3, max_length=3)]
+ConnectionName = Annotated[
+    Connection, Field(description="connection type between the two modules")
+]
+
+
+class Strict(BaseModel):
+    """Base of request models: unknown fields are an error, not ignored."""
+
+    model_config = ConfigDict(extra="forbid")
+
+
+class Occupancy(Strict):
+    """Occupied boxes of the grid: a list of boxes or a hex bitset (exactly one of them)."""
+
+    boxes: Annotated[list[Box], Field(max_length=100_000)] | None = Field(
+        None, description="occupied boxes [[i, j, k], ...] (root frame, inside the grid)"
+    )
+    bits: Annotated[str, Field(max_length=100_000)] | None = Field(
+        None, description="hex bitset: bit ((k-kmin)*ny + (j-jmin))*nx + (i-imin), LSB first"
+    )
+
+    @model_validator(mode="after")
+    def _one_form(self) -> Occupancy:
+        if (self.boxes is None) == (self.bits is None):
+            raise ValueError("expected exactly one of 'boxes' or 'bits'")
+        return self
+
+
+# --- responses -----------------------------------------------------------------
+
+
+class GridOut(BaseModel):
+    lo: list[int]
+    shape: list[int]
+    n_bits: int
+    n_hex: int
+
+
+class InfoOut(BaseModel):
+    model_hash: str
+    schema_version: int | str
+    box_size: float
+    grid: GridOut
+    connections: list[str]
+    counts: dict[str, dict[str, int]]
+    build: dict[str, Any]
+
+
+class MilestoneOut(BaseModel):
+    id: int
+    q_move: list[float]
+    q_rad: list[float]
+    name: str
+    kind: str
+    element_boxes: list[list[int]]
+
+
+class MilestonesOut(BaseModel):
+    connection: str
+    count: int
+    milestones: list[MilestoneOut]
+
+
+class SelfCollisionOut(BaseModel):
+    submodules: list[int]
+    time_s: float
+
+
+class CloudOut(BaseModel):
+    connection: str
+    units: Units
+    from_: list[float] = Field(alias="from")
+    to: list[float]
+    from_id: int | None = Field(None, description="milestone id of 'from', if it is one")
+    to_id: int | None = Field(None, description="milestone id of 'to', if it is one")
+    boxes: list[list[int]]
+    bits: str | None = Field(
+        description="the cloud as a hex bitset over the grid; null if it leaves the grid"
+    )
+    size: int
+    duration_s: float
+    self_collision: SelfCollisionOut | Literal[False]
+    source: Literal["database", "computed"]
+
+    model_config = ConfigDict(populate_by_name=True, serialize_by_alias=True)
+
+
+class CheckIn(Strict):
+    """A move (``from`` and ``to``) or a path of joint vectors, checked against an occupancy."""
+
+    connection: ConnectionName = Connection.SRS
+    units: Units = "move"
+    from_: JointVector | None = Field(None, alias="from")
+    to: JointVector | None = None
+    path: Annotated[list[JointVector], Field(min_length=2, max_length=1024)] | None = None
+    occupancy: Occupancy
+
+    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+
+    @model_validator(mode="after")
+    def _one_form(self) -> CheckIn:
+        move = self.from_ is not None or self.to is not None
+        if move and self.path is not None:
+            raise ValueError("expected either 'from' and 'to' or 'path', not both")
+        if self.path is None and (self.from_ is None or self.to is None):
+            raise ValueError("expected 'from' and 'to', or 'path' (at least 2 joint vectors)")
+        return self
+
+    def joint_path(self) -> list[list[float]]:
+        if self.path is not None:
+            return self.path
+        assert self.from_ is not None and self.to is not None
+        return [self.from_, self.to]
+
+
+class SegmentOut(BaseModel):
+    from_: list[float] = Field(alias="from")
+    to: list[float]
+    free: bool
+    colliding_boxes: list[list[int]]
+    size: int
+    duration_s: float
+    self_collision: SelfCollisionOut | Literal[False]
+    source: Literal["database", "computed"]
+
+    model_config = ConfigDict(populate_by_name=True, serialize_by_alias=True)
+
+
+class CheckOut(BaseModel):
+    free: bool
+    segments: list[SegmentOut]
+
+
+class PathIn(Strict):
+    """A path query between two milestones."""
+
+    connection: ConnectionName = Connection.SRS
+    units: Units = "move"
+    start: JointVector = Field(description="start joint vector (a milestone)")
+    goal: JointVector = Field(description="goal joint vector (a milestone)")
+    occupancy: Occupancy
+    cost: Literal["time", "volume", "hops"] = "time"
+    algorithm: Literal["astar", "report"] = "astar"
+
+
+class StepOut(BaseModel):
+    from_: list[float] = Field(alias="from")
+    to: list[float]
+    from_id: int
+    to_id: int
+    cloud: list[list[int]]
+    duration_s: float
+
+    model_config = ConfigDict(populate_by_name=True, serialize_by_alias=True)
+
+
+class PathOut(BaseModel):
+    status: str = Field(description="found, no_path, invalid_start, invalid_goal, "
+                        "start_blocked or goal_blocked")
+    algorithm: str
+    cost_kind: str
+    path: list[list[float]]
+    milestone_ids: list[int]
+    steps: list[StepOut]
+    cost: float | None
+    duration_s: float
+    edges_checked: int
+    elapsed_ms: float
+    verified: bool = Field(description="every step re-checked against the occupancy")
+
+
+class FKIn(Strict):
+    connection: ConnectionName = Connection.SRS
+    units: Units = "move"
+    q: JointVector
+
+
+class PoseTarget(Strict):
+    position: Annotated[list[Annotated[float, Field(ge=-100, le=100, allow_inf_nan=False)]],
+                        Field(min_length=3, max_length=3)]
+    rotation: Annotated[
+        list[Annotated[list[Annotated[float, Field(ge=-10, le=10, allow_inf_nan=False)]],
+                       Field(min_length=3, max_length=3)]],
+        Field(min_length=3, max_length=3),
+    ]
+
+
+class ReachTarget(Strict):
+    reach: Annotated[list[Annotated[float, Field(ge=-100, le=100, allow_inf_nan=False)]],
+                     Field(min_length=7, max_length=7)] = Field(
+        description="the 7 arguments of the reach instruction: box i j k, side sx sy sz, roll"
+    )
+
+
+class IKIn(Strict):
+    connection: ConnectionName = Connection.SRS
+    units: Units = "move"
+    target: ReachTarget | PoseTarget
+    seed: JointVector | None = None
+    position_tolerance: Annotated[float, Field(gt=0, le=1.0, allow_inf_nan=False)] | None = None
+    orientation_tolerance: Annotated[float, Field(gt=0, le=3.2, allow_inf_nan=False)] | None = (
+        None
+    )
+
+
+class IKOut(BaseModel):
+    status: str
+    q: list[float]
+    position_error: float
+    orientation_error: float
+    iterations: int
+    from_shape: bool
+    reason: str
+    elapsed_ms: float
+
+
+class PlateIn(Strict):
+    connector: Annotated[int, Field(ge=0, le=19)] = Field(
+        description="connector index module*10 + position (0..19) that holds the plate"
+    )
+    half_extents: Annotated[
+        list[Annotated[float, Field(gt=0, le=1.0, allow_inf_nan=False)]],
+        Field(min_length=3, max_length=3),
+    ] | None = None
+    offset: Annotated[
+        list[Annotated[float, Field(ge=-1.0, le=1.0, allow_inf_nan=False)]],
+        Field(min_length=3, max_length=3),
+    ] | None = None
+
+
+class ProgramIn(Strict):
+    connection: ConnectionName = Connection.SRS
+    text: Annotated[str, Field(max_length=200_000)]
+    occupancy: Occupancy | None = None
+    plates: Annotated[list[PlateIn], Field(max_length=8)] | None = None
+
+
+class HealthOut(BaseModel):
+    status: str

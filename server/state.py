@@ -1,0 +1,319 @@
+"""The supervisor's state: the open store, the roadmaps and the computed-cloud cache.
+
+One :class:`Supervisor` object owns everything the routes share (no module globals),
+so that a future multi-metamodule supervisor can hold several of them or extend it.
+Roadmaps are loaded once per connection (the edge clouds as numpy bitsets); clouds of
+moves that are not in the database are computed with :mod:`roombots.cloud` and kept in a
+bounded LRU cache.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from roombots.cloud import DEFAULT_CLOUD, Cloud, CloudSettings, compute_clouds
+from roombots.grid import U64, Grid
+from roombots.model import Connection, FloatArray, IntArray, wrap_angle
+from roombots.roadmap import Roadmap
+from server.settings import ServerSettings
+
+MATCH_TOLERANCE = 1e-6
+"""Two joint vectors name the same position when they agree to this (rad) modulo 2π."""
+
+
+@dataclass(frozen=True)
+class ServedCloud:
+    """The cloud of one move as the API serves it.
+
+    Attributes:
+        boxes: boxes of the cloud, shape (M, 3).
+        words: the cloud as a bitset over the grid (n_words,), or ``None`` if it leaves it.
+        duration_s: duration of the move (s).
+        self_collision: ``None`` or ``(submodule a, submodule b, time_s)``.
+        source: ``"database"`` (a roadmap edge or a stored direct pair) or ``"computed"``.
+        from_id, to_id: milestone ids of the two ends, or ``None``.
+    """
+
+    boxes: IntArray
+    words: U64 | None
+    duration_s: float
+    self_collision: tuple[int, int, float] | None
+    source: str
+    from_id: int | None
+    to_id: int | None
+
+    @property
+    def size(self) -> int:
+        return len(self.boxes)
+
+
+@dataclass(frozen=True)
+class ConnectionData:
+    """What the supervisor keeps per connection type."""
+
+    roadmap: Roadmap
+    milestones: Any
+    """The store's ``Milestones`` (ids, names, kinds, q_move, ...)."""
+    external_ids: IntArray
+    """Milestone id (``Milestones.ids``) of each roadmap row, shape (M,)."""
+    row_of_id: dict[int, int]
+
+
+class CloudCache:
+    """A bounded, thread-safe LRU cache of computed clouds."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self._data: OrderedDict[tuple[Any, ...], ServedCloud] = OrderedDict()
+        self._lock = threading.Lock()
+        self.hits = 0
+        self.misses = 0
+
+    def get(self, key: tuple[Any, ...]) -> ServedCloud | None:
+        with self._lock:
+            hit = self._data.get(key)
+            if hit is None:
+                self.misses += 1
+                return None
+            self._data.move_to_end(key)
+            self.hits += 1
+            return hit
+
+    def put(self, key: tuple[Any, ...], value: ServedCloud) -> None:
+        if self.size <= 0:
+            return
+        with self._lock:
+            self._data[key] = value
+            self._data.move_to_end(key)
+            while len(self._data) > self.size:
+                self._data.popitem(last=False)
+
+    def __len__(self) -> int:
+        return len(self._data)
+
+
+def cloud_settings_from_info(info: dict[str, Any]) -> CloudSettings:
+    """The cloud settings the database was built with (its ``build`` record), so that
+    computed clouds match stored ones; the defaults when the record does not say."""
+    build = info.get("build") or {}
+    cloud = build.get("cloud") if isinstance(build, dict) else None
+    if not isinstance(cloud, dict):
+        return DEFAULT_CLOUD
+    try:
+        return CloudSettings(
+            tolerance=float(cloud.get("tolerance", DEFAULT_CLOUD.tolerance)),
+            accuracy=float(cloud.get("accuracy", DEFAULT_CLOUD.accuracy)),
+            motion=DEFAULT_CLOUD.motion,
+            self_collision=bool(cloud.get("self_collision", DEFAULT_CLOUD.self_collision)),
+        )
+    except (TypeError, ValueError):
+        return DEFAULT_CLOUD
+
+
+class Supervisor:
+    """Owns the read-only store, the per-connection roadmaps and the cloud cache."""
+
+    def __init__(self, store: Any, settings: ServerSettings) -> None:
+        self.store = store
+        self.settings = settings
+        self.grid: Grid = store.grid
+        self._info: dict[str, Any] = dict(store.info())
+        self.cloud_settings = cloud_settings_from_info(self._info)
+        self.cache = CloudCache(settings.cloud_cache_size)
+        self._connections: dict[Connection, ConnectionData] = {}
+        self._lock = threading.Lock()
+        self.available = tuple(Connection.parse(c) for c in store.connections)
+        from roombots.planner import PlannerSettings
+
+        self.planner_settings = PlannerSettings(edge_check=settings.edge_check)
+
+    @classmethod
+    def open(cls, settings: ServerSettings) -> Supervisor:
+        """Open the database of ``settings`` read-only (checked by the store) and, if
+        ``settings.preload``, load every connection's roadmap."""
+        from db.store import open_store
+
+        sup = cls(open_store(Path(settings.db)), settings)
+        if settings.preload:
+            from roombots.planner import prepare
+
+            for conn in sup.available:
+                prepare(sup.connection(conn).roadmap)
+        return sup
+
+    def close(self) -> None:
+        close = getattr(self.store, "close", None)
+        if callable(close):
+            close()
+
+    # --- database ------------------------------------------------------------
+
+    def info(self) -> dict[str, Any]:
+        """The store's description (model hash, schema version, build parameters)."""
+        return self._info
+
+    def has(self, connection: Connection) -> bool:
+        return connection in self.available
+
+    def connection(self, connection: Connection | str) -> ConnectionData:
+        """The roadmap and milestones of a connection type in the database (loaded once);
+        a connection type that the database lacks is a ``ValueError``."""
+        conn = Connection.parse(connection)
+        data = self._connections.get(conn)
+        if data is not None:
+            return data
+        if conn not in self.available:
+            raise ValueError(
+                f"connection: the database has {[c.value for c in self.available]}, "
+                f"not {conn.value} (build it with `roombots build-db --connections ...`)"
+            )
+        with self._lock:
+            data = self._connections.get(conn)
+            if data is None:
+                roadmap = self.store.roadmap(conn)
+                milestones = self.store.milestones(conn)
+                ids = np.asarray(getattr(milestones, "ids", np.arange(roadmap.n_milestones)),
+                                 dtype=np.int64)
+                data = ConnectionData(roadmap, milestones, ids,
+                                      {int(v): r for r, v in enumerate(ids.tolist())})
+                self._connections[conn] = data
+        return data
+
+    def milestone_row(self, connection: Connection, q_rad: FloatArray) -> int | None:
+        """Roadmap row of the milestone at ``q_rad`` (6,) (equal modulo 2π), or ``None``."""
+        if connection not in self.available:
+            return None
+        rm = self.connection(connection).roadmap
+        d = np.abs(wrap_angle(rm.q_rad - q_rad[None, :])).max(axis=1)
+        hits = np.nonzero(d <= MATCH_TOLERANCE)[0]
+        return int(hits[0]) if len(hits) else None
+
+    def row_from_id(self, connection: Connection, milestone_id: int, name: str) -> int:
+        """Roadmap row of a milestone id; an unknown id is a ``ValueError`` naming ``name``."""
+        data = self.connection(connection)
+        row = data.row_of_id.get(int(milestone_id))
+        if row is None:
+            ids = data.external_ids
+            raise ValueError(f"{name}: no milestone {milestone_id} for {connection.value} "
+                             f"(ids {int(ids.min())}..{int(ids.max())})")
+        return row
+
+    # --- clouds ----------------------------------------------------------------
+
+    def edge_move(self, connection: Connection, q_from: FloatArray,
+                  q_to: FloatArray) -> tuple[int | None, int | None, int | None]:
+        """(edge id, from row, to row) of the move q_from -> q_to (rad): the edge is the
+        roadmap's when both ends are milestones and the move turns each joint by the
+        edge's wrapped difference; ``None`` where there is none."""
+        i = self.milestone_row(connection, q_from)
+        j = self.milestone_row(connection, q_to) if i is not None else None
+        if i is None or j is None:
+            return None, i, j
+        rm = self.connection(connection).roadmap
+        e = rm.edge_between(i, j)
+        if e is None:
+            return None, i, j
+        step = wrap_angle(rm.q_rad[j] - rm.q_rad[i])
+        if np.abs((q_to - q_from) - step).max() > MATCH_TOLERANCE:
+            return None, i, j
+        return e, i, j
+
+    def edge_cloud(self, connection: Connection, e: int, i: int, j: int) -> ServedCloud:
+        """The stored cloud of roadmap edge ``e`` (from row i to row j)."""
+        data = self.connection(connection)
+        rm = data.roadmap
+        words = rm.words[e]
+        sc = None
+        if rm.self_collides is not None and bool(rm.self_collides[e]):
+            sc = (-1, -1, 0.0)
+        return ServedCloud(self.grid.boxes_from_words(words), words, float(rm.duration[e]),
+                           sc, "database", int(data.external_ids[i]), int(data.external_ids[j]))
+
+    def _cache_key(self, connection: Connection, q_from: FloatArray,
+                   q_to: FloatArray) -> tuple[Any, ...]:
+        return (connection.value, tuple(np.round(wrap_angle(q_from), 9).tolist()),
+                tuple(np.round(q_to - q_from, 9).tolist()))
+
+    def _ids(self, connection: Connection, i: int | None,
+             j: int | None) -> tuple[int | None, int | None]:
+        if i is None and j is None:
+            return (None, None)
+        ext = self.connection(connection).external_ids
+        return (None if i is None else int(ext[i]), None if j is None else int(ext[j]))
+
+    def lookup(self, connection: Connection, q_from: FloatArray,
+               q_to: FloatArray) -> ServedCloud | None:
+        """The cloud of the move q_from -> q_to (rad, (6,) each) if it is known without
+        computing: a roadmap edge, a stored direct pair, or a cached computed cloud."""
+        e, i, j = self.edge_move(connection, q_from, q_to)
+        if e is not None:
+            assert i is not None and j is not None
+            return self.edge_cloud(connection, e, i, j)
+        ids = self._ids(connection, i, j)
+        if i is not None and j is not None:
+            direct = self._direct(connection, i, j, q_from, q_to, ids)
+            if direct is not None:
+                return direct
+        hit = self.cache.get(self._cache_key(connection, q_from, q_to))
+        if hit is None:
+            return None
+        return ServedCloud(hit.boxes, hit.words, hit.duration_s, hit.self_collision,
+                           hit.source, ids[0], ids[1])
+
+    def check_computable(self, q_from: FloatArray, q_to: FloatArray, name: str = "to") -> None:
+        """A move to compute may turn no joint by more than ``max_joint_change_rad``
+        (a bound on the work of one request); beyond it, a ``ValueError``."""
+        delta = np.abs(q_to - q_from)
+        limit = self.settings.max_joint_change_rad
+        if delta.max() > limit:
+            raise ValueError(f"{name}: a move that is not in the database may turn a joint by "
+                             f"at most {limit} rad; this one turns joint {int(delta.argmax())} "
+                             f"by {float(delta.max()):.4g} rad")
+
+    def compute(self, connection: Connection, q_from: FloatArray,
+                q_to: FloatArray) -> ServedCloud:
+        """Compute the cloud of a move (rad, (6,) each) and cache it."""
+        self.check_computable(q_from, q_to)
+        i = self.milestone_row(connection, q_from)
+        j = self.milestone_row(connection, q_to)
+        c = compute_clouds(q_from[None], q_to[None], connection, self.cloud_settings)[0]
+        served = self._served(c, "computed", self._ids(connection, i, j))
+        self.cache.put(self._cache_key(connection, q_from, q_to), served)
+        return served
+
+    def cloud(self, connection: Connection, q_from: FloatArray,
+              q_to: FloatArray) -> ServedCloud:
+        """The cloud of the move q_from -> q_to (rad, (6,) each): from the database when it
+        is an edge or a stored direct pair, else computed (and cached)."""
+        hit = self.lookup(connection, q_from, q_to)
+        return hit if hit is not None else self.compute(connection, q_from, q_to)
+
+    def _served(self, c: Cloud, source: str, ids: tuple[int | None, int | None]) -> ServedCloud:
+        words = c.words(self.grid) if bool(self.grid.contains(c.boxes).all()) else None
+        sc = None
+        if c.self_collision is not None:
+            a, b = c.self_collision.submodules
+            sc = (int(a), int(b), float(c.self_collision.time_s))
+        return ServedCloud(np.asarray(c.boxes, dtype=np.int64), words, float(c.duration_s),
+                           sc, source, ids[0], ids[1])
+
+    def _direct(self, connection: Connection, i: int, j: int, q_from: FloatArray,
+                q_to: FloatArray, ids: tuple[int | None, int | None]) -> ServedCloud | None:
+        """A stored direct shape-to-shape cloud, when the database has it for this move."""
+        getter = getattr(self.store, "direct_cloud", None)
+        if getter is None or ids[0] is None or ids[1] is None:
+            return None
+        rm = self.connection(connection).roadmap
+        step = wrap_angle(rm.q_rad[j] - rm.q_rad[i])
+        if np.abs((q_to - q_from) - step).max() > MATCH_TOLERANCE:
+            return None
+        c = getter(connection, ids[0], ids[1])
+        if c is None:
+            return None
+        return self._served(c, "database", ids)
