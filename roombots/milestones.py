@@ -1,0 +1,217 @@
+"""Milestones and their neighbour relation (report 4.5.3), and the symmetries of their moves.
+
+Milestones are the valid shape positions of a connection type (rows of
+:func:`roombots.shapes.shape_table` whose elements do not overlap). Two milestones
+``i`` and ``j`` are **neighbours** when
+
+- every joint changes by at most ``max_joint_change``, measured on the difference
+  wrapped to (-π, π] (the move between them turns each joint by that wrapped
+  difference), and
+- the end connector moves by at most ``max_end_displacement`` between the two
+  positions (straight-line distance of the end connector positions).
+
+The relation is symmetric; each direction is its own move (its own edge).
+
+Symmetries of a move's cloud, used by the database builder to compute each distinct
+cloud once (proved in ``tests/roombots/test_milestones.py`` against
+:func:`roombots.cloud.compute_clouds`):
+
+- **joint 0**: turning joint 0 by +2π/3 turns everything after the root's lower half
+  about the world diagonal (1, 1, 1) through the origin, and that half is itself
+  symmetric under the turn; the rotation maps box (i, j, k) to (k, i, j). So the cloud of
+  a move that starts at joint 0 = u·2π/3 is the cloud of the same move started at
+  joint 0 = 0 with every box mapped ``u`` times (:func:`rotate_boxes`).
+- **joint 5, start value**: joint 5 turns module 1's last half-element about its own
+  diagonal, and a half-element is symmetric under turns of 2π/3 about it: the start
+  value of joint 5 (a multiple of 2π/3) does not change the swept solid. Its
+  *increment* does: the half-element is not a solid of revolution, and while it turns
+  its three rounded caps sweep into the boxes beyond its faces. So the canonical key
+  keeps the joint-5 increment.
+
+The canonical key of a move from a shape position with increments ``dq`` (move units)
+is ``(q1, q2, q3, q4, dq0, dq1, dq2, dq3, dq4, dq5)`` in move units.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from roombots import model
+from roombots.model import FloatArray, IntArray
+from roombots.shapes import ShapeTable
+
+
+@dataclass(frozen=True)
+class NeighbourSettings:
+    """Thresholds of the neighbour relation (report 4.5.3: 120° and 16 cm)."""
+
+    max_joint_change: float = 2.0 * math.pi / 3.0
+    """Largest change of any joint (rad), on the difference wrapped to (-π, π]."""
+    max_end_displacement: float = 0.16
+    """Largest displacement of the end connector between the two positions (m)."""
+    slack: float = 1e-9
+    """Rounding allowance added to both thresholds (rad, m)."""
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.max_joint_change <= math.pi:
+            raise ValueError(
+                f"max_joint_change: expected 0 < value <= π rad, got {self.max_joint_change}"
+            )
+        if not self.max_end_displacement >= 0.0:
+            raise ValueError(
+                f"max_end_displacement: expected >= 0 m, got {self.max_end_displacement}"
+            )
+        if not self.slack >= 0.0:
+            raise ValueError(f"slack: expected >= 0, got {self.slack}")
+
+    def key(self) -> dict[str, float]:
+        """The thresholds as a JSON-able dict (for the database's meta)."""
+        return {"max_joint_change": self.max_joint_change,
+                "max_end_displacement": self.max_end_displacement, "slack": self.slack}
+
+
+DEFAULT_NEIGHBOURS = NeighbourSettings()
+
+
+def milestone_ids(table: ShapeTable) -> IntArray:
+    """Rows of the shape table that are valid milestones (no two elements in one box), (M,)."""
+    return np.nonzero(~np.asarray(table.overlapping, dtype=bool))[0].astype(np.int64)
+
+
+def wrapped_increments(q_from: npt.ArrayLike, q_to: npt.ArrayLike) -> FloatArray:
+    """Joint increments of the moves q_from -> q_to wrapped to (-π, π], shape (N, 6) rad."""
+    a = np.asarray(q_from, dtype=np.float64)
+    b = np.asarray(q_to, dtype=np.float64)
+    return model.wrap_angle(b - a)
+
+
+def neighbour_pairs(
+    table: ShapeTable,
+    settings: NeighbourSettings = DEFAULT_NEIGHBOURS,
+    sources: npt.ArrayLike | None = None,
+) -> tuple[IntArray, IntArray]:
+    """Directed neighbour pairs among the valid shape positions of ``table``.
+
+    Args:
+        table: the shape positions of one connection type.
+        settings: the thresholds.
+        sources: optional subset of source rows (shape table indices); default all valid.
+
+    Returns:
+        ``(src, dst)``, each shape (E,) int64 of shape-table rows, sorted by (src, dst);
+        both directions of every pair are present (when both ends are sources), never
+        ``i -> i``.
+    """
+    valid = milestone_ids(table)
+    if sources is None:
+        src_rows = valid
+    else:
+        src_rows = np.unique(np.asarray(sources, dtype=np.int64))
+        if len(src_rows) and (src_rows.min() < 0 or src_rows.max() >= len(table)):
+            raise ValueError(f"sources: expected shape-table rows in 0..{len(table) - 1}")
+        src_rows = np.intersect1d(src_rows, valid)
+    q = np.asarray(table.q_rad, dtype=np.float64)
+    end = np.asarray(table.end_position, dtype=np.float64)
+    out_src: list[IntArray] = []
+    out_dst: list[IntArray] = []
+    block = 256
+    for lo in range(0, len(src_rows), block):
+        rows = src_rows[lo: lo + block]
+        dq = np.abs(model.wrap_angle(q[valid][None, :, :] - q[rows][:, None, :])).max(axis=2)
+        de = np.linalg.norm(end[valid][None, :, :] - end[rows][:, None, :], axis=2)
+        ok = (dq <= settings.max_joint_change + settings.slack) & (
+            de <= settings.max_end_displacement + settings.slack
+        )
+        ok &= valid[None, :] != rows[:, None]
+        r, c = np.nonzero(ok)
+        out_src.append(rows[r])
+        out_dst.append(valid[c])
+    if not out_src:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    return np.concatenate(out_src), np.concatenate(out_dst)
+
+
+def neighbour_counts(
+    table: ShapeTable, settings: NeighbourSettings = DEFAULT_NEIGHBOURS
+) -> IntArray:
+    """Number of neighbours of every shape position, shape (1296,) (0 for invalid rows)."""
+    src, _ = neighbour_pairs(table, settings)
+    return np.bincount(src, minlength=len(table)).astype(np.int64)
+
+
+# --- symmetries of move clouds -------------------------------------------------------------
+
+def rotate_boxes(boxes: npt.ArrayLike, turns: int) -> IntArray:
+    """Boxes (M, 3) turned ``turns`` times by +2π/3 about the world diagonal (1, 1, 1).
+
+    One turn maps box (i, j, k) to (k, i, j): the effect on a cloud of adding 2π/3 to
+    joint 0 at both ends of a move.
+    """
+    b = np.asarray(boxes, dtype=np.int64).reshape(-1, 3)
+    t = int(turns) % 3
+    if t == 0:
+        return b.copy()
+    if t == 1:
+        return b[:, [2, 0, 1]]
+    return b[:, [1, 2, 0]]
+
+
+def move_increments_units(table: ShapeTable, src: npt.ArrayLike, dst: npt.ArrayLike) -> IntArray:
+    """Wrapped increments of the moves src -> dst in move units, shape (E, 6) int64."""
+    s = np.asarray(src, dtype=np.int64)
+    d = np.asarray(dst, dtype=np.int64)
+    dq = wrapped_increments(table.q_rad[s], table.q_rad[d])
+    units = model.move_from_rad(dq)
+    out = np.rint(units).astype(np.int64)
+    if len(out) and np.abs(units - out).max() > 1e-6:
+        raise ValueError("src, dst: expected shape positions (whole move units)")
+    return out
+
+
+def canonical_keys(
+    table: ShapeTable, src: npt.ArrayLike, dst: npt.ArrayLike
+) -> tuple[IntArray, IntArray]:
+    """Canonical cloud keys of the moves src -> dst and the turns that map them back.
+
+    Returns:
+        ``keys`` shape (E, 10) int64: joints 1..4 of the start and the wrapped increments
+        of joints 0..5, in move units; and ``turns`` shape (E,): joint 0 of the start in
+        move units (-1, 0, 1). The cloud of edge e is
+        ``rotate_boxes(cloud(move_from_key(keys[e])), turns[e])``.
+    """
+    s = np.asarray(src, dtype=np.int64)
+    start = np.asarray(table.q_move, dtype=np.int64)[s]
+    dq = move_increments_units(table, s, dst)
+    keys = np.concatenate([start[:, 1:5], dq], axis=1)
+    return keys, start[:, 0].copy()
+
+
+def moves_from_keys(keys: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """The canonical moves of keys (K, 10): start and target joint vectors (rad), (K, 6) each.
+
+    The canonical start has joints 0 and 5 at 0; the target is start + increments.
+    """
+    k = np.asarray(keys, dtype=np.int64).reshape(-1, 10)
+    start = np.zeros((len(k), 6), dtype=np.float64)
+    start[:, 1:5] = k[:, :4]
+    q_from = model.rad_from_move(start)
+    q_to = q_from + model.rad_from_move(k[:, 4:].astype(np.float64))
+    return q_from, q_to
+
+
+__all__ = [
+    "DEFAULT_NEIGHBOURS",
+    "NeighbourSettings",
+    "canonical_keys",
+    "milestone_ids",
+    "move_increments_units",
+    "moves_from_keys",
+    "neighbour_counts",
+    "neighbour_pairs",
+    "rotate_boxes",
+    "wrapped_increments",
+]
