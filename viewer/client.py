@@ -140,11 +140,14 @@ def _boxes_array(value: Any, name: str) -> IntArray:
 class SupervisorClient:
     """Synchronous client of one supervisor, e.g. ``SupervisorClient("http://127.0.0.1:8000")``."""
 
-    def __init__(self, base_url: str, timeout_s: float = 60.0) -> None:
+    def __init__(
+        self, base_url: str, timeout_s: float = 60.0, token: str | None = None
+    ) -> None:
         if not base_url.startswith(("http://", "https://")):
             raise ValueError(f"server_url: expected http://host:port, got {base_url!r}")
         self.base_url = base_url.rstrip("/")
-        self._http = httpx.Client(base_url=self.base_url, timeout=timeout_s)
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        self._http = httpx.Client(base_url=self.base_url, timeout=timeout_s, headers=headers)
 
     def close(self) -> None:
         """Close the connection pool."""

@@ -160,7 +160,7 @@ class RobotScene:
         server.scene.set_up_direction("+z")
         self._draw_ground()
 
-    # --- ground ------------------------------------------------------------------
+    # --- ground -----------------------------------------------------------
     def _draw_ground(self) -> None:
         g = self.grid
         lo = np.asarray(g.lo, dtype=np.float64) - 0.5
@@ -181,12 +181,17 @@ class RobotScene:
             cast_shadow=False, receive_shadow=True,
         )
 
-    # --- metamodules -----------------------------------------------------------------
+    # --- metamodules -----------------------------------------------------------
     def add_metamodule(
         self, connection: model.Connection | str, q: npt.ArrayLike | None = None,
         root2world: npt.ArrayLike | None = None, root_position: npt.ArrayLike | None = None,
+        opacity: float | None = None,
     ) -> int:
-        """Draw a metamodule at joint vector ``q`` (rad), shape (6,); returns its index."""
+        """Draw a metamodule at joint vector ``q`` (rad), shape (6,); returns its index.
+
+        ``root2world`` (3, 3) and ``root_position`` (3,) place its root frame in the world;
+        ``opacity`` < 1 draws a ghost (e.g. the goal).
+        """
         conn = model.Connection.parse(connection)
         rot = np.eye(3) if root2world is None else np.asarray(root2world, dtype=np.float64)
         pos = np.zeros(3) if root_position is None else np.asarray(root_position, np.float64)
@@ -208,14 +213,14 @@ class RobotScene:
                 colour = self.settings.module_colours[k // 4][int(upper)]
                 subs.append(self.server.scene.add_mesh_simple(
                     f"{base}/sub{k}", mesh.vertices, mesh.faces, color=colour,
-                    flat_shading=False,
+                    flat_shading=False, opacity=opacity, cast_shadow=opacity is None,
                 ))
             disc = disc_mesh(0.026, 0.004)
             sub_end = int(CONNECTOR_SUBMODULE[model.END_CONNECTOR_INDEX])
             marker = self.server.scene.add_mesh_simple(
                 f"{base}/sub{sub_end}/end", disc.vertices, disc.faces,
                 color=self.settings.end_connector_colour,
-                position=(model.HALF_CUBE - 0.002, 0.0, 0.0),
+                position=(model.HALF_CUBE - 0.002, 0.0, 0.0), opacity=opacity,
             )
             robot = Metamodule(conn, np.zeros(6), rot, pos, frame, subs, marker)
             self.robots.append(robot)
@@ -240,7 +245,7 @@ class RobotScene:
                 handle.position = fk.sub_centres_world[0, k]
             self._update_carried_plates(robot)
 
-    # --- obstacles -----------------------------------------------------------------------
+    # --- obstacles -----------------------------------------------------------
     def set_obstacles(self, boxes: npt.ArrayLike) -> None:
         """Draw the occupancy: boxes (N, 3); the floor row k = -1 in the floor colour."""
         b = _unique_boxes(boxes)
@@ -259,7 +264,7 @@ class RobotScene:
                 )
             self._recolour_cloud()
 
-    # --- clouds ----------------------------------------------------------------------------
+    # --- clouds -----------------------------------------------------------
     def set_cloud(self, boxes: npt.ArrayLike | None) -> None:
         """Draw one cloud, boxes (M, 3), translucent; red where it meets an obstacle."""
         with self._lock:
@@ -314,7 +319,7 @@ class RobotScene:
         """Indices of the step clouds now visible."""
         return [s for s, h in enumerate(self.step_handles) if h.visible]
 
-    # --- plates -------------------------------------------------------------------------------
+    # --- plates -----------------------------------------------------------
     def add_plate(
         self, name: str, rotation: npt.ArrayLike | None = None,
         position: npt.ArrayLike | None = None,
@@ -363,7 +368,7 @@ class RobotScene:
             plate.handle.wxyz = wxyz_from_matrix(plate.rotation)
             plate.handle.position = plate.position
 
-    # --- camera ---------------------------------------------------------------------------------
+    # --- camera -----------------------------------------------------------
     def frame_camera(self, centre: npt.ArrayLike = (0.05, 0.0, 0.16)) -> None:
         """Point the initial camera (new browsers) at ``centre`` from the front right."""
         c = np.asarray(centre, dtype=np.float64)
@@ -372,7 +377,7 @@ class RobotScene:
         cam.position = tuple(c + np.array([0.75, -0.95, 0.55]))
         cam.up = (0.0, 0.0, 1.0)
 
-    # --- helpers -----------------------------------------------------------------
+    # --- helpers -----------------------------------------------------------
     def _batched_boxes(
         self, name: str, boxes: IntArray, fill: float, colours: npt.NDArray[np.uint8],
         opacity: float | None = None, cast_shadow: bool = True,

@@ -1,0 +1,480 @@
+"""The viewer: a viser server whose GUI is a client of the supervisor's HTTP API.
+
+``start_viewer(server_url, port)`` starts it without blocking and returns a
+:class:`ViewerHandle` (``.url``, ``.stop()``, ``.app``). The GUI lets people choose the
+connection type, the start and goal shapes (named shapes of ``/v1/milestones`` or the six
+joints in move units), edit obstacles (click boxes, presets, clear), find a path
+(``/v1/path``), show the cloud of start -> goal (``/v1/cloud``), run a program
+(``/v1/programs``) and play the result. Every request failure is shown in the GUI's
+status panel and kept in :attr:`ViewerState.last_error`.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import viser
+
+from roombots import model
+from roombots.model import FloatArray, IntArray
+from viewer.animation import (
+    Player,
+    Timeline,
+    timeline_from_moves,
+    timeline_from_path,
+    timeline_from_program,
+)
+from viewer.client import (
+    CloudReply,
+    GridInfo,
+    Milestone,
+    PathReply,
+    ProgramReply,
+    SupervisorClient,
+    SupervisorError,
+)
+from viewer.obstacles import PRESETS, preset_boxes
+from viewer.picking import pick_box
+from viewer.scene import RobotScene
+
+DEFAULT_PROGRAM = """# move units: S joints in 2π/3, M joints in π/2
+move 0 0 1 1 0 0
+step 30
+move 0 0 0 0 0 0
+"""
+CUSTOM = "(custom joints)"
+
+
+@dataclass(frozen=True)
+class ViewerSettings:
+    """Defaults of the viewer."""
+
+    start_move: tuple[float, ...] = (0, 0, 0, 0, 0, 0)
+    goal_move: tuple[float, ...] = (0, 0, 1, 1, 0, 0)
+    connect_retries: int = 60
+    """Attempts (one per ``connect_interval_s``) to reach the supervisor at start."""
+    connect_interval_s: float = 0.5
+    request_timeout_s: float = 60.0
+    default_preset: str = "floor only"
+
+
+@dataclass
+class ViewerState:
+    """What the viewer knows and last did (read by tests and the status panel)."""
+
+    connected: bool = False
+    info: dict[str, Any] = field(default_factory=dict)
+    grid: GridInfo | None = None
+    connection: str = model.DEFAULT_CONNECTION.value
+    milestones: list[Milestone] = field(default_factory=list)
+    last_path: PathReply | None = None
+    last_cloud: CloudReply | None = None
+    last_program: ProgramReply | None = None
+    last_error: str | None = None
+    requests: int = 0
+    status: str = "connecting"
+
+
+class ViewerApp:
+    """The GUI and scene of one viser server, talking to one supervisor."""
+
+    def __init__(
+        self, server: viser.ViserServer, client: SupervisorClient,
+        settings: ViewerSettings = ViewerSettings(),
+    ) -> None:
+        self.server = server
+        self.client = client
+        self.settings = settings
+        self.state = ViewerState()
+        self._busy = threading.Lock()
+        self._names: dict[str, tuple[float, ...]] = {}
+        self.scene: RobotScene | None = None
+        self.player = Player(self._on_frame)
+        self._build_gui()
+        self._connector = threading.Thread(target=self._connect, name="viewer-connect",
+                                           daemon=True)
+        self._connector.start()
+
+    # --- GUI ----------------------------------------------------------------------------
+    def _build_gui(self) -> None:
+        gui = self.server.gui
+        gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
+        self.status_md = gui.add_markdown("**Supervisor:** connecting …")
+        with gui.add_folder("Metamodule"):
+            self.connection_dd = gui.add_dropdown(
+                "Connection", [c.value for c in model.Connection],
+                initial_value=model.DEFAULT_CONNECTION.value,
+            )
+            self.start_dd, self.start_q = self._shape_inputs("Start", self.settings.start_move)
+            self.goal_dd, self.goal_q = self._shape_inputs("Goal", self.settings.goal_move)
+        with gui.add_folder("Obstacles"):
+            self.click_dd = gui.add_dropdown(
+                "Click", ["adds a box", "removes a box", "does nothing"],
+                initial_value="adds a box",
+                hint="Click a box face to stack a box on it, or the floor to put one there. "
+                "Shift-click removes.",
+            )
+            self.preset_dd = gui.add_dropdown(
+                "Preset", list(PRESETS), initial_value=self.settings.default_preset
+            )
+            self.preset_btn = gui.add_button("Apply preset")
+            self.clear_btn = gui.add_button("Clear obstacles")
+            self.obstacles_md = gui.add_markdown("0 obstacle boxes")
+        with gui.add_folder("Plan"):
+            self.cost_dd = gui.add_dropdown("Cost", ["time", "volume", "hops"],
+                                            initial_value="time")
+            self.algorithm_dd = gui.add_dropdown("Algorithm", ["astar", "report"],
+                                                 initial_value="astar")
+            self.path_btn = gui.add_button("Find path", color="blue", icon=None)
+            self.cloud_btn = gui.add_button("Show cloud start → goal")
+        with gui.add_folder("Program", expand_by_default=False):
+            self.program_txt = gui.add_text("Instructions", DEFAULT_PROGRAM, multiline=True)
+            self.program_btn = gui.add_button("Run program")
+            self.plate_btn = gui.add_button(
+                "Plate demo", disabled=True,
+                hint="Disabled until the plate program (report 2.5) is served by "
+                "/v1/programs.",
+            )
+            gui.add_markdown("*Plate demo: waits for the plate program.*")
+        with gui.add_folder("Animation"):
+            self.play_btn = gui.add_button("Play")
+            self.pause_btn = gui.add_button("Pause")
+            self.time_slider = gui.add_slider("Time (s)", 0.0, 1.0, 0.01, 0.0)
+            self.speed_dd = gui.add_dropdown(
+                "Speed", [f"{s:g}x" for s in self.player.settings.speeds], initial_value="1x"
+            )
+            self.step_md = gui.add_markdown("No animation loaded.")
+        self.result_md = gui.add_markdown("")
+
+        self.connection_dd.on_update(lambda _: self._run(self._change_connection))
+        self.preset_btn.on_click(lambda _: self._apply_preset(self.preset_dd.value))
+        self.clear_btn.on_click(lambda _: self.set_obstacles(np.zeros((0, 3), dtype=np.int64)))
+        self.path_btn.on_click(lambda _: self._run(self.find_path))
+        self.cloud_btn.on_click(lambda _: self._run(self.show_cloud))
+        self.program_btn.on_click(lambda _: self._run(self.run_program))
+        self.play_btn.on_click(lambda _: self.player.play())
+        self.pause_btn.on_click(lambda _: self.player.pause())
+        self.speed_dd.on_update(lambda _: self._set_speed())
+        self.time_slider.on_update(self._on_scrub)
+        self.server.scene.on_click()(lambda ev: self._on_click(ev, remove=None))
+        self.server.scene.on_click(modifier="shift")(lambda ev: self._on_click(ev, remove=True))
+
+    def _shape_inputs(
+        self, label: str, initial: tuple[float, ...]
+    ) -> tuple[Any, list[Any]]:
+        gui = self.server.gui
+        with gui.add_folder(label):
+            dd = gui.add_dropdown("Shape", [CUSTOM], initial_value=CUSTOM)
+            nums = [
+                gui.add_number(name, float(v), step=0.25)
+                for name, v in zip(model.JOINT_NAMES, initial, strict=True)
+            ]
+        dd.on_update(lambda _: self._shape_chosen(dd, nums))
+        for n in nums:
+            n.on_update(lambda _: self._joints_changed())
+        return dd, nums
+
+    # --- connection -----------------------------------------------------------
+    def _connect(self) -> None:
+        for _ in range(self.settings.connect_retries):
+            try:
+                self.reload()
+                return
+            except SupervisorError as exc:
+                self._error(str(exc), prefix="Supervisor not reachable yet")
+                time.sleep(self.settings.connect_interval_s)
+            if getattr(self, "_closing", False):
+                return
+
+    def reload(self) -> None:
+        """Ask the supervisor for its info and milestones; (re)build the scene."""
+        info = self.client.info()
+        grid = self.client.grid()
+        self.state.info = info
+        self.state.grid = grid
+        connections = [str(c) for c in info.get("connections") or [] if c in model.Connection]
+        if connections:
+            self.connection_dd.options = connections
+            if self.connection_dd.value not in connections:
+                self.connection_dd.value = connections[0]  # type: ignore[misc]
+        if self.scene is None:
+            self.scene = RobotScene(self.server, grid)
+            self.scene.add_metamodule(self.connection_dd.value, self.start_rad())
+            self.scene.add_metamodule(self.connection_dd.value, self.goal_rad(), opacity=0.25)
+            self.scene.frame_camera()
+        self._load_milestones()
+        self.state.connected = True
+        self.state.status = "connected"
+        self._apply_preset(self.settings.default_preset)
+        counts = info.get("counts", {}).get(self.state.connection, {})
+        self.status_md.content = (
+            f"**Supervisor:** {self.client.base_url} — model `{info.get('model_hash', '?')}`, "
+            f"grid {list(grid.shape)} from {list(grid.lo)}, "
+            f"{counts.get('milestones', '?')} milestones, {counts.get('edges', '?')} edges"
+        )
+
+    def _load_milestones(self) -> None:
+        conn = self.connection_dd.value
+        self.state.connection = conn
+        ms = self.client.milestones(conn)
+        self.state.milestones = ms
+        names: dict[str, tuple[float, ...]] = {}
+        for m in ms:
+            key = m.name or f"milestone {m.id}"
+            names.setdefault(key, m.q_move)
+        self._names = names
+        options = [CUSTOM, *sorted(names)]
+        for dd, q in ((self.start_dd, self.start_move()), (self.goal_dd, self.goal_move())):
+            dd.options = options
+            dd.value = self._name_of(q)
+
+    def _name_of(self, q: FloatArray) -> str:
+        for name, qm in self._names.items():
+            if np.allclose(qm, q):
+                return name
+        return CUSTOM
+
+    def _change_connection(self) -> None:
+        if self.scene is None:
+            return
+        self._load_milestones()
+        for r, q in ((0, self.start_rad()), (1, self.goal_rad())):
+            self.scene.set_pose(r, q, connection=self.connection_dd.value)
+
+    # --- inputs -----------------------------------------------------------
+    def start_move(self) -> FloatArray:
+        """Start joints (move units), shape (6,)."""
+        return np.array([n.value for n in self.start_q], dtype=np.float64)
+
+    def goal_move(self) -> FloatArray:
+        """Goal joints (move units), shape (6,)."""
+        return np.array([n.value for n in self.goal_q], dtype=np.float64)
+
+    def start_rad(self) -> FloatArray:
+        """Start joints (rad), shape (6,)."""
+        return model.rad_from_move(self.start_move())
+
+    def goal_rad(self) -> FloatArray:
+        """Goal joints (rad), shape (6,)."""
+        return model.rad_from_move(self.goal_move())
+
+    def set_shape(self, which: str, q_move: npt.ArrayLike) -> None:
+        """Set the start or goal joints (move units), shape (6,)."""
+        q = np.asarray(q_move, dtype=np.float64).reshape(6)
+        nums = self.start_q if which == "start" else self.goal_q
+        for n, v in zip(nums, q, strict=True):
+            n.value = float(v)
+        self._joints_changed()
+
+    def _shape_chosen(self, dd: Any, nums: list[Any]) -> None:
+        q = self._names.get(dd.value)
+        if q is None:
+            return
+        for n, v in zip(nums, q, strict=True):
+            n.value = float(v)
+        self._joints_changed()
+
+    def _joints_changed(self) -> None:
+        self.start_dd.value = self._name_of(self.start_move())
+        self.goal_dd.value = self._name_of(self.goal_move())
+        if self.scene is None:
+            return
+        if not self.player.playing:
+            self.scene.set_pose(0, self.start_rad())
+        self.scene.set_pose(1, self.goal_rad())
+
+    # --- obstacles -----------------------------------------------------------
+    @property
+    def obstacles(self) -> IntArray:
+        """The obstacle boxes now drawn, shape (N, 3)."""
+        return np.zeros((0, 3), np.int64) if self.scene is None else self.scene.obstacle_boxes
+
+    def set_obstacles(self, boxes: npt.ArrayLike) -> None:
+        """Replace the obstacles (boxes (N, 3) inside the grid)."""
+        if self.scene is None:
+            return
+        b = np.asarray(boxes, dtype=np.int64).reshape(-1, 3)
+        if self.state.grid is not None and len(b):
+            outside = ~self.state.grid.contains(b)
+            if outside.any():
+                raise ValueError(f"obstacles: expected boxes inside the grid, got "
+                                 f"{b[outside].tolist()[:5]}")
+        self.scene.set_obstacles(b)
+        self.obstacles_md.content = f"{len(self.scene.obstacle_boxes)} obstacle boxes"
+
+    def _apply_preset(self, name: str) -> None:
+        if self.state.grid is not None:
+            self.set_obstacles(preset_boxes(name, self.state.grid))
+
+    def _on_click(self, event: Any, remove: bool | None) -> None:
+        if self.scene is None or self.state.grid is None:
+            return
+        mode = self.click_dd.value
+        if remove is None:
+            if mode == "does nothing":
+                return
+            remove = mode == "removes a box"
+        self.click_box(event.ray_origin, event.ray_direction, remove)
+
+    def click_box(
+        self, ray_origin: npt.ArrayLike, ray_direction: npt.ArrayLike, remove: bool
+    ) -> tuple[int, int, int] | None:
+        """Add (or remove) the obstacle box a click ray points at; returns the box changed."""
+        if self.scene is None or self.state.grid is None:
+            return None
+        g = self.state.grid
+        occupied = [tuple(int(x) for x in b) for b in self.obstacles.tolist()]
+        pick = pick_box(ray_origin, ray_direction, occupied, g.lo, g.hi)  # type: ignore[arg-type]
+        if remove:
+            if pick.hit is None:
+                return None
+            keep = [b for b in occupied if b != pick.hit]
+            self.set_obstacles(np.array(keep, dtype=np.int64).reshape(-1, 3))
+            return pick.hit
+        if pick.place is None:
+            return None
+        self.set_obstacles(np.array([*occupied, pick.place], dtype=np.int64))
+        return pick.place
+
+    # --- requests -----------------------------------------------------------
+    def _run(self, action: Any) -> None:
+        """Run a GUI action; a failure is shown, never swallowed."""
+        if not self._busy.acquire(blocking=False):
+            self.result_md.content = "*Busy with the previous request …*"
+            return
+        try:
+            self.state.requests += 1
+            action()
+        except (SupervisorError, ValueError) as exc:
+            self._error(str(exc))
+        except Exception as exc:  # shown too, then logged by viser
+            self._error(f"{type(exc).__name__}: {exc}")
+            raise
+        finally:
+            self._busy.release()
+
+    def _error(self, message: str, prefix: str = "Error") -> None:
+        self.state.last_error = message
+        self.result_md.content = f"**{prefix}:** {message}"
+
+    def find_path(self) -> PathReply:
+        """``/v1/path`` from the start to the goal among the obstacles; animate it."""
+        self.result_md.content = "*Finding a path …*"
+        reply = self.client.path(
+            self.connection_dd.value, self.start_move(), self.goal_move(), self.obstacles,
+            cost=self.cost_dd.value, algorithm=self.algorithm_dd.value,
+        )
+        self.state.last_path = reply
+        self.state.last_error = None
+        cost = "—" if reply.cost is None else f"{reply.cost:.3g}"
+        self.result_md.content = (
+            f"**Path: {reply.status}** — {len(reply.steps)} steps, cost {cost} "
+            f"({self.cost_dd.value}), {reply.edges_checked} edges checked, "
+            f"{reply.elapsed_ms:.1f} ms"
+        )
+        if reply.status == "found" and reply.steps:
+            if self.scene is not None:
+                self.scene.set_cloud(None)
+            self._play(timeline_from_path(reply))
+        return reply
+
+    def show_cloud(self) -> CloudReply:
+        """``/v1/cloud`` of the move start -> goal; draw it and animate the move."""
+        reply = self.client.cloud(self.connection_dd.value, self.start_move(), self.goal_move())
+        self.state.last_cloud = reply
+        self.state.last_error = None
+        assert self.scene is not None
+        self.scene.set_step_clouds([])
+        self.scene.set_cloud(reply.boxes)
+        hits = int(self.scene.cloud_colliding.sum())
+        sc = reply.self_collision
+        self.result_md.content = (
+            f"**Cloud** ({reply.source}): {reply.size} boxes, {reply.duration_s:.2f} s, "
+            f"{hits} meeting obstacles"
+            + (f", self-collision of submodules {sc.get('submodules')}" if sc else "")
+        )
+        self._play(timeline_from_moves(self.start_rad(), self.goal_rad(), wrap=False,
+                                       label="move"))
+        return reply
+
+    def run_program(self) -> ProgramReply:
+        """``/v1/programs`` of the text area; animate its trajectory and its moves' clouds."""
+        reply = self.client.program(self.connection_dd.value, self.program_txt.value,
+                                    self.obstacles)
+        self.state.last_program = reply
+        self.state.last_error = None
+        blocked = [m for m in reply.moves if m.get("free") is False]
+        lines = [f"**Program:** {len(reply.moves)} moves, {reply.duration_s:.2f} s, "
+                 f"{len(blocked)} blocked"]
+        lines += [f"- line {m.get('line')}: `{m.get('instruction', '')}` meets "
+                  f"{m.get('colliding_boxes')}" for m in blocked[:5]]
+        self.result_md.content = "\n".join(lines)
+        if len(reply.times):
+            if self.scene is not None:
+                self.scene.set_cloud(None)
+            self._play(timeline_from_program(reply))
+        return reply
+
+    # --- animation -----------------------------------------------------------
+    def _play(self, timeline: Timeline) -> None:
+        if self.scene is not None:
+            self.scene.set_step_clouds(list(timeline.step_clouds))
+        self.time_slider.max = max(timeline.duration, 0.01)
+        self.player.load(timeline, play=True)
+
+    def _on_frame(self, t: float, q: FloatArray, step: int) -> None:
+        if self.scene is None:
+            return
+        self.scene.set_pose(0, q)
+        tl = self.player.timeline
+        if tl is not None and tl.step_clouds:
+            self.scene.show_step(step)
+        self.time_slider.value = round(t, 2)  # type: ignore[misc]
+        n = 0 if tl is None else tl.n_steps
+        self.step_md.content = f"{tl.label if tl else ''} step {step + 1}/{n}, t = {t:.2f} s"
+
+    def _on_scrub(self, event: Any) -> None:
+        if event.client is None:  # set by the player, not by a person
+            return
+        self.player.pause()
+        self.player.seek(float(self.time_slider.value))
+
+    def _set_speed(self) -> None:
+        self.player.speed = float(self.speed_dd.value.rstrip("x"))
+
+    def close(self) -> None:
+        """Stop the player and the connection thread."""
+        self._closing = True
+        self.player.close()
+        self.client.close()
+
+
+@dataclass
+class ViewerHandle:
+    """A running viewer: its address, its app (scene, state) and how to stop it."""
+
+    url: str
+    server: viser.ViserServer
+    app: ViewerApp
+
+    def stop(self) -> None:
+        """Stop the viewer's threads and its web server."""
+        self.app.close()
+        self.server.stop()
+
+
+def start_viewer(
+    server_url: str, port: int = 8080, host: str = "127.0.0.1",
+    settings: ViewerSettings = ViewerSettings(), token: str | None = None,
+) -> ViewerHandle:
+    """Start the viewer (non-blocking) against the supervisor at ``server_url``."""
+    client = SupervisorClient(server_url, timeout_s=settings.request_timeout_s, token=token)
+    server = viser.ViserServer(host=host, port=port, label="Roombots", verbose=False)
+    app = ViewerApp(server, client, settings)
+    url = f"http://{host}:{server.get_port()}"
+    return ViewerHandle(url, server, app)
