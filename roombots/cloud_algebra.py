@@ -96,7 +96,7 @@ def collides(cloud_words: npt.ArrayLike, occupancy_words: npt.ArrayLike) -> Bool
     c, o = _pair(cloud_words, occupancy_words, "cloud_words", "occupancy_words")
     if o.ndim != 1:
         raise ValueError(f"occupancy_words: expected shape (W,), got {o.shape}")
-    return np.bitwise_and(c, o).any(axis=-1)
+    return np.asarray(np.bitwise_and(c, o).any(axis=-1))
 
 
 def colliding_boxes(
