@@ -293,8 +293,8 @@ def _rotation_angles(r_target: FloatArray, r: FloatArray) -> FloatArray:
 
 
 def _wrapped_distance(q: FloatArray, seed: FloatArray | None) -> FloatArray:
-    if seed is None:
-        return np.zeros(len(q))
+    if seed is None:  # no seed: prefer small joint values (the zero pose first)
+        return np.abs(model.wrap_angle(q)).sum(axis=1)
     return np.abs(model.wrap_angle(q - seed[None])).sum(axis=1)
 
 
