@@ -61,12 +61,13 @@ def pick_box(
     if not norm > 0 or not np.all(np.isfinite(o)) or not np.all(np.isfinite(d)):
         raise ValueError(f"ray: expected a finite origin and a non-zero direction, got {o}, {d}")
     d = d / norm
+    d = np.where(np.abs(d) < 1e-12, 0.0, d)  # axis-parallel within rounding
     occ = set(occupied)
     lo_m = (np.asarray(lo, dtype=np.float64) - 0.5) * BOX
     hi_m = (np.asarray(hi, dtype=np.float64) + 0.5) * BOX
 
     # Where the ray enters and leaves the grid's bounding box (slab method).
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         t1 = (lo_m - o) / d
         t2 = (hi_m - o) / d
     t_near = np.where(d == 0, -np.inf, np.minimum(t1, t2))
