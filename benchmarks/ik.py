@@ -4,7 +4,7 @@ Over ``--targets`` random reachable targets (FK of random joint vectors) the sol
 starts from a seed within ``--seed-radius`` rad of the joint vector (uniform per
 joint); every shape-position target must be solved exactly (from the shape search).
 Baseline in the same run: plain damped least squares from the seed alone (no shape
-search, no restarts). Prints a table and writes benchmarks/out/ik.json.
+search, no restarts). Prints a table and writes benchmarks/out/ik.json and docs/results/ik.md.
 
     python benchmarks/ik.py --targets 1000
 """
@@ -68,6 +68,8 @@ def main() -> None:
     ap.add_argument("--connection", default="SRS")
     ap.add_argument("--rng-seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "out" / "ik.json")
+    ap.add_argument("--markdown", type=Path,
+                    default=Path(__file__).parents[1] / "docs" / "results" / "ik.md")
     args = ap.parse_args()
 
     _, seeds, targets = random_targets(args.targets, args.seed_radius, args.connection,
@@ -96,15 +98,30 @@ def main() -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2) + "\n")
 
-    print(f"IK benchmark, connection {args.connection}, seed within ±{args.seed_radius} rad")
-    print("| case | targets | reached | success | mean ms | p99 ms | mean iters |")
-    print("|---|---|---|---|---|---|---|")
+    lines = [
+        f"# Inverse kinematics (connection {args.connection})",
+        "",
+        f"Random reachable targets (FK of random joint vectors), seed within "
+        f"±{args.seed_radius} rad per joint; tolerances 5 mm and 0.01 rad. Written by "
+        "`python benchmarks/ik.py`.",
+        "",
+        "| case | targets | reached | success | unreachable | not converged | mean ms "
+        "| p99 ms | mean iterations |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for name, r in (("solver, from seed", ours), ("baseline: DLS from seed only", baseline),
                     ("solver, no seed", no_seed), ("shape-position targets", shapes)):
-        print(f"| {name} | {r['targets']} | {r['reached']} | {100 * r['success_rate']:.1f} % "
-              f"| {r['mean_ms']:.2f} | {r['p99_ms']:.2f} | {r['mean_iterations']:.1f} |")
-    print(f"all {len(table)} shape targets solved exactly by the shape search: {exact}")
-    print(f"wrote {args.out}")
+        lines.append(
+            f"| {name} | {r['targets']} | {r['reached']} | {100 * r['success_rate']:.1f} % "
+            f"| {r['unreachable']} | {r['not_converged']} | {r['mean_ms']:.2f} "
+            f"| {r['p99_ms']:.2f} | {r['mean_iterations']:.1f} |"
+        )
+    lines += ["", f"All {len(table)} shape-position targets solved exactly by the shape "
+              f"search: {'yes' if exact else 'NO'}.", ""]
+    args.markdown.parent.mkdir(parents=True, exist_ok=True)
+    args.markdown.write_text("\n".join(lines))
+    print("\n".join(lines))
+    print(f"wrote {args.out} and {args.markdown}")
 
 
 if __name__ == "__main__":
