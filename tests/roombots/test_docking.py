@@ -191,7 +191,7 @@ def test_plate_offset_moves_the_goal_back_by_the_thickness() -> None:
     end = forward_kinematics(plan.q_final, "SRS").end_position_world[0]
     base = forward_kinematics(U_SHAPE, "SRS").end_position_world[0]
     assert end[2] - base[2] == pytest.approx(t, abs=DockingSettings().ik.position_tolerance)
-    np.testing.assert_allclose(plan.goal2world[:3, 3], base + [0, 0, t], atol=1e-12)
+    np.testing.assert_allclose(plan.goal2world[:3, 3], base + np.array([0, 0, t]), atol=1e-12)
 
 
 def test_backward_chain_vc() -> None:

@@ -43,7 +43,7 @@ def test_trajectory_ends_on_targets_and_is_timed() -> None:
     np.testing.assert_allclose(end.end_transform()[0], target_from_reach([0, 0, 3, 0, 0, 1, 0]),
                                atol=1e-6)
     assert r.duration_s == pytest.approx(second.t_start + second.duration_s)
-    i_end = int(round((first.t_start + first.duration_s) / dt))
+    i_end = round((first.t_start + first.duration_s) / dt)
     np.testing.assert_allclose(r.q[i_end], first.q_to)
 
 
