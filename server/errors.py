@@ -31,7 +31,7 @@ def describe_validation(exc: RequestValidationError) -> tuple[str, list[dict[str
     errors: list[dict[str, Any]] = []
     for e in exc.errors():
         loc = tuple(e.get("loc", ()))
-        msg = str(e.get("msg", "invalid"))
+        msg = str(e.get("msg", "invalid")).removeprefix("Value error, ")
         parts.append(f"{_field(loc)}: {msg}")
         errors.append({"loc": [str(p) for p in loc], "msg": msg, "type": str(e.get("type", ""))})
     return "; ".join(parts) or "invalid request", errors

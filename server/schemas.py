@@ -233,25 +233,15 @@ class IKOut(BaseModel):
     elapsed_ms: float
 
 
-class PlateIn(Strict):
-    connector: Annotated[int, Field(ge=0, le=19)] = Field(
-        description="connector index module*10 + position (0..19) that holds the plate"
-    )
-    half_extents: Annotated[
-        list[Annotated[float, Field(gt=0, le=1.0, allow_inf_nan=False)]],
-        Field(min_length=3, max_length=3),
-    ] | None = None
-    offset: Annotated[
-        list[Annotated[float, Field(ge=-1.0, le=1.0, allow_inf_nan=False)]],
-        Field(min_length=3, max_length=3),
-    ] | None = None
-
-
 class ProgramIn(Strict):
     connection: ConnectionName = Connection.SRS
-    text: Annotated[str, Field(max_length=200_000)]
-    occupancy: Occupancy | None = None
-    plates: Annotated[list[PlateIn], Field(max_length=8)] | None = None
+    units: Units = "move"
+    text: Annotated[str, Field(max_length=200_000)] = Field(
+        description="the program: one instruction per line (step, lock, unlock, move, reach, "
+        "movebw, reachbw, plate, grab, release, with VC/Line/Plate suffixes)")
+    occupancy: Occupancy | None = Field(
+        None, description="occupied world boxes (the root frame at the start)")
+    q_start: JointVector | None = Field(None, description="start joint vector (default 0)")
 
 
 class HealthOut(BaseModel):

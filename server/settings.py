@@ -41,6 +41,9 @@ class ServerSettings(BaseSettings):
         default=256, ge=1, description="a planned path longer than this many steps is refused"
     )
     max_program_lines: int = Field(default=500, ge=1, description="most lines of one program")
+    max_program_seconds: float = Field(
+        default=600.0, gt=0, description="a program longer than this (simulated s) stops"
+    )
     cloud_cache_size: int = Field(default=4096, ge=0, description="computed clouds kept in memory")
     workers: int = Field(default=1, ge=1, le=64, description="uvicorn worker processes")
     edge_check: Literal["mask", "lazy"] = Field(

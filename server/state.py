@@ -17,9 +17,10 @@ from typing import Any
 
 import numpy as np
 
+from db.errors import DatabaseError
 from roombots.cloud import DEFAULT_CLOUD, Cloud, CloudSettings, compute_clouds
 from roombots.grid import U64, Grid
-from roombots.model import Connection, FloatArray, IntArray, wrap_angle
+from roombots.model import Connection, FloatArray, IntArray, rad_from_move, wrap_angle
 from roombots.roadmap import Roadmap
 from server.settings import ServerSettings
 
@@ -98,24 +99,6 @@ class CloudCache:
         return len(self._data)
 
 
-def cloud_settings_from_info(info: dict[str, Any]) -> CloudSettings:
-    """The cloud settings the database was built with (its ``build`` record), so that
-    computed clouds match stored ones; the defaults when the record does not say."""
-    build = info.get("build") or {}
-    cloud = build.get("cloud") if isinstance(build, dict) else None
-    if not isinstance(cloud, dict):
-        return DEFAULT_CLOUD
-    try:
-        return CloudSettings(
-            tolerance=float(cloud.get("tolerance", DEFAULT_CLOUD.tolerance)),
-            accuracy=float(cloud.get("accuracy", DEFAULT_CLOUD.accuracy)),
-            motion=DEFAULT_CLOUD.motion,
-            self_collision=bool(cloud.get("self_collision", DEFAULT_CLOUD.self_collision)),
-        )
-    except (TypeError, ValueError):
-        return DEFAULT_CLOUD
-
-
 class Supervisor:
     """Owns the read-only store, the per-connection roadmaps and the cloud cache."""
 
@@ -124,7 +107,9 @@ class Supervisor:
         self.settings = settings
         self.grid: Grid = store.grid
         self._info: dict[str, Any] = dict(store.info())
-        self.cloud_settings = cloud_settings_from_info(self._info)
+        # open_store checks the database's hash against these parameters, so computed
+        # clouds use the same ones as the stored clouds.
+        self.cloud_settings: CloudSettings = DEFAULT_CLOUD
         self.cache = CloudCache(settings.cloud_cache_size)
         self._connections: dict[Connection, ConnectionData] = {}
         self._lock = threading.Lock()
@@ -305,15 +290,17 @@ class Supervisor:
 
     def _direct(self, connection: Connection, i: int, j: int, q_from: FloatArray,
                 q_to: FloatArray, ids: tuple[int | None, int | None]) -> ServedCloud | None:
-        """A stored direct shape-to-shape cloud, when the database has it for this move."""
-        getter = getattr(self.store, "direct_cloud", None)
-        if getter is None or ids[0] is None or ids[1] is None:
+        """A stored direct shape-to-shape cloud, when the database has it for this move: the
+        move to j's absolute joint values (move units of the shape table) with joint 5 still."""
+        if ids[0] is None or ids[1] is None or not self.store.has_direct(connection):
             return None
-        rm = self.connection(connection).roadmap
-        step = wrap_angle(rm.q_rad[j] - rm.q_rad[i])
-        if np.abs((q_to - q_from) - step).max() > MATCH_TOLERANCE:
+        ms = self.connection(connection).milestones
+        expected = rad_from_move(np.asarray(ms.q_move[j] - ms.q_move[i], dtype=np.float64))
+        if abs(float(q_to[5] - q_from[5])) > MATCH_TOLERANCE or np.abs(
+                (q_to - q_from)[:5] - expected[:5]).max() > MATCH_TOLERANCE:
             return None
-        c = getter(connection, ids[0], ids[1])
-        if c is None:
+        try:
+            c = self.store.direct_cloud(connection, ids[0], ids[1])
+        except DatabaseError:  # a limited build lacks some pairs: compute it instead
             return None
         return self._served(c, "database", ids)
