@@ -83,16 +83,15 @@ def test_jacobian_matches_finite_differences() -> None:
         np.testing.assert_allclose([skew[2, 1], skew[0, 2], skew[1, 0]], jac[3:, j], atol=1e-6)
 
 
-@pytest.mark.parametrize("connection", ["SRS", "PAR"])
+@pytest.mark.parametrize("connection", ["PAR", "SRZ", "PER", "SRS"])
 def test_every_shape_target_is_solved_exactly(connection: str) -> None:
     table = shape_table(connection)
     targets = forward_kinematics(table.q_rad, connection).end_transform()
-    for i in range(0, len(targets), 7):
-        res = solve_ik(targets[i], connection)
-        assert res.status is IKStatus.REACHED and res.from_shape
-        assert res.shape_index is not None
-        pe, oe = _residuals(res.q, targets[i], connection)
-        assert pe < 1e-9 and oe < 1e-6
+    results = [solve_ik(t, connection) for t in targets]
+    assert all(r.status is IKStatus.REACHED and r.from_shape for r in results)
+    assert all(r.shape_index is not None for r in results)
+    got = forward_kinematics(np.array([r.q for r in results]), connection).end_transform()
+    np.testing.assert_allclose(got, targets, atol=1e-9)
 
 
 def test_shape_search_picks_the_position_nearest_the_seed() -> None:
