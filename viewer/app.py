@@ -188,6 +188,10 @@ class ViewerApp:
             except SupervisorError as exc:
                 self._error(str(exc), prefix="Supervisor not reachable yet")
                 time.sleep(self.settings.connect_interval_s)
+            except Exception as exc:  # a reply the viewer cannot use: show it, stop trying
+                self._error(f"{type(exc).__name__}: {exc}", prefix="Cannot use the supervisor")
+                self.state.status = "failed"
+                return
             if getattr(self, "_closing", False):
                 return
 
@@ -197,7 +201,8 @@ class ViewerApp:
         grid = self.client.grid()
         self.state.info = info
         self.state.grid = grid
-        connections = [str(c) for c in info.get("connections") or [] if c in model.Connection]
+        connections = [str(c) for c in info.get("connections") or []
+                       if str(c) in {x.value for x in model.Connection}]
         if connections:
             self.connection_dd.options = connections
             if self.connection_dd.value not in connections:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any
 
 import numpy as np
 
@@ -49,24 +48,15 @@ class TriMesh:
 
 
 def _from_solids(upper: bool) -> TriMesh | None:
-    """The model package's submodule solid, if it provides one as a trimesh."""
+    """The model package's submodule solid (``roombots.solids.submodule_mesh``)."""
     try:
-        from roombots import solids  # type: ignore[attr-defined]
-    except ImportError:
+        from roombots.solids import submodule_mesh as solid_mesh
+    except ImportError:  # an older model package: build it here
         return None
-    for name in ("submodule_mesh", "submodule_trimesh", "half_element_mesh"):
-        fn: Any = getattr(solids, name, None)
-        if fn is None:
-            continue
-        try:
-            mesh = fn(upper=upper)
-        except TypeError:
-            continue
-        vertices = np.asarray(getattr(mesh, "vertices", None), dtype=np.float32)
-        faces = np.asarray(getattr(mesh, "faces", None), dtype=np.uint32)
-        if vertices.ndim == 2 and faces.ndim == 2 and len(faces):
-            return TriMesh(vertices, faces, "roombots.solids")
-    return None
+    mesh = solid_mesh(upper)
+    vertices = np.asarray(mesh.vertices, dtype=np.float32)
+    faces = np.asarray(mesh.faces, dtype=np.uint32)
+    return TriMesh(vertices, faces, "roombots.solids")
 
 
 @lru_cache(maxsize=4)

@@ -1,10 +1,20 @@
-"""Fixtures of the viewer tests: free ports and a viser server that is always stopped."""
+"""Fixtures of the viewer tests: free ports, a viser server, a running supervisor.
+
+The supervisor runs in this process (uvicorn in a thread on a free 127.0.0.1 port) on the
+default database when it opens, else on a small database built once per session into a
+temporary directory (one connection type, the first milestone's edges).
+"""
 
 from __future__ import annotations
 
 import socket
+import threading
+import time
 from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
 
+import httpx
 import pytest
 import viser
 
@@ -23,3 +33,84 @@ def viser_server() -> Iterator[viser.ViserServer]:
         yield server
     finally:
         server.stop()
+
+
+@dataclass(frozen=True)
+class RunningSupervisor:
+    """A supervisor serving ``db`` at ``url``; ``start``/``goal`` (move units) are joined
+    by a path in its roadmap."""
+
+    url: str
+    db: Path
+    connection: str
+    start: tuple[float, ...]
+    goal: tuple[float, ...]
+
+
+def _database(tmp: Path) -> Path:
+    from db import DEFAULT_DB_PATH
+
+    if DEFAULT_DB_PATH.exists():
+        try:
+            from db.store import open_store
+
+            open_store(DEFAULT_DB_PATH).close()
+            return DEFAULT_DB_PATH
+        except Exception:  # stale or partial default database: build a small one
+            pass
+    from db.build import build_database
+
+    out = tmp / "viewer-test.sqlite"
+    build_database(out, connections=["SRS"], workers=1, limit=1)
+    return out
+
+
+@pytest.fixture(scope="session")
+def supervisor(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RunningSupervisor]:
+    pytest.importorskip("server.app", reason="the supervisor (server/app.py) is not there")
+    import uvicorn
+
+    from server.app import create_app
+    from server.settings import ServerSettings
+
+    db = _database(tmp_path_factory.mktemp("viewer-db"))
+    port = free_port()
+    app = create_app(ServerSettings(db=db, host="127.0.0.1", port=port))
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port,
+                                           log_level="warning", lifespan="on"))
+    thread = threading.Thread(target=server.run, name="test-supervisor", daemon=True)
+    thread.start()
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 60.0
+    while not server.started:
+        if time.monotonic() > deadline or not thread.is_alive():
+            server.should_exit = True
+            pytest.fail(f"the supervisor did not start on {url}")
+        time.sleep(0.05)
+    try:
+        yield _with_a_path(url)
+    finally:
+        server.should_exit = True
+        thread.join(timeout=10.0)
+
+
+def _with_a_path(url: str) -> RunningSupervisor:
+    """The first milestone and the first other milestone a path reaches above the floor."""
+    from viewer.client import GridInfo
+    from viewer.obstacles import floor_boxes
+
+    with httpx.Client(base_url=url, timeout=60.0) as c:
+        info = c.get("/v1/info").json()
+        grid = GridInfo(tuple(info["grid"]["lo"]), tuple(info["grid"]["shape"]))
+        floor = floor_boxes(grid).tolist()
+        connection = "SRS" if "SRS" in info["connections"] else info["connections"][0]
+        ms = c.get("/v1/milestones", params={"connection": connection}).json()["milestones"]
+        start = ms[0]["q_move"]
+        for m in ms[1:40]:
+            r = c.post("/v1/path", json={"connection": connection, "start": start,
+                                         "goal": m["q_move"], "occupancy": {"boxes": floor}})
+            if r.status_code == 200 and r.json()["status"] == "found":
+                return RunningSupervisor(url, Path(info.get("db", "")), connection,
+                                         tuple(start), tuple(m["q_move"]))
+    raise AssertionError(f"no path above the floor from milestone {ms[0]['id']} to the first "
+                         "40 milestones")

@@ -1,0 +1,124 @@
+"""The viewer against a real supervisor over HTTP (no browser): what it draws is what the
+API says; failures are shown."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import httpx
+import numpy as np
+import pytest
+
+from roombots import model
+from tests.viewer.conftest import RunningSupervisor, free_port
+from viewer.app import ViewerHandle, ViewerSettings, start_viewer
+from viewer.client import SupervisorClient, SupervisorError
+
+
+def wait_for(predicate, timeout: float = 30.0) -> None:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError("timed out waiting")
+        time.sleep(0.05)
+
+
+@pytest.fixture
+def viewer(supervisor: RunningSupervisor) -> Iterator[ViewerHandle]:
+    handle = start_viewer(supervisor.url, port=free_port(),
+                          settings=ViewerSettings(start_move=supervisor.start,
+                                                  goal_move=supervisor.goal))
+    try:
+        wait_for(lambda: handle.app.state.connected)
+        yield handle
+    finally:
+        handle.stop()
+
+
+def test_client_reports_an_unreachable_supervisor() -> None:
+    client = SupervisorClient(f"http://127.0.0.1:{free_port()}", timeout_s=2.0)
+    with pytest.raises(SupervisorError, match="cannot reach the supervisor"):
+        client.info()
+    with pytest.raises(ValueError, match="server_url"):
+        SupervisorClient("localhost:8000")
+
+
+def test_client_reports_the_servers_detail(supervisor: RunningSupervisor) -> None:
+    client = SupervisorClient(supervisor.url)
+    with pytest.raises(SupervisorError, match=r"POST /v1/path -> 422") as err:
+        client.path(supervisor.connection, supervisor.start, supervisor.goal, [[99, 0, 0]])
+    assert err.value.status_code == 422
+
+
+def test_the_viewer_draws_what_the_supervisor_says(
+    viewer: ViewerHandle, supervisor: RunningSupervisor
+) -> None:
+    app = viewer.app
+    scene = app.scene
+    assert scene is not None
+    assert viewer.url.startswith("http://127.0.0.1:")
+    # Floor preset: the grid's row k = -1, drawn as one batched mesh.
+    grid = app.state.grid
+    assert grid is not None
+    assert len(app.obstacles) == grid.shape[0] * grid.shape[1]
+    assert set(app.obstacles[:, 2].tolist()) == {-1}
+    # Start and goal metamodules at the chosen joints.
+    np.testing.assert_allclose(scene.robots[0].q, model.rad_from_move(supervisor.start))
+    np.testing.assert_allclose(scene.robots[1].q, model.rad_from_move(supervisor.goal))
+
+    # Find path: the scene receives the path's steps and their clouds.
+    app._run(app.find_path)
+    reply = app.state.last_path
+    assert reply is not None and reply.status == "found", app.state.last_error
+    assert len(scene.step_clouds) == len(reply.steps) >= 1
+    for drawn, step in zip(scene.step_clouds, reply.steps, strict=True):
+        assert {tuple(b) for b in drawn.tolist()} == {tuple(b) for b in step.cloud.tolist()}
+    assert "found" in app.result_md.content and "edges checked" in app.result_md.content
+    wait_for(lambda: not app.player.playing, timeout=60.0)
+    # At the end the metamodule stands at the goal (joints equal modulo 2π).
+    d = model.wrap_angle(scene.robots[0].q - model.rad_from_move(supervisor.goal))
+    np.testing.assert_allclose(d, 0.0, atol=1e-9)
+    assert scene.visible_steps() == list(range(len(reply.steps)))
+
+    # The cloud of start -> goal equals the API's, box for box (or its error is shown).
+    app._run(app.show_cloud)
+    r = httpx.get(f"{supervisor.url}/v1/cloud", params={
+        "connection": supervisor.connection, "units": "move",
+        "from": ",".join(map(str, supervisor.start)), "to": ",".join(map(str, supervisor.goal)),
+    })
+    if r.status_code == 200:
+        api = {tuple(b) for b in r.json()["boxes"]}
+        assert {tuple(b) for b in scene.cloud_boxes.tolist()} == api
+        h = viewer.server.scene.get_handle_by_name("/cloud")
+        assert h is not None
+        drawn = np.rint(np.asarray(h.batched_positions) / model.BOX).astype(np.int64)
+        assert {tuple(b) for b in drawn.tolist()} == api
+        hit = {tuple(b) for b in app.obstacles.tolist()} & api
+        assert int(scene.cloud_colliding.sum()) == len(hit)
+    else:
+        assert app.state.last_error is not None and str(r.status_code) in app.state.last_error
+
+
+def test_errors_are_shown_in_the_gui(viewer: ViewerHandle) -> None:
+    app = viewer.app
+    app.program_txt.value = "jump 1 2 3\n"
+    app._run(app.run_program)
+    assert app.state.last_error is not None
+    assert "/v1/programs" in app.state.last_error
+    assert app.state.last_error in app.result_md.content
+
+
+def test_clicks_add_and_remove_boxes(viewer: ViewerHandle) -> None:
+    app = viewer.app
+    n = len(app.obstacles)
+    placed = app.click_box([0.22, 0.0, 1.0], [0.0, 0.0, -1.0], remove=False)
+    assert placed == (2, 0, 0)
+    assert len(app.obstacles) == n + 1
+    assert app.click_box([0.22, 0.0, 1.0], [0.0, 0.0, -1.0], remove=True) == (2, 0, 0)
+    assert len(app.obstacles) == n
+    app.clear_btn  # the GUI's clear is set_obstacles([])
+    app.set_obstacles(np.zeros((0, 3), dtype=np.int64))
+    assert len(app.obstacles) == 0
+    with pytest.raises(ValueError, match="inside the grid"):
+        app.set_obstacles([[99, 0, 0]])
