@@ -117,7 +117,6 @@ def test_clicks_add_and_remove_boxes(viewer: ViewerHandle) -> None:
     assert len(app.obstacles) == n + 1
     assert app.click_box([0.22, 0.0, 1.0], [0.0, 0.0, -1.0], remove=True) == (2, 0, 0)
     assert len(app.obstacles) == n
-    app.clear_btn  # the GUI's clear is set_obstacles([])
     app.set_obstacles(np.zeros((0, 3), dtype=np.int64))
     assert len(app.obstacles) == 0
     with pytest.raises(ValueError, match="inside the grid"):
