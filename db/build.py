@@ -93,7 +93,7 @@ class BuildSettings:
             )
 
     def key(self) -> dict[str, Any]:
-        """The parameters as a JSON-able dict (a partial build resumes only if they match)."""
+        """The parameters that decide the content, as a JSON-able dict (meta ``build_params``)."""
         return {
             "schema_version": SCHEMA_VERSION,
             "model_hash": database_hash(self.cloud),
@@ -102,9 +102,11 @@ class BuildSettings:
             "cloud": self.cloud.key(),
             "direct_pairs": [c.value for c in self.direct_pairs],
             "limit": self.limit,
-            "chunk_size": self.chunk_size,
-            "eetl_chunk_size": self.eetl_chunk_size,
         }
+
+    def chunking(self) -> dict[str, int]:
+        """How the work is cut into tasks (a partial build resumes only with the same)."""
+        return {"chunk_size": self.chunk_size, "eetl_chunk_size": self.eetl_chunk_size}
 
 
 @dataclass(frozen=True)
@@ -292,7 +294,7 @@ def _run_dask(tasks: Sequence[Task], address: str) -> Iterator[tuple[str, bytes]
     with Client(address, set_as_default=False) as client:
         futures = [client.submit(run_task, t, key=f"roombots-{token}-{t.name}", pure=False)
                    for t in tasks]
-        for fut in as_completed(futures):
+        for fut in as_completed(futures, loop=client.loop):
             yield fut.result()
 
 
@@ -316,14 +318,25 @@ def _remove_db(path: Path) -> None:
             p.unlink()
 
 
-def _open_partial(path: Path, params: dict[str, Any]) -> tuple[sqlite3.Connection, bool]:
-    """The partial database, created or reopened; (connection, whether it was resumed)."""
+def _open_partial(
+    path: Path, params: dict[str, Any], chunking: dict[str, int]
+) -> tuple[sqlite3.Connection, bool]:
+    """The partial database, created or reopened; (connection, whether it was resumed).
+
+    An existing partial file is resumed when it was made with the same parameters and
+    chunking (or is already complete with the same parameters); otherwise it is deleted."""
     text = json.dumps(params, sort_keys=True)
+    chunks = json.dumps(chunking, sort_keys=True)
     if path.exists():
         try:
             con = sqlite3.connect(path)
-            row = con.execute("SELECT value FROM meta WHERE key = 'build_params'").fetchone()
-            if row is not None and row[0] == text:
+            meta = dict(con.execute(
+                "SELECT key, value FROM meta WHERE key IN ('build_params', 'build_chunking')"))
+            working = con.execute(
+                "SELECT COUNT(*) FROM sqlite_master WHERE name = 'build_work'").fetchone()[0]
+            if meta.get("build_params") == text and (
+                not working or meta.get("build_chunking") == chunks
+            ):
                 return con, True
             con.close()
         except sqlite3.DatabaseError:
@@ -333,7 +346,8 @@ def _open_partial(path: Path, params: dict[str, Any]) -> tuple[sqlite3.Connectio
     con.execute("PRAGMA journal_mode = WAL")
     con.executescript(SCHEMA_PATH.read_text())
     con.execute(_WORK_TABLE)
-    con.execute("INSERT INTO meta (key, value) VALUES ('build_params', ?)", (text,))
+    con.executemany("INSERT INTO meta (key, value) VALUES (?, ?)",
+                    [("build_params", text), ("build_chunking", chunks)])
     con.commit()
     return con, False
 
@@ -526,6 +540,7 @@ def _finalise(con: sqlite3.Connection, plans: list[_ConnectionPlan], settings: B
     }
     con.executemany("INSERT OR REPLACE INTO meta (key, value) VALUES (?, ?)",
                     [(k, json.dumps(v, sort_keys=True)) for k, v in meta.items()])
+    con.execute("DELETE FROM meta WHERE key = 'build_chunking'")
     con.execute("DROP TABLE IF EXISTS build_work")
     return checksum
 
@@ -610,11 +625,13 @@ def build_database(
     out.parent.mkdir(parents=True, exist_ok=True)
     partial = partial_path(out)
 
+    # Test aid: a pause after each committed task, so that a test can kill a build part way.
+    throttle = float(os.environ.get("ROOMBOTS_BUILD_THROTTLE_S", "0") or 0)
     plans = [_plan_connection(c, settings) for c in conns]
     tasks = [t for p in plans for t in _tasks(p, settings)]
     total = sum(t.size for t in tasks)
 
-    con, _ = _open_partial(partial, settings.key())
+    con, _ = _open_partial(partial, settings.key(), settings.chunking())
     try:
         complete = con.execute(
             "SELECT COUNT(*) FROM sqlite_master WHERE name = 'build_work'"
@@ -644,6 +661,8 @@ def build_database(
                     computed += sizes[name]
                 if progress is not None:
                     progress(done, total)
+                if throttle:
+                    time.sleep(throttle)
             build_info = {
                 "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
                 "duration_s": round(time.perf_counter() - t0, 3),
@@ -651,6 +670,7 @@ def build_database(
                 "scheduler": bool(scheduler),
                 "tasks": len(tasks),
                 "tasks_resumed": resumed,
+                **settings.chunking(),
             }
             with con:
                 _finalise(con, plans, settings, results, build_info)

@@ -1,0 +1,212 @@
+"""The database builder: content against compute_clouds, grid extent, determinism across
+executors (local processes, Dask), safety and resumption after SIGKILL."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from db.build import BuildResult, build_database, database_hash, partial_path, verify_database
+from db.errors import DatabaseError
+from roombots import model
+from roombots.cloud import compute_clouds
+from roombots.eetl import eetl
+from roombots.grid import Grid
+from roombots.milestones import neighbour_pairs, wrapped_increments
+from roombots.motion import simulate_moves
+from roombots.shapes import shape_table
+from tests.db.conftest import SMALL, SMALL_ARGS, content
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _edges(path: Path) -> list[tuple]:  # type: ignore[type-arg]
+    con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+    try:
+        return con.execute(
+            "SELECT src, dst, cloud, cloud_size, duration, eetl FROM edges ORDER BY src, dst"
+        ).fetchall()
+    finally:
+        con.close()
+
+
+def _meta(path: Path) -> dict:  # type: ignore[type-arg]
+    con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+    try:
+        return {k: json.loads(v) for k, v in con.execute("SELECT key, value FROM meta")}
+    finally:
+        con.close()
+
+
+def test_edges_hold_the_clouds_of_the_moves(small_db: tuple[Path, BuildResult]) -> None:
+    path, result = small_db
+    meta = _meta(path)
+    grid = Grid(tuple(meta["grid"]["lo"]), tuple(meta["grid"]["shape"]))  # type: ignore[arg-type]
+    table = shape_table("SRS")
+    src, dst = neighbour_pairs(table, SMALL["neighbours"], sources=[0, 1])
+    qa = table.q_rad[src]
+    qb = qa + wrapped_increments(qa, table.q_rad[dst])
+    clouds = compute_clouds(qa, qb, "SRS")
+    free = [c.self_collision is None for c in clouds]
+    stored = {(r[0], r[1]): r for r in _edges(path)}
+    # Every neighbour move that does not self-collide is an edge, and only those.
+    assert set(stored) == {(int(s), int(d)) for s, d, f in
+                           zip(src, dst, free, strict=True) if f}
+    counts = meta["counts"]["SRS"]
+    assert counts["edges"] == sum(free) == result.edges["SRS"]
+    assert counts["self_colliding_dropped"] == len(src) - sum(free)
+    assert counts["neighbour_moves"] == len(src)
+    all_boxes = []
+    durations = simulate_moves(qa, qb).durations
+    lengths = eetl(qa, qb, "SRS")
+    for k, (s, d, c) in enumerate(zip(src, dst, clouds, strict=True)):
+        if c.self_collision is not None:
+            continue
+        row = stored[(int(s), int(d))]
+        words = np.frombuffer(row[2], dtype="<u8")
+        # The stored cloud (computed once per canonical key, then turned) is the direct one.
+        assert np.array_equal(grid.boxes_from_words(words), grid.boxes_from_words(c.words(grid)))
+        assert row[3] == c.size
+        assert row[4] == pytest.approx(durations[k])
+        assert row[5] == pytest.approx(lengths[k])
+        all_boxes.append(c.boxes)
+    # The grid is the smallest centred one holding every cloud.
+    reach = np.abs(np.concatenate(all_boxes)).max(axis=0)
+    assert list(grid.lo) == (-reach).tolist()
+    assert meta["grid"]["half_extent"] == reach.tolist()
+    assert meta["grid_extent_edges"] == reach.tolist()
+
+
+def test_meta_records_the_parameters(small_db: tuple[Path, BuildResult]) -> None:
+    path, result = small_db
+    meta = _meta(path)
+    assert meta["schema_version"] == 1
+    assert meta["model_hash"] == database_hash()
+    assert meta["model_constants_hash"] == model.model_hash()
+    assert meta["neighbours"]["max_end_displacement"] == 0.08
+    assert meta["connections"] == ["SRS"]
+    assert meta["limit"] == 2
+    assert meta["checksum"] == result.checksum
+    assert meta["counts"]["SRS"]["milestones"] == 1296
+    assert {"date", "duration_s"} <= set(meta["build"])
+    assert not partial_path(path).exists()
+    assert verify_database(path)["checksum"] == result.checksum
+
+
+def test_process_pool_gives_the_same_content(
+    small_db: tuple[Path, BuildResult], tmp_path: Path
+) -> None:
+    out = tmp_path / "pool.sqlite"
+    result = build_database(out, workers=2, **SMALL)
+    assert result.checksum == small_db[1].checksum
+    assert content(out) == content(small_db[0])
+
+
+def test_dask_cluster_gives_the_same_content(
+    small_db: tuple[Path, BuildResult], tmp_path: Path
+) -> None:
+    from dask.distributed import LocalCluster
+
+    out = tmp_path / "dask.sqlite"
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp://",
+                      host="127.0.0.1", dashboard_address=None) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        result = build_database(out, scheduler=cluster.scheduler_address, **SMALL)
+    assert result.checksum == small_db[1].checksum
+    assert content(out) == content(small_db[0])
+
+
+def _count_done(partial: Path) -> int:
+    try:
+        con = sqlite3.connect(f"file:{partial}?mode=ro", uri=True, timeout=0.2)
+        try:
+            return int(con.execute("SELECT COUNT(*) FROM build_work").fetchone()[0])
+        finally:
+            con.close()
+    except sqlite3.Error:
+        return 0
+
+
+def test_sigkill_leaves_the_old_database_and_the_rerun_resumes(
+    small_db: tuple[Path, BuildResult], tmp_path: Path
+) -> None:
+    out = tmp_path / "roombots.sqlite"
+    # The old database: a different (smaller) build at the same path.
+    old = build_database(out, workers=1, **{**SMALL, "limit": 1})
+    old_sha = _sha(out)
+    env = {**os.environ, "ROOMBOTS_BUILD_THROTTLE_S": "0.3", "PYTHONPATH": str(REPO)}
+    cmd = [sys.executable, "-m", "cli", "build-db", "--out", str(out), *SMALL_ARGS,
+           "--chunk-size", "4", "--workers", "1", "--no-progress"]
+    proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    partial = partial_path(out)
+    try:
+        deadline = time.monotonic() + 120
+        while _count_done(partial) < 2:
+            assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
+            assert time.monotonic() < deadline, "the build made no progress"
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=30)
+    assert proc.returncode == -signal.SIGKILL
+    assert _sha(out) == old_sha, "a killed build must not touch the old database"
+    assert _meta(out)["checksum"] == old.checksum
+    assert partial.exists()
+    done = _count_done(partial)
+    assert done >= 2
+    resumed = build_database(out, workers=1, **{**SMALL, "chunk_size": 4})
+    assert resumed.tasks_resumed >= done
+    assert resumed.clouds_computed < sum(resumed.edges.values()) + 1000
+    assert not partial.exists()
+    assert content(out) == content(small_db[0])
+
+
+def test_stale_partial_of_other_parameters_is_discarded(
+    small_db: tuple[Path, BuildResult], tmp_path: Path
+) -> None:
+    out = tmp_path / "x.sqlite"
+    partial = partial_path(out)
+    partial.write_bytes(b"not a database at all")
+    result = build_database(out, workers=1, **SMALL)
+    assert result.tasks_resumed == 0
+    assert content(out) == content(small_db[0])
+
+
+def test_verify_detects_a_changed_blob(small_db: tuple[Path, BuildResult], tmp_path: Path) -> None:
+    out = tmp_path / "tampered.sqlite"
+    out.write_bytes(small_db[0].read_bytes())
+    con = sqlite3.connect(out)
+    con.execute("UPDATE edges SET cloud = zeroblob(length(cloud)) "
+                "WHERE (src, dst) = (SELECT src, dst FROM edges ORDER BY src, dst LIMIT 1)")
+    con.commit()
+    con.close()
+    with pytest.raises(DatabaseError, match="checksum"):
+        verify_database(out)
+
+
+def test_bad_arguments_are_value_errors(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="connection"):
+        build_database(tmp_path / "a.sqlite", connections=["XYZ"], limit=1)
+    with pytest.raises(ValueError, match="limit"):
+        build_database(tmp_path / "a.sqlite", connections=["SRS"], limit=0)
+    with pytest.raises(ValueError, match="direct_pairs"):
+        build_database(tmp_path / "a.sqlite", connections=["SRS"], direct_pairs=["PAR"], limit=1)
+    assert not (tmp_path / "a.sqlite").exists()
