@@ -557,7 +557,8 @@ def verify_database(path: Path) -> dict[str, Any]:
     try:
         status = con.execute("PRAGMA integrity_check").fetchone()[0]
         if status != "ok":
-            raise DatabaseError(f"database {path}: integrity check failed: {status}")
+            first = " / ".join(str(status).splitlines()[:3])
+            raise DatabaseError(f"database {path}: corrupt, integrity check failed: {first}")
         meta = {k: json.loads(v) for k, v in con.execute("SELECT key, value FROM meta")}
         for conn, c in meta["counts"].items():
             for table, key in (("milestones", "milestones"), ("edges", "edges"),

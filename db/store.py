@@ -399,7 +399,8 @@ def _check(p: Path, con: sqlite3.Connection, cloud: CloudSettings,
         try:
             status = con.execute("PRAGMA quick_check").fetchone()[0]
             if status != "ok":
-                raise DatabaseError(f"database {p}: corrupt ({status}); {REBUILD_HINT}")
+                first = " / ".join(str(status).splitlines()[:3])
+                raise DatabaseError(f"database {p}: corrupt ({first}); {REBUILD_HINT}")
             for conn, c in meta["counts"].items():
                 for table in ("milestones", "edges"):
                     n = con.execute(f"SELECT COUNT(*) FROM {table} WHERE connection = ?",
