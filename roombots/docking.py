@@ -23,8 +23,16 @@ orientation, measures 0.
   the goal normal: waypoints on that line solved by IK from the goal outwards (each
   seeded from the previous one, so they stay on the final joint vector's branch),
   executed as consecutive moves after the report's approach step.
-- ``BEST`` (improved, with a rule): simulate ``DIRECT``, ``VC`` and ``LINE`` and keep
-  the one with the smallest docking angle (the supervisor simulates anyway).
+- ``ALIGNED`` (improved, the best): the docking angle only looks at the normal, and at
+  shape positions the chain is singular, so a straight line along the normal can need
+  large joint motions (or no IK solution near the goal). Instead the last
+  ``aligned_distance`` (12 mm, beyond the 9 mm of the measure) follow a path that keeps
+  the normal on the goal's: :func:`aligned_retreat` integrates it from the goal outwards
+  in the null space of the normal's Jacobian, backing off the goal surface as fast as the
+  joints allow; it is executed (after the report's approach step) through waypoints about
+  3 mm apart.
+- ``BEST`` (improved, with a rule): simulate ``DIRECT``, ``VC``, ``LINE`` and ``ALIGNED``
+  and keep the one with the smallest docking angle (the supervisor simulates anyway).
 
 A plate approach (report 2.5) is the same with the goal and every offset frame moved
 back by the plate thickness (``extra_offset``).
@@ -55,6 +63,7 @@ class ApproachMethod(enum.StrEnum):
     VC = "vc"
     VC_RULE = "vc_rule"
     LINE = "line"
+    ALIGNED = "aligned"
     BEST = "best"
 
 
@@ -80,6 +89,14 @@ class DockingSettings:
     """Straight-line approach: waypoints this far back along the goal normal (m)."""
     line_pre_approach: bool = True
     """Straight-line approach: first the report's approach step."""
+    aligned_distance: float = 0.012
+    """Aligned approach: the retreat path from the goal ends this far from it (m)."""
+    aligned_step: float = 0.005
+    """... integrated in joint steps of this length (rad) ..."""
+    aligned_spacing: float = 0.003
+    """... executed through waypoints about this far apart (m of end motion)."""
+    aligned_max_steps: int = 400
+    """... and abandoned after this many steps."""
     ik: IKSettings = field(default_factory=lambda: DEFAULT_IK)
     """Fine IK (the goal of a reach, the virtual connector, the line waypoints)."""
     ik_same_solution: float = 1e-3
@@ -252,10 +269,10 @@ class ApproachPlan:
     Attributes:
         status: ok, fallback (planned the direct move instead) or goal unreachable.
         method: the method asked for; ``used``: the one planned (``direct``, ``vc`` or
-            ``line`` — the rules pick one).
+            ``line``, ``aligned`` — the rules pick one).
         waypoints: joint vectors (rad) from the start to the final one, shape (K, 6).
-        phases: name of each move (K - 1,): ``approach``, ``vc``, ``line``, ``goal``,
-            ``direct``.
+        phases: name of each move (K - 1,): ``approach``, ``vc``, ``line``, ``aligned``,
+            ``goal``, ``direct``.
         goal2world: the frame the free connector must reach (4, 4), chain root frame.
         measure: the docking angle of the planned motion (``None`` if not simulated).
         direct_measure: the direct move's docking angle when a rule computed it.
@@ -375,6 +392,80 @@ def _line_waypoints(q0: FloatArray, q_f: FloatArray, frame: FloatArray, chain: C
     return out, phases, ""
 
 
+def _differentials(q: FloatArray, chain: Chain, eps: float = 1e-6
+                   ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Free-end frame (4, 4) at ``q`` and the derivatives of its position and normal with
+    respect to the joints, (3, 6) each (central differences, one batched FK)."""
+    steps = np.concatenate([q[None], q + eps * np.eye(6), q - eps * np.eye(6)])
+    f = chain.free_frames(steps)
+    dp = (f[1:7, :3, 3] - f[7:, :3, 3]).T / (2 * eps)
+    dn = (f[1:7, :3, 0] - f[7:, :3, 0]).T / (2 * eps)
+    return f[0], dp, dn
+
+
+def aligned_retreat(q_final: FloatArray, goal2world: FloatArray, chain: Chain,
+                    settings: DockingSettings = DEFAULT_DOCKING) -> FloatArray | None:
+    """Joint path (K, 6) from ``q_final`` backing the free connector away from the goal
+    while its normal stays on the goal's (``None`` if it cannot get ``aligned_distance``
+    away within ``aligned_max_steps``).
+
+    Each step moves in the null space of the normal's Jacobian (the joint motions that
+    leave the normal unchanged to first order: 4 of the 6 dimensions) along the direction
+    that backs the connector off fastest along ``-x`` (or, where that rate vanishes, the
+    fastest sideways motion that does not go into the goal surface), then a Newton step
+    puts the normal back on the goal's.
+    """
+    x = goal2world[:3, 0]
+    p_goal = goal2world[:3, 3]
+    q = np.asarray(q_final, dtype=np.float64).copy()
+    path = [q.copy()]
+    for _ in range(settings.aligned_max_steps):
+        f, dp, dn = _differentials(q, chain)
+        if np.linalg.norm(f[:3, 3] - p_goal) >= settings.aligned_distance:
+            return np.stack(path)
+        _, sv, vt = np.linalg.svd(dn)
+        rank = int((sv > 1e-6 * max(sv[0], 1e-12)).sum())
+        null = vt[rank:].T  # (6, 6 - rank)
+        lin = dp @ null  # linear velocity per null-space coordinate (3, k)
+        grad = -(x @ lin)
+        if np.linalg.norm(grad) > 1e-3:
+            z = grad / np.linalg.norm(grad)
+        else:
+            _, _, lvt = np.linalg.svd(lin)
+            z = lvt[0]
+            if x @ (lin @ z) > 0:
+                z = -z
+        q = q + settings.aligned_step * (null @ z)
+        f2, _, dn2 = _differentials(q, chain)
+        err = f2[:3, 0] - x
+        q = q - np.linalg.pinv(dn2, rcond=1e-6) @ err
+        path.append(q.copy())
+    return None
+
+
+def _aligned_waypoints(q0: FloatArray, q_f: FloatArray, frame: FloatArray, chain: Chain,
+                       settings: DockingSettings) -> tuple[list[FloatArray], list[str], str]:
+    """Waypoints after ``q0`` of the aligned approach, or a failure message."""
+    path = aligned_retreat(q_f, frame, chain, settings)
+    if path is None:
+        return [], [], (f"aligned approach: no retreat of {settings.aligned_distance * 1000:g} "
+                        f"mm within {settings.aligned_max_steps} steps")
+    pos = chain.free_frames(path)[:, :3, 3]
+    keep = [len(path) - 1]
+    for i in range(len(path) - 2, 0, -1):
+        if np.linalg.norm(pos[i] - pos[keep[-1]]) >= settings.aligned_spacing:
+            keep.append(i)
+    line = [path[i] for i in keep]
+    out: list[FloatArray] = []
+    phases: list[str] = []
+    if settings.line_pre_approach:
+        out.append(q0 + settings.approach_fraction * (line[0] - q0))
+        phases.append("approach")
+    out.extend([*line, q_f])
+    phases.extend(["aligned"] * len(line) + ["goal"])
+    return out, phases, ""
+
+
 def plan_approach(
     q_start: npt.ArrayLike,
     goal: Goal,
@@ -408,6 +499,8 @@ def plan_approach(
         plans[ApproachMethod.VC] = _vc_waypoints(q0, q_f, frame, goal, chain, settings, iks)
     if meth in (ApproachMethod.LINE, ApproachMethod.BEST):
         plans[ApproachMethod.LINE] = _line_waypoints(q0, q_f, frame, chain, settings, iks)
+    if meth in (ApproachMethod.ALIGNED, ApproachMethod.BEST):
+        plans[ApproachMethod.ALIGNED] = _aligned_waypoints(q0, q_f, frame, chain, settings)
     needs_direct = meth in (ApproachMethod.VC_RULE, ApproachMethod.BEST) or (
         measure and meth is ApproachMethod.DIRECT)
     direct_measure = simulate(direct_wp) if needs_direct else None
@@ -423,7 +516,7 @@ def plan_approach(
         scores: dict[ApproachMethod, DockingMeasure] = {}
         assert direct_measure is not None
         scores[ApproachMethod.DIRECT] = direct_measure
-        for m in (ApproachMethod.VC, ApproachMethod.LINE):
+        for m in (ApproachMethod.VC, ApproachMethod.LINE, ApproachMethod.ALIGNED):
             wp, _, fail = plans[m]
             if not fail:
                 scores[m] = simulate([q0, *wp])
@@ -452,6 +545,7 @@ __all__ = [
     "DockingMeasure",
     "DockingSettings",
     "Goal",
+    "aligned_retreat",
     "chain_of",
     "docking_angle",
     "docking_angle_of_frames",

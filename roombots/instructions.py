@@ -13,7 +13,8 @@ blank lines are allowed, keywords are case-insensitive. The instructions
   vector in reversed order; the target for module 0's C0X, in the frame rooted at C3X).
 - suffix ``VC`` (``moveVC``, ``movebwVC``, ``reachVC``, ``reachbwVC``): the three-step
   virtual connector approach (report 2.3.3); suffix ``Line``: the straight-line approach
-  along the goal normal (:mod:`roombots.docking`); suffix ``Plate`` (``movePlate``,
+  along the goal normal; suffix ``Aligned``: the normal kept on the goal's over the last
+  centimetre (:mod:`roombots.docking`); suffix ``Plate`` (``movePlate``,
   ``reachPlate``, ...): the plate approach of report 2.5 (a virtual connector and a goal
   both offset by the plate thickness).
 - ``plate x y z [roll]``: a plate lying on the floor under box (x, y, z) (its connector on
@@ -54,6 +55,8 @@ class Approach(enum.StrEnum):
     """Three steps through the virtual connector (report 2.3.3)."""
     LINE = "line"
     """Along a straight line on the goal normal for the last centimetres (improved)."""
+    ALIGNED = "aligned"
+    """The normal kept on the goal's for the last centimetre (improved, the best)."""
     PLATE = "plate"
     """Report 2.5: virtual connector and goal offset by the plate thickness."""
 
@@ -144,7 +147,7 @@ class Program:
 
 
 _SUFFIXES = {"": Approach.DIRECT, "vc": Approach.VC, "line": Approach.LINE,
-             "plate": Approach.PLATE}
+             "aligned": Approach.ALIGNED, "plate": Approach.PLATE}
 _KEYWORDS = ("step", "lock", "unlock", "move", "reach", "movebw", "reachbw", "plate", "grab",
              "release")
 _CONNECTORS_UPPER = {name.upper(): name for name in model.CONNECTOR_NAMES}
@@ -222,7 +225,7 @@ def parse_line(line: int, text: str) -> Instruction | None:
     if motion is None:
         raise ProgramError(
             line, f"expected an instruction ({', '.join(_KEYWORDS)}, or move/reach/movebw/"
-            f"reachbw with a VC, Line or Plate suffix), got {keyword!r}"
+            f"reachbw with a VC, Line, Aligned or Plate suffix), got {keyword!r}"
         )
     base, backward, approach = motion
     name = keyword
@@ -269,7 +272,7 @@ def format_instruction(ins: Instruction) -> str:
             base = "move" if isinstance(ins, Move) else "reach"
             values = ins.q_move if isinstance(ins, Move) else ins.args
             suffix = {Approach.DIRECT: "", Approach.VC: "VC", Approach.LINE: "Line",
-                      Approach.PLATE: "Plate"}[ins.approach]
+                      Approach.ALIGNED: "Aligned", Approach.PLATE: "Plate"}[ins.approach]
             return f"{base}{'bw' if ins.backward else ''}{suffix} " + " ".join(
                 num(v) for v in values)
     raise ValueError(f"instruction: expected one of the instruction types, got {ins!r}")

@@ -25,7 +25,7 @@ checks after it are not possible and the result says so).
 forward chain's free end (C3X) relative to C0X; the ``bw`` forms move C0X relative to
 C3X (reversed joint order, targets in the backward frame). Either may run with either
 root (the joints are the same servos; the root only decides what stays still); an
-approach method (``VC``, ``Line``, ``Plate``) is only meaningful when the instruction's
+approach method (``VC``, ``Line``, ``Aligned``, ``Plate``) is only meaningful when the instruction's
 chain is rooted at the current root, which the result notes otherwise.
 
 **Plates.** ``plate x y z [roll]`` places a plate on the floor under box (x, y, z) of the
@@ -133,7 +133,9 @@ class ProgramSettings:
     vc_method: ApproachMethod = ApproachMethod.VC_RULE
     """What the ``VC`` suffix does: the rule of 2.4 (``vc`` for always the virtual connector)."""
     line_method: ApproachMethod = ApproachMethod.LINE
-    """What the ``Line`` suffix does (``best`` for the best of direct, VC and line)."""
+    """What the ``Line`` suffix does."""
+    aligned_method: ApproachMethod = ApproachMethod.ALIGNED
+    """What the ``Aligned`` suffix does (``best`` for the best of all methods, simulated)."""
     plate_method: ApproachMethod = ApproachMethod.VC
     """What the ``Plate`` suffix does (report 2.5: the virtual connector)."""
     clouds: bool = True
@@ -170,7 +172,7 @@ class MoveRecord:
 
     Attributes:
         line: the instruction's line; ``instruction``: its text.
-        phase: ``direct``, ``approach``, ``vc``, ``line`` or ``goal``.
+        phase: ``direct``, ``approach``, ``vc``, ``line``, ``aligned`` or ``goal``.
         q_from, q_to: joint vectors (rad, forward joint order), shape (6,).
         t_start, duration_s: when it starts and how long it lasts (s).
         root: the root during the move; ``root2world`` (4, 4) its frame in the world.
@@ -200,7 +202,7 @@ class MoveRecord:
 
 @dataclass(frozen=True)
 class ApproachRecord:
-    """The approach of one ``VC`` / ``Line`` / ``Plate`` instruction.
+    """The approach of one ``VC`` / ``Line`` / ``Aligned`` / ``Plate`` instruction.
 
     ``docking_angle`` (rad) of the executed motion, ``direct_docking_angle`` of the direct
     move when a rule computed it; ``used``: the method executed.
@@ -565,7 +567,7 @@ class _Run:
         else:
             goal = Goal(target2world=target_from_reach(ins.args), extra_offset=extra)
         method = {Approach.DIRECT: ApproachMethod.DIRECT, Approach.VC: self.s.vc_method,
-                  Approach.LINE: self.s.line_method,
+                  Approach.LINE: self.s.line_method, Approach.ALIGNED: self.s.aligned_method,
                   Approach.PLATE: self.s.plate_method}[ins.approach]
         measured = ins.approach is not Approach.DIRECT
         plan = plan_approach(self.q, goal, method, chain, self.s.docking,

@@ -13,6 +13,7 @@ from roombots.docking import (
     ApproachStatus,
     DockingSettings,
     Goal,
+    aligned_retreat,
     chain_of,
     docking_angle,
     docking_angle_of_frames,
@@ -203,3 +204,37 @@ def test_backward_chain_vc() -> None:
     goal = bw.free_frames(U_SHAPE)[0]
     want = frame_moved_back(goal, 0.01)
     assert np.linalg.norm(at_vc[:3, 3] - want[:3, 3]) <= 0.005
+
+
+def test_aligned_retreat_keeps_the_normal_and_backs_off() -> None:
+    s = DockingSettings()
+    goal = SRS.free_frames(U_SHAPE)[0]
+    path = aligned_retreat(U_SHAPE, goal, SRS, s)
+    assert path is not None
+    np.testing.assert_array_equal(path[0], U_SHAPE)
+    frames = SRS.free_frames(path)
+    normals_err = np.linalg.norm(frames[:, :3, 0] - goal[:3, 0], axis=1)
+    assert normals_err.max() < 1e-5
+    dist = np.linalg.norm(frames[:, :3, 3] - goal[:3, 3], axis=1)
+    assert dist[-1] >= s.aligned_distance and dist[-2] < s.aligned_distance
+    # It backs off the goal surface, never into it.
+    assert (frames[:, :3, 3] - goal[:3, 3]) @ goal[:3, 0] <= pytest.approx(0.0, abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("start", "goal"),
+    [([0, 0, 0, 0, 0, 0], [0, 0, 1, 1, 0, 0]),
+     ([0, -1, 1, 0, 0, 1], [1, -2, 1, 0, 0, 2]),
+     ([0, 0, 1, 0, 1, -1], [0, 1, 1, 0, 0, -1])],
+)
+def test_aligned_approach_beats_direct_and_keeps_the_final_shape(
+        start: list[int], goal: list[int]) -> None:
+    q0, qf = rad_from_move(start), rad_from_move(goal)
+    plan = plan_approach(q0, Goal(q_final=qf), ApproachMethod.ALIGNED, SRS)
+    direct = plan_approach(q0, Goal(q_final=qf), ApproachMethod.DIRECT, SRS)
+    assert plan.status is ApproachStatus.OK and plan.used is ApproachMethod.ALIGNED
+    np.testing.assert_array_equal(plan.q_final, qf)
+    assert plan.measure is not None and direct.measure is not None
+    assert plan.measure.angle < math.radians(0.3)
+    assert plan.measure.n_close > 0
+    assert "aligned" in plan.phases
