@@ -45,6 +45,7 @@ def create_app(settings: ServerSettings | None = None,
         description="Collision clouds, collision checks and milestone path planning for "
         "Roombots metamodules (see docs/api.md).",
         lifespan=lifespan,
+        max_body_size=s.max_body_bytes,
     )
     app.state.settings = s
     app.state.supervisor = None
@@ -53,7 +54,7 @@ def create_app(settings: ServerSettings | None = None,
     install_error_handlers(app)
     for router in ROUTERS:
         app.include_router(router)
-    app.add_middleware(GuardMiddleware, token=s.token, max_body=s.max_body_bytes)
+    app.add_middleware(GuardMiddleware, token=s.token)
     app.add_middleware(MetricsMiddleware, metrics=metrics)
     return app
 

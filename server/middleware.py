@@ -1,4 +1,4 @@
-"""Pure ASGI middleware: bearer token, request body size limit, Prometheus metrics.
+"""Pure ASGI middleware: bearer token and Prometheus metrics.
 
 Pure ASGI (not ``BaseHTTPMiddleware``) so that they cost microseconds per request.
 """
@@ -32,17 +32,14 @@ async def _send_json(send: Send, status: int, body: dict[str, Any],
     await send({"type": "http.response.body", "body": raw})
 
 
-class _TooLarge(Exception):
-    pass
-
-
 class GuardMiddleware:
-    """Token check (when ``token`` is set) and body size limit (413 beyond ``max_body``)."""
+    """Bearer token check (when ``token`` is set): 401 for every path but /healthz without
+    ``Authorization: Bearer <token>``. (The body size limit is FastAPI's ``max_body_size``:
+    413 for a longer body, by ``Content-Length`` or counted as it arrives.)"""
 
-    def __init__(self, app: ASGIApp, token: str | None, max_body: int) -> None:
+    def __init__(self, app: ASGIApp, token: str | None) -> None:
         self.app = app
         self.token = f"Bearer {token}".encode() if token else None
-        self.max_body = max_body
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -56,44 +53,7 @@ class GuardMiddleware:
                                              "'Authorization: Bearer <ROOMBOTS_TOKEN>'"},
                                  [(b"www-authenticate", b"Bearer")])
                 return
-        length = headers.get(b"content-length")
-        if length is not None:
-            try:
-                n = int(length)
-            except ValueError:
-                await _send_json(send, 400, {"detail": "content-length: expected an integer"})
-                return
-            if n > self.max_body:
-                await _send_json(send, 413, {"detail": f"body: expected at most "
-                                             f"{self.max_body} bytes, got {n}"})
-                return
-            await self.app(scope, receive, send)
-            return
-        # No length given (chunked): count the bytes as they arrive.
-        seen = 0
-        started = False
-
-        async def limited_receive() -> Message:
-            nonlocal seen
-            message = await receive()
-            if message["type"] == "http.request":
-                seen += len(message.get("body", b""))
-                if seen > self.max_body:
-                    raise _TooLarge
-            return message
-
-        async def tracking_send(message: Message) -> None:
-            nonlocal started
-            if message["type"] == "http.response.start":
-                started = True
-            await send(message)
-
-        try:
-            await self.app(scope, limited_receive, tracking_send)
-        except _TooLarge:
-            if not started:
-                await _send_json(send, 413, {"detail": f"body: expected at most "
-                                             f"{self.max_body} bytes"})
+        await self.app(scope, receive, send)
 
 
 class Metrics:

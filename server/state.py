@@ -66,6 +66,12 @@ class ConnectionData:
     row_of_id: dict[int, int]
 
 
+def sorted_boxes(boxes: IntArray) -> IntArray:
+    """Boxes (M, 3) sorted lexicographically (the order of ``Cloud.boxes``)."""
+    b = np.asarray(boxes, dtype=np.int64).reshape(-1, 3)
+    return b[np.lexsort((b[:, 2], b[:, 1], b[:, 0]))]
+
+
 class CloudCache:
     """A bounded, thread-safe LRU cache of computed clouds."""
 
@@ -217,7 +223,8 @@ class Supervisor:
         sc = None
         if rm.self_collides is not None and bool(rm.self_collides[e]):
             sc = (-1, -1, 0.0)
-        return ServedCloud(self.grid.boxes_from_words(words), words, float(rm.duration[e]),
+        return ServedCloud(sorted_boxes(self.grid.boxes_from_words(words)), words,
+                           float(rm.duration[e]),
                            sc, "database", int(data.external_ids[i]), int(data.external_ids[j]))
 
     def _cache_key(self, connection: Connection, q_from: FloatArray,

@@ -19,7 +19,7 @@ from roombots import model, planner
 from server.deps import SupervisorDep
 from server.occupancy import words_from_occupancy
 from server.schemas import PathIn, PathOut, StepOut
-from server.state import Supervisor
+from server.state import Supervisor, sorted_boxes
 from server.units import rad_from_units, units_from_rad
 
 router = APIRouter(prefix="/v1", tags=["planning"])
@@ -70,11 +70,12 @@ def plan(sup: Supervisor, body: PathIn) -> PathOut:
         ext = data.external_ids
         ids = [int(ext[r]) for r in np.asarray(res.path).tolist()]
         for k, e in enumerate(edges.tolist()):
+            boxes = sorted_boxes(sup.grid.boxes_from_words(rm.words[e]))
             d = float(rm.duration[e])
             duration += d
             steps.append(StepOut.model_validate({
                 "from": path_out[k], "to": path_out[k + 1], "from_id": ids[k],
-                "to_id": ids[k + 1], "cloud": sup.grid.boxes_from_words(rm.words[e]).tolist(),
+                "to_id": ids[k + 1], "cloud": boxes.tolist(),
                 "duration_s": d,
             }))
     return PathOut(
