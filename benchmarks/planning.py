@@ -1,0 +1,545 @@
+"""Path planning benchmark: milestone A* (and the report's greedy search) vs OMPL.
+
+(a) In-process time per path query on the default database (``db/roombots.sqlite``,
+through ``db/store.py``) with random obstacle sets of 10–60 boxes around the
+metamodule: A* with lazy edge checks (the default), A* with every edge masked first
+(one vectorised AND), scipy.sparse.csgraph Dijkstra over the masked CSR graph (the
+baseline), and the report's greedy depth-first search (4.5.5).
+
+(b) Side by side with OMPL (PRM and RRTConnect) on a subset of the same queries: the
+same start, goal and occupancy; OMPL plans in joint space (six SO(2) joints, so it
+wraps like our moves) with a validity checker on our geometry (each submodule's
+half-cube and ball at the pose, from forward kinematics, against the occupied boxes,
+plus non-adjacent elements closer than one box) and its usual discrete motion check (the space's
+default resolution). Each OMPL path is then swept under the servo law with
+:func:`roombots.cloud.compute_cloud` (the exact cloud of what the robot would do,
+waypoint to waypoint) and checked against the occupancy.
+
+Prints the tables and writes benchmarks/out/planning.json and docs/results/planning.md.
+
+    python benchmarks/planning.py                      # default: 1000 A* queries, 50 OMPL
+    python benchmarks/planning.py --queries 200 --ompl-queries 5 --ompl-time 0.5  # a quick try
+
+Without a database it builds a *proxy* roadmap (the same milestones and neighbour
+relation, clouds approximated by the element boxes at 8 poses along each move) and says
+so in its output: timings on it are indicative only.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")  # one core
+
+import argparse  # noqa: E402
+import itertools  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Callable  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from roombots import model  # noqa: E402
+from roombots.cloud import compute_cloud  # noqa: E402
+from roombots.grid import Grid  # noqa: E402
+from roombots.kinematics import submodule_poses  # noqa: E402
+from roombots.model import BALL_RADIUS, BOX, Connection  # noqa: E402
+from roombots.planner import (  # noqa: E402
+    PathResult,
+    PlannerSettings,
+    astar,
+    dijkstra_csgraph,
+    greedy_report,
+    prepare,
+)
+from roombots.roadmap import Roadmap  # noqa: E402
+
+# --- the roadmap ---------------------------------------------------------------------
+
+
+def load_roadmap(db_path: Path, connection: str) -> tuple[Roadmap, str]:
+    """The database's roadmap, or a proxy one when there is no database."""
+    if db_path.is_file():
+        from db.store import open_store
+
+        store = open_store(db_path)
+        return store.roadmap(connection), f"database {db_path}"
+    return proxy_roadmap(connection), "PROXY roadmap (no database: clouds approximated)"
+
+
+def proxy_roadmap(connection: str, samples: int = 8) -> Roadmap:
+    """Milestones and neighbour edges of the database, with cheap stand-in clouds: the
+    element boxes at ``samples`` poses along each move (joint-linear), and the servo
+    law's durations. Only for trying the benchmark without a database."""
+    from roombots.milestones import milestone_ids, neighbour_pairs
+    from roombots.motion import simulate_moves
+    from roombots.shapes import shape_table
+
+    table = shape_table(connection)
+    rows = milestone_ids(table)
+    src_rows, dst_rows = neighbour_pairs(table)
+    row_of = np.full(len(table), -1, dtype=np.int64)
+    row_of[rows] = np.arange(len(rows))
+    src, dst = row_of[src_rows], row_of[dst_rows]
+    q = table.q_rad[rows]
+    dq = model.wrap_angle(q[dst] - q[src])
+    grid = Grid.centred((5, 5, 5))
+    words = np.zeros((len(src), grid.n_words), dtype=np.uint64)
+    durations = np.zeros(len(src))
+    sizes = np.zeros(len(src), dtype=np.int64)
+    f = np.linspace(0.0, 1.0, samples)
+    for lo in range(0, len(src), 4000):
+        sl = slice(lo, lo + 4000)
+        n = len(src[sl])
+        poses = q[src[sl]][:, None, :] + f[None, :, None] * dq[sl][:, None, :]
+        _, centres = submodule_poses(poses.reshape(-1, 6), connection)
+        boxes = np.rint(centres[:, ::2] / BOX).astype(np.int64).reshape(n, -1, 3)
+        idx = grid.bit_index(boxes.reshape(-1, 3)).reshape(n, -1)
+        for k in range(n):
+            u = np.unique(idx[k])
+            sizes[lo + k] = len(u)
+            np.bitwise_or.at(words[lo + k], u // 64,
+                             np.left_shift(np.uint64(1), (u % 64).astype(np.uint64)))
+        durations[sl] = simulate_moves(q[src[sl]], q[src[sl]] + dq[sl]).durations
+    return Roadmap(connection=Connection.parse(connection), grid=grid, q_rad=q,
+                   end_position=table.end_position[rows],
+                   element_boxes=table.element_boxes[rows], src=src, dst=dst,
+                   duration=durations, cloud_size=sizes, words=words)
+
+
+# --- queries -------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Query:
+    start: int
+    goal: int
+    boxes: np.ndarray  # (K, 3) occupied boxes
+    words: np.ndarray  # (W,) uint64
+
+
+def workspace_boxes(rm: Roadmap) -> np.ndarray:
+    """Every box some edge's cloud touches (the space around the metamodule), (B, 3)."""
+    union = np.bitwise_or.reduce(rm.words, axis=0)
+    return rm.grid.boxes_from_words(union)
+
+
+def make_queries(rm: Roadmap, n: int, lo: int, hi: int, seed: int) -> list[Query]:
+    """Random start/goal milestones and lo..hi obstacle boxes from the workspace, never the
+    root box nor a box of the start's or goal's elements (those queries are trivially
+    blocked)."""
+    rng = np.random.default_rng(seed)
+    space = workspace_boxes(rm)
+    space = space[np.abs(space).sum(axis=1) > 0]
+    out = []
+    for _ in range(n):
+        s, g = (int(x) for x in rng.choice(rm.n_milestones, 2, replace=False))
+        ends = {tuple(b) for b in np.concatenate([rm.element_boxes[s],
+                                                  rm.element_boxes[g]]).tolist()}
+        allowed = np.array([tuple(b) not in ends for b in space.tolist()])
+        pool = space[allowed]
+        k = int(rng.integers(lo, hi + 1))
+        boxes = pool[rng.choice(len(pool), size=min(k, len(pool)), replace=False)]
+        out.append(Query(s, g, boxes, rm.grid.words_from_boxes(boxes)))
+    return out
+
+
+def percentiles(ms: list[float]) -> dict[str, float]:
+    a = np.asarray(ms)
+    if not len(a):
+        return {"p50_ms": math.nan, "p99_ms": math.nan, "mean_ms": math.nan, "max_ms": math.nan}
+    return {"p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
+            "mean_ms": float(a.mean()), "max_ms": float(a.max())}
+
+
+Planner = Callable[..., PathResult]
+
+
+def run_planner(rm: Roadmap, queries: list[Query], planner: Planner, cost: str,
+                settings: PlannerSettings) -> tuple[dict[str, Any], list[PathResult]]:
+    results = []
+    times = []
+    for qu in queries:
+        t0 = time.perf_counter()
+        res = planner(rm, qu.start, qu.goal, qu.words, cost, settings)
+        times.append((time.perf_counter() - t0) * 1e3)
+        results.append(res)
+    statuses: dict[str, int] = {}
+    for r in results:
+        statuses[r.status.value] = statuses.get(r.status.value, 0) + 1
+    found = [r for r in results if r.found]
+    summary = {
+        **percentiles(times),
+        "statuses": statuses,
+        "mean_edges_checked": float(np.mean([r.edges_checked for r in results])),
+        "mean_expanded": float(np.mean([r.expanded for r in results])),
+        "mean_path_edges": float(np.mean([len(r.edge_ids) for r in found])) if found else 0.0,
+        "found_free_ms": percentiles([t for t, r in zip(times, results, strict=True)
+                                      if r.found and len(r.edge_ids) > 0]),
+    }
+    return summary, results
+
+
+# --- OMPL ------------------------------------------------------------------------------
+
+
+_SAT_EPS = 1e-6
+_H = BOX / 2
+# The n·p <= 0 half of the element's cube (a convex polytope; the submodule is it ∩ the
+# ball): 4 cube corners and the 6 corners of the hexagonal cut, in the local frame. The
+# other half is its point reflection.
+_LOWER_VERTICES = np.array(
+    [[-1, -1, -1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1],
+     [1, -1, 0], [1, 0, -1], [-1, 1, 0], [0, 1, -1], [-1, 0, 1], [0, -1, 1]], dtype=float) * _H
+_HEX_EDGES = np.array([[0, 1, -1], [1, 0, -1], [1, -1, 0]], dtype=float) / math.sqrt(2)
+_SIGN = np.where(model.SUBMODULE_IS_UPPER, -1.0, 1.0)
+
+
+def pose_collides(q: np.ndarray, connection: str, occupied_centres: np.ndarray) -> bool:
+    """Our geometry at one pose (6,), conservative: a submodule enters an occupied box when
+    both its half-cube (the cube of its element cut by its diagonal plane; separating-axis
+    test) and its element's ball (radius 64 mm) enter the box's interior (the submodule
+    lies in both; at shape positions this is exact); or two non-adjacent elements are
+    closer than one box (self-collision)."""
+    rot, centres = submodule_poses(q[None], connection)
+    r, c = rot[0], centres[0]  # (8, 3, 3) columns = local axes in the world, (8, 3)
+    el = c[::2]
+    for i, j in ((0, 2), (0, 3), (1, 3)):
+        if np.linalg.norm(el[i] - el[j]) < BOX - 1e-6:
+            return True
+    if not len(occupied_centres):
+        return False
+    t = occupied_centres[None, :, :] - c[:, None, :]  # (8, K, 3) box centre - element centre
+    gap = np.abs(t) - _H
+    ball = np.linalg.norm(np.maximum(gap, 0.0), axis=2) < BALL_RADIUS - _SAT_EPS  # (8, K)
+    if not ball.any():
+        return False
+    local = _SIGN[:, None, None] * _LOWER_VERTICES[None]  # (8, 10, 3)
+    verts = np.einsum("sij,svj->svi", r, local)  # (8, 10, 3) relative to the centre
+    cube_axes = r.swapaxes(1, 2)  # (8, 3, 3): row e = local axis e in the world
+    normal = np.einsum("sij,j->si", r, model.DIAGONAL)[:, None, :]  # (8, 1, 3)
+    hex_dirs = np.einsum("sij,ej->sei", r, _HEX_EDGES)  # (8, 3, 3)
+    edges = np.concatenate([cube_axes, hex_dirs], axis=1)  # (8, 6, 3)
+    world = np.broadcast_to(np.eye(3), (8, 3, 3))
+    cross = np.cross(world[:, :, None, :], edges[:, None, :, :]).reshape(8, 18, 3)
+    axes = np.concatenate([world, cube_axes, normal, cross], axis=1)  # (8, 25, 3)
+    norm = np.linalg.norm(axes, axis=2, keepdims=True)
+    ok = norm[:, :, 0] > 1e-9
+    axes = axes / np.maximum(norm, 1e-12)
+    proj = np.einsum("svd,sad->sva", verts, axes)  # (8, 10, 25)
+    lo, hi = proj.min(axis=1), proj.max(axis=1)  # (8, 25)
+    centre = np.einsum("skd,sad->ska", t, axes)  # (8, K, 25)
+    rb = (_H * np.abs(axes).sum(axis=2))[:, None, :]  # (8, 1, 25)
+    overlap = np.minimum(hi[:, None, :] - (centre - rb), (centre + rb) - lo[:, None, :])
+    overlap = np.where(ok[:, None, :], overlap, np.inf)
+    solid = overlap.min(axis=2) > _SAT_EPS
+    return bool((solid & ball).any())
+
+
+def ompl_plan(planner_name: str, rm: Roadmap, qu: Query, time_limit: float,
+              seed: int) -> dict[str, Any]:
+    from ompl import base as ob
+    from ompl import geometric as og
+
+    conn = rm.connection.value
+    occupied_centres = qu.boxes.astype(float) * BOX
+    space = ob.CompoundStateSpace()
+    for _ in range(6):
+        space.addSubspace(ob.SO2StateSpace(), 1.0)
+    ss = og.SimpleSetup(space)
+    checks = [0]
+
+    def valid(state: Any) -> bool:
+        checks[0] += 1
+        q = np.array([state[i].value for i in range(6)])
+        return not pose_collides(q, conn, occupied_centres)
+
+    ss.setStateValidityChecker(valid)
+    start, goal = space.allocState(), space.allocState()
+    # OMPL's SO(2) bounds are [-π, π) (model.wrap_angle gives (-π, π]).
+    qs = np.mod(rm.q_rad[qu.start] + math.pi, 2 * math.pi) - math.pi
+    qg = np.mod(rm.q_rad[qu.goal] + math.pi, 2 * math.pi) - math.pi
+    for i in range(6):
+        start[i].value = float(qs[i])
+        goal[i].value = float(qg[i])
+    ss.setStartAndGoalStates(start, goal)
+    si = ss.getSpaceInformation()
+    planner = {"PRM": og.PRM, "RRTConnect": og.RRTConnect}[planner_name](si)
+    ss.setPlanner(planner)
+    try:  # stop at the first solution (PRM would otherwise use the whole time)
+        obj = ob.PathLengthOptimizationObjective(si)
+        obj.setCostThreshold(ob.Cost(math.inf))
+        ss.setOptimizationObjective(obj)
+    except (AttributeError, TypeError):
+        pass
+    t0 = time.perf_counter()
+    ss.solve(time_limit)
+    elapsed = time.perf_counter() - t0
+    exact = bool(ss.haveExactSolutionPath())
+    out: dict[str, Any] = {"elapsed_ms": elapsed * 1e3, "found": exact,
+                           "validity_checks": checks[0],
+                           "resolution": si.getStateValidityCheckingResolution()}
+    if not exact:
+        return out
+    path = ss.getSolutionPath()
+    pts = np.array([[path.getState(k)[i].value for i in range(6)]
+                    for k in range(path.getStateCount())])
+    # Unwrap: each leg turns every joint by the wrapped difference, as OMPL's SO(2) does.
+    unwrapped = np.concatenate([pts[:1], pts[:1] + np.cumsum(
+        model.wrap_angle(np.diff(pts, axis=0)), axis=0)])
+    cloud = compute_cloud(unwrapped, conn)
+    occ = {tuple(b) for b in qu.boxes.tolist()}
+    hit = sorted(occ & {tuple(b) for b in cloud.boxes.tolist()})
+    out.update({"waypoints": len(pts), "collides": bool(hit), "colliding_boxes": len(hit),
+                "self_collides": cloud.self_collision is not None,
+                "servo_duration_s": cloud.duration_s, "cloud_size": cloud.size})
+    return out
+
+
+def astar_path_recheck(rm: Roadmap, res: PathResult, qu: Query) -> bool:
+    """Whether an A* path is free under clouds recomputed now with compute_cloud."""
+    if not len(res.edge_ids):
+        return True
+    q0 = rm.q_rad[res.path[0]]
+    steps = model.wrap_angle(np.diff(rm.q_rad[res.path], axis=0))
+    pts = np.concatenate([q0[None], q0 + np.cumsum(steps, axis=0)])
+    occ = {tuple(b) for b in qu.boxes.tolist()}
+    for a, b in itertools.pairwise(pts):
+        c = compute_cloud(np.stack([a, b]), rm.connection)
+        if occ & {tuple(x) for x in c.boxes.tolist()} or c.self_collision is not None:
+            return False
+    return True
+
+
+# --- report ----------------------------------------------------------------------------
+
+
+def fmt(x: float) -> str:
+    return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3f}"
+
+
+def markdown(report: dict[str, Any]) -> str:
+    a = report["in_process"]
+    lines = [
+        "# Path planning: milestone A* vs the report's greedy search vs OMPL",
+        "",
+        f"Generated by `benchmarks/planning.py` on {report['machine']} ({report['date']}).",
+        f"Roadmap: {report['roadmap']['source']}: {report['roadmap']['milestones']} milestones,"
+        f" {report['roadmap']['edges']} directed edges, grid {report['roadmap']['grid']}"
+        f" ({report['roadmap']['words']} words per bitset), connection"
+        f" {report['roadmap']['connection']}.",
+        f"Queries: {report['queries']} random start/goal milestone pairs, each with"
+        f" {report['obstacles'][0]}–{report['obstacles'][1]} random occupied boxes drawn from"
+        " the boxes any edge cloud touches (never the root box nor a box of the start's or"
+        " goal's elements); cost = time.",
+        "",
+        "## In-process time per query",
+        "",
+        "| planner | p50 ms | p99 ms | mean ms | max ms | p50 ms (paths found) |"
+        " clouds tested / query | milestones expanded | statuses |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    for name, s in a.items():
+        st = ", ".join(f"{k} {v}" for k, v in sorted(s["statuses"].items()))
+        lines.append(
+            f"| {name} | {fmt(s['p50_ms'])} | {fmt(s['p99_ms'])} | {fmt(s['mean_ms'])} |"
+            f" {fmt(s['max_ms'])} | {fmt(s['found_free_ms']['p50_ms'])} |"
+            f" {s['mean_edges_checked']:.0f} | {s['mean_expanded']:.1f} | {st} |")
+    lines += [
+        "",
+        f"Targets (issue 5): A* p50 <= 1 ms, p99 <= 5 ms. A* (lazy) p50"
+        f" {fmt(a['astar_lazy']['p50_ms'])} ms, p99 {fmt(a['astar_lazy']['p99_ms'])} ms."
+        f" All exact planners agree on every query's status and cost:"
+        f" {report['agreement']['all_agree']} ({report['agreement']['compared']} queries)."
+        f" Greedy paths cost on average {report['agreement']['greedy_cost_ratio']:.2f}× the"
+        " optimum where both found one (report 4.5.5: 0.3 s free, 1.5 s with obstacles,"
+        " 20–70 clouds, with clouds computed online; here they are looked up).",
+        "",
+        "- `astar_lazy`: A* (numba kernel) testing an edge's cloud bitset only when the search"
+        " would relax it (the default).",
+        "- `astar_mask`: A* after masking every edge with one vectorised AND"
+        " (words (E, W) & occupancy (W,)).",
+        "- `dijkstra_csgraph`: scipy.sparse.csgraph.dijkstra from the start over the masked"
+        " CSR graph (blocked edges weighted ∞), the baseline.",
+        "- `greedy_report`: the report's depth-first findPath (4.5.5), closest neighbour"
+        " first by end-effector distance + 1e-3 × Σ|Δq|.",
+        "",
+    ]
+    o = report.get("ompl")
+    if o:
+        lines += [
+            "## Side by side with OMPL",
+            "",
+            f"{o['queries']} of the queries above, OMPL {o['version']} time limit"
+            f" {o['time_limit_s']} s per query, joint space of six SO(2) joints, validity"
+            " checker on our geometry at the pose (forward kinematics): a submodule enters an"
+            " occupied box when both its half-cube (separating axes) and its element's 64 mm"
+            " ball do (conservative, exact at shape positions), or non-adjacent elements are"
+            " closer than 110 mm; motion check: OMPL's"
+            f" discrete check at its default resolution ({o['resolution']} of the space's"
+            " extent). Each OMPL path is swept under the servo law, waypoint to waypoint"
+            " (`compute_cloud`), and checked against the occupancy.",
+            "",
+            "| planner | success | p50 ms | p99 ms | mean ms | paths colliding (exact cloud) |"
+            " self-colliding | mean servo duration s |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|",
+        ]
+        for name, s in o["planners"].items():
+            lines.append(
+                f"| {name} | {s['found']}/{o['queries']} | {fmt(s['p50_ms'])} |"
+                f" {fmt(s['p99_ms'])} | {fmt(s['mean_ms'])} |"
+                f" {s['colliding']}/{s['found']} | {s['self_colliding']}/{s['found']} |"
+                f" {fmt(s['mean_duration_s'])} |")
+        lines += [
+            "",
+            f"A* on the same queries: found {o['astar_found']}/{o['queries']}; every A* path"
+            f" re-swept with compute_cloud is free: {o['astar_recheck_free']}"
+            f" ({o['astar_rechecked']} paths); mean duration {fmt(o['astar_mean_duration_s'])} s."
+            f" Queries where A* has no path over the milestones but OMPL found one free under"
+            f" the exact cloud: {o['ompl_only_free']}.",
+            "",
+            "Why OMPL's paths can collide: its validity checker samples poses (every"
+            " resolution step along a straight joint-space segment), but the robot sweeps"
+            " between the samples, and under the servo law it does not follow the straight"
+            " segment (the joints arrive at different times); the cloud is exact up to 2 mm"
+            " (a box the solid comes within 2 mm of counts).",
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--db", type=Path, default=ROOT / "db" / "roombots.sqlite")
+    ap.add_argument("--connection", default="SRS")
+    ap.add_argument("--queries", type=int, default=1000, help="in-process path queries")
+    ap.add_argument("--min-obstacles", type=int, default=10)
+    ap.add_argument("--max-obstacles", type=int, default=60)
+    ap.add_argument("--ompl-queries", type=int, default=50, help="0 to skip OMPL")
+    ap.add_argument("--ompl-time", type=float, default=1.0, help="OMPL time limit per query (s)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "out" / "planning.json")
+    ap.add_argument("--md", type=Path, default=ROOT / "docs" / "results" / "planning.md")
+    args = ap.parse_args(argv)
+
+    t0 = time.perf_counter()
+    rm, source = load_roadmap(args.db, args.connection)
+    load_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    prepare(rm)
+    prepare_s = time.perf_counter() - t0
+    print(f"{source}: {rm.n_milestones} milestones, {rm.n_edges} edges "
+          f"(loaded in {load_s:.1f} s, prepared in {prepare_s:.2f} s)", flush=True)
+    queries = make_queries(rm, args.queries, args.min_obstacles, args.max_obstacles, args.seed)
+    # Warm up every planner on a few queries (JIT, caches) before timing.
+    for qu in queries[:5]:
+        for f in (astar, dijkstra_csgraph, greedy_report):
+            f(rm, qu.start, qu.goal, qu.words, "time")
+    lazy, mask = PlannerSettings(edge_check="lazy"), PlannerSettings(edge_check="mask")
+    variants: dict[str, tuple[Planner, PlannerSettings]] = {
+        "astar_lazy": (astar, lazy), "astar_mask": (astar, mask),
+        "dijkstra_csgraph": (dijkstra_csgraph, lazy), "greedy_report": (greedy_report, lazy),
+    }
+    summaries: dict[str, Any] = {}
+    results: dict[str, list[PathResult]] = {}
+    for name, (f, st) in variants.items():
+        summaries[name], results[name] = run_planner(rm, queries, f, "time", st)
+        s = summaries[name]
+        print(f"{name:18s} p50 {s['p50_ms']:8.3f} ms  p99 {s['p99_ms']:8.3f} ms  "
+              f"mean {s['mean_ms']:8.3f} ms  clouds {s['mean_edges_checked']:8.0f}  "
+              f"{s['statuses']}", flush=True)
+    exact = ("astar_lazy", "astar_mask", "dijkstra_csgraph")
+    agree = all(
+        len({results[n][i].status for n in exact}) == 1
+        and (not results[exact[0]][i].found
+             or max(results[n][i].cost for n in exact) - min(results[n][i].cost for n in exact)
+             <= 1e-9 * max(1.0, results[exact[0]][i].cost))
+        for i in range(len(queries)))
+    ratios = [results["greedy_report"][i].cost / results["astar_lazy"][i].cost
+              for i in range(len(queries))
+              if results["astar_lazy"][i].found and results["astar_lazy"][i].cost > 0
+              and results["greedy_report"][i].found]
+    g = rm.grid
+    report: dict[str, Any] = {
+        "machine": f"{platform.node()} {platform.processor() or platform.machine()}"
+                   f" Python {platform.python_version()}",
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "roadmap": {"source": source, "milestones": rm.n_milestones, "edges": rm.n_edges,
+                    "grid": f"{g.shape[0]}×{g.shape[1]}×{g.shape[2]} from {list(g.lo)}",
+                    "words": g.n_words, "connection": rm.connection.value,
+                    "load_s": load_s, "prepare_s": prepare_s},
+        "queries": len(queries), "obstacles": [args.min_obstacles, args.max_obstacles],
+        "seed": args.seed,
+        "in_process": summaries,
+        "agreement": {"all_agree": agree, "compared": len(queries),
+                      "greedy_cost_ratio": float(np.mean(ratios)) if ratios else math.nan},
+    }
+
+    if args.ompl_queries > 0:
+        import ompl
+        from ompl import util as ou
+
+        ou.setLogLevel(ou.LogLevel.LOG_ERROR)
+        ou.RNG.setSeed(args.seed + 1)
+        sub = queries[: args.ompl_queries]
+        ompl_out: dict[str, Any] = {"queries": len(sub), "time_limit_s": args.ompl_time,
+                                    "version": getattr(ompl, "__version__", "?"),
+                                    "planners": {}}
+        per_query: dict[str, list[dict[str, Any]]] = {}
+        for name in ("PRM", "RRTConnect"):
+            runs = []
+            for k, qu in enumerate(sub):
+                runs.append(ompl_plan(name, rm, qu, args.ompl_time, args.seed + k + 1))
+            per_query[name] = runs
+            found = [r for r in runs if r["found"]]
+            ompl_out["resolution"] = runs[0]["resolution"] if runs else math.nan
+            ompl_out["planners"][name] = {
+                **percentiles([r["elapsed_ms"] for r in runs]),
+                "found": len(found),
+                "colliding": sum(r["collides"] for r in found),
+                "self_colliding": sum(r["self_collides"] for r in found),
+                "mean_duration_s": float(np.mean([r["servo_duration_s"] for r in found]))
+                if found else math.nan,
+                "mean_validity_checks": float(np.mean([r["validity_checks"] for r in runs])),
+            }
+            s = ompl_out["planners"][name]
+            print(f"OMPL {name:11s} found {s['found']}/{len(sub)}  p50 {s['p50_ms']:8.1f} ms"
+                  f"  colliding {s['colliding']}  self {s['self_colliding']}", flush=True)
+        a_res = results["astar_lazy"][: len(sub)]
+        a_found = [(r, qu) for r, qu in zip(a_res, sub, strict=True) if r.found]
+        rechecked = [astar_path_recheck(rm, r, qu) for r, qu in a_found]
+        ompl_out.update({
+            "astar_found": len(a_found),
+            "astar_rechecked": len(rechecked),
+            "astar_recheck_free": all(rechecked),
+            "astar_mean_duration_s": float(np.mean([r.cost for r, _ in a_found]))
+            if a_found else math.nan,
+            "ompl_only_free": sum(
+                1 for i in range(len(sub)) if not a_res[i].found
+                and any(per_query[n][i]["found"] and not per_query[n][i]["collides"]
+                        for n in per_query)),
+            "per_query": per_query,
+        })
+        report["ompl"] = ompl_out
+
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(report, indent=2, default=float) + "\n")
+    args.md.parent.mkdir(parents=True, exist_ok=True)
+    args.md.write_text(markdown(report))
+    print(markdown(report))
+    return report
+
+
+if __name__ == "__main__":
+    status = main()
+    sys.exit(0 if status["agreement"]["all_agree"] else 1)
