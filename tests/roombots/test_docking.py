@@ -218,7 +218,7 @@ def test_aligned_retreat_keeps_the_normal_and_backs_off() -> None:
     dist = np.linalg.norm(frames[:, :3, 3] - goal[:3, 3], axis=1)
     assert dist[-1] >= s.aligned_distance and dist[-2] < s.aligned_distance
     # It backs off the goal surface, never into it.
-    assert (frames[:, :3, 3] - goal[:3, 3]) @ goal[:3, 0] <= pytest.approx(0.0, abs=1e-9)
+    assert ((frames[:, :3, 3] - goal[:3, 3]) @ goal[:3, 0]).max() <= 1e-9
 
 
 @pytest.mark.parametrize(
