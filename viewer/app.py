@@ -105,6 +105,21 @@ class ViewerApp:
         gui = self.server.gui
         gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
         self.status_md = gui.add_markdown("**Supervisor:** connecting …")
+        self.result_md = gui.add_markdown("")
+        with gui.add_folder("Plan"):
+            self.path_btn = gui.add_button("Find path", color="blue")
+            self.cloud_btn = gui.add_button("Show cloud start → goal", color="teal")
+            self.cost_dd = gui.add_dropdown("Cost", ["time", "volume", "hops"],
+                                            initial_value="time")
+            self.algorithm_dd = gui.add_dropdown("Algorithm", ["astar", "report"],
+                                                 initial_value="astar")
+        with gui.add_folder("Animation"):
+            self.playback = gui.add_button_group("Playback", ["Play", "Pause"])
+            self.time_slider = gui.add_slider("Time (s)", 0.0, 1.0, 0.01, 0.0)
+            self.speed_dd = gui.add_dropdown(
+                "Speed", [f"{s:g}x" for s in self.player.settings.speeds], initial_value="1x"
+            )
+            self.step_md = gui.add_markdown("No animation loaded.")
         with gui.add_folder("Metamodule"):
             self.connection_dd = gui.add_dropdown(
                 "Connection", [c.value for c in model.Connection],
@@ -125,13 +140,6 @@ class ViewerApp:
             self.preset_btn = gui.add_button("Apply preset")
             self.clear_btn = gui.add_button("Clear obstacles")
             self.obstacles_md = gui.add_markdown("0 obstacle boxes")
-        with gui.add_folder("Plan"):
-            self.cost_dd = gui.add_dropdown("Cost", ["time", "volume", "hops"],
-                                            initial_value="time")
-            self.algorithm_dd = gui.add_dropdown("Algorithm", ["astar", "report"],
-                                                 initial_value="astar")
-            self.path_btn = gui.add_button("Find path", color="blue", icon=None)
-            self.cloud_btn = gui.add_button("Show cloud start → goal")
         with gui.add_folder("Program", expand_by_default=False):
             self.program_txt = gui.add_text("Instructions", DEFAULT_PROGRAM, multiline=True)
             self.program_btn = gui.add_button("Run program")
@@ -141,15 +149,6 @@ class ViewerApp:
                 "/v1/programs.",
             )
             gui.add_markdown("*Plate demo: waits for the plate program.*")
-        with gui.add_folder("Animation"):
-            self.play_btn = gui.add_button("Play")
-            self.pause_btn = gui.add_button("Pause")
-            self.time_slider = gui.add_slider("Time (s)", 0.0, 1.0, 0.01, 0.0)
-            self.speed_dd = gui.add_dropdown(
-                "Speed", [f"{s:g}x" for s in self.player.settings.speeds], initial_value="1x"
-            )
-            self.step_md = gui.add_markdown("No animation loaded.")
-        self.result_md = gui.add_markdown("")
 
         self.connection_dd.on_update(lambda _: self._run(self._change_connection))
         self.preset_btn.on_click(lambda _: self._apply_preset(self.preset_dd.value))
@@ -157,8 +156,9 @@ class ViewerApp:
         self.path_btn.on_click(lambda _: self._run(self.find_path))
         self.cloud_btn.on_click(lambda _: self._run(self.show_cloud))
         self.program_btn.on_click(lambda _: self._run(self.run_program))
-        self.play_btn.on_click(lambda _: self.player.play())
-        self.pause_btn.on_click(lambda _: self.player.pause())
+        self.playback.on_click(
+            lambda ev: self.player.play() if ev.target.value == "Play" else self.player.pause()
+        )
         self.speed_dd.on_update(lambda _: self._set_speed())
         self.time_slider.on_update(self._on_scrub)
         self.server.scene.on_click()(lambda ev: self._on_click(ev, remove=None))
@@ -168,13 +168,13 @@ class ViewerApp:
         self, label: str, initial: tuple[float, ...]
     ) -> tuple[Any, list[Any]]:
         gui = self.server.gui
-        with gui.add_folder(label):
-            dd = gui.add_dropdown("Shape", [CUSTOM], initial_value=CUSTOM)
+        dd = gui.add_dropdown(f"{label} shape", [CUSTOM], initial_value=CUSTOM)
+        with gui.add_folder(f"{label} joints (move units)", expand_by_default=False):
             nums = [
                 gui.add_number(name, float(v), step=0.25)
                 for name, v in zip(model.JOINT_NAMES, initial, strict=True)
             ]
-        dd.on_update(lambda _: self._shape_chosen(dd, nums))
+        dd.on_update(lambda ev: self._shape_chosen(ev, dd, nums))
         for n in nums:
             n.on_update(lambda _: self._joints_changed())
         return dd, nums
@@ -239,9 +239,10 @@ class ViewerApp:
             dd.value = self._name_of(q)
 
     def _name_of(self, q: FloatArray) -> str:
-        for name, qm in self._names.items():
-            if np.allclose(qm, q):
-                return name
+        """Name of the milestone at joints ``q`` (move units), else the custom entry."""
+        for m in self.state.milestones:
+            if np.allclose(m.q_move, q):
+                return m.name or f"milestone {m.id}"
         return CUSTOM
 
     def _change_connection(self) -> None:
@@ -276,7 +277,9 @@ class ViewerApp:
             n.value = float(v)
         self._joints_changed()
 
-    def _shape_chosen(self, dd: Any, nums: list[Any]) -> None:
+    def _shape_chosen(self, event: Any, dd: Any, nums: list[Any]) -> None:
+        if event.client is None:  # set by the viewer to name the joints, not chosen
+            return
         q = self._names.get(dd.value)
         if q is None:
             return

@@ -374,7 +374,7 @@ class RobotScene:
         c = np.asarray(centre, dtype=np.float64)
         cam = self.server.initial_camera
         cam.look_at = tuple(c)
-        cam.position = tuple(c + np.array([0.75, -0.95, 0.55]))
+        cam.position = tuple(c + np.array([0.42, -0.55, 0.36]))
         cam.up = (0.0, 0.0, 1.0)
 
     # --- helpers -----------------------------------------------------------

@@ -88,13 +88,13 @@ def supervisor(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RunningSupe
             pytest.fail(f"the supervisor did not start on {url}")
         time.sleep(0.05)
     try:
-        yield _with_a_path(url)
+        yield _with_a_path(url, db)
     finally:
         server.should_exit = True
         thread.join(timeout=10.0)
 
 
-def _with_a_path(url: str) -> RunningSupervisor:
+def _with_a_path(url: str, db: Path) -> RunningSupervisor:
     """The first milestone and the first other milestone a path reaches above the floor."""
     from viewer.client import GridInfo
     from viewer.obstacles import floor_boxes
@@ -105,12 +105,16 @@ def _with_a_path(url: str) -> RunningSupervisor:
         floor = floor_boxes(grid).tolist()
         connection = "SRS" if "SRS" in info["connections"] else info["connections"][0]
         ms = c.get("/v1/milestones", params={"connection": connection}).json()["milestones"]
-        start = ms[0]["q_move"]
-        for m in ms[1:40]:
-            r = c.post("/v1/path", json={"connection": connection, "start": start,
-                                         "goal": m["q_move"], "occupancy": {"boxes": floor}})
+        ids = {tuple(m["q_move"]): m["id"] for m in ms}
+        pairs = []
+        i_shape, u_shape = (0.0,) * 6, (0.0, 0.0, 1.0, 1.0, 0.0, 0.0)
+        if i_shape in ids and u_shape in ids:  # the I shape to the U shape when the db has it
+            pairs.append((i_shape, u_shape))
+        pairs += [(tuple(ms[0]["q_move"]), tuple(m["q_move"])) for m in ms[1:40]]
+        for start, goal in pairs:
+            r = c.post("/v1/path", json={"connection": connection, "start": list(start),
+                                         "goal": list(goal), "occupancy": {"boxes": floor}})
             if r.status_code == 200 and r.json()["status"] == "found":
-                return RunningSupervisor(url, Path(info.get("db", "")), connection,
-                                         tuple(start), tuple(m["q_move"]))
+                return RunningSupervisor(url, db, connection, start, goal)
     raise AssertionError(f"no path above the floor from milestone {ms[0]['id']} to the first "
                          "40 milestones")
