@@ -46,20 +46,64 @@ class CloudSettings:
     motion: MotionSettings = field(default_factory=lambda: DEFAULT_MOTION)
     self_collision: bool = True
     """Whether to check the move for self-collision."""
+    contact_margin: float = 1e-4
+    """Contact that enters a box by less than this (m) on top of ``tolerance`` does not
+    count: a face lying flush on a box face (a module standing on the floor) is not in
+    the box. Must be below ``accuracy``; the cloud is exact to this margin."""
 
     def __post_init__(self) -> None:
         if not self.tolerance >= 0:
             raise ValueError(f"tolerance: expected >= 0 m, got {self.tolerance}")
         if not 0.0002 <= self.accuracy <= 0.02:
             raise ValueError(f"accuracy: expected 0.0002..0.02 m, got {self.accuracy}")
+        if not 1e-6 <= self.contact_margin <= self.accuracy / 2:
+            raise ValueError(
+                f"contact_margin: expected 1e-6..accuracy/2 = {self.accuracy / 2} m, "
+                f"got {self.contact_margin}"
+            )
 
     def key(self) -> dict[str, object]:
         """Parameters as a JSON-able dict (for the database hash)."""
         return {"tolerance": self.tolerance, "accuracy": self.accuracy,
+                "contact_margin": self.contact_margin,
                 "motion": self.motion.key(), "self_collision": self.self_collision}
 
 
 DEFAULT_CLOUD = CloudSettings()
+
+
+@dataclass(frozen=True)
+class Attachment:
+    """A rigid box carried in a connector frame (e.g. a plate), swept with the metamodule.
+
+    Attributes:
+        connector: connector index 0..19 (module*10 + position in CONNECTOR_NAMES).
+        half_extents: half sizes of the box along the connector frame's axes (x = the
+            connector's outward normal), shape (3,).
+        offset: centre of the box in the connector frame, shape (3,).
+    """
+
+    connector: int
+    half_extents: tuple[float, float, float]
+    offset: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        if not 0 <= int(self.connector) < 20:
+            raise ValueError(f"connector: expected 0..19, got {self.connector}")
+        if len(self.half_extents) != 3 or min(self.half_extents) <= 0:
+            raise ValueError(f"half_extents: expected 3 positive sizes, got {self.half_extents}")
+        if len(self.offset) != 3:
+            raise ValueError(f"offset: expected 3 numbers, got {self.offset}")
+
+    @classmethod
+    def plate_on_end_connector(cls) -> Attachment:
+        """The report's plate (0.22 × 0.22 × 0.0016 m) held flat on the end connector."""
+        sx, sy, sz = model.PLATE_SIZE
+        return cls(
+            connector=model.END_CONNECTOR_INDEX,
+            half_extents=(sz / 2, sx / 2, sy / 2),
+            offset=(sz / 2, 0.0, 0.0),
+        )
 
 
 @dataclass(frozen=True)
@@ -101,6 +145,7 @@ def compute_cloud(
     q_path: npt.ArrayLike,
     connection: Connection | str,
     settings: CloudSettings = DEFAULT_CLOUD,
+    attachments: tuple[Attachment, ...] = (),
 ) -> Cloud:
     """Cloud of a move through the joint vectors ``q_path`` (rad), shape (K, 6), K >= 2.
 
@@ -110,7 +155,7 @@ def compute_cloud(
     path = as_joint_batch(q_path, "q_path")
     if len(path) < 2:
         raise ValueError(f"q_path: expected at least 2 joint vectors, got {len(path)}")
-    legs = compute_clouds(path[:-1], path[1:], connection, settings)
+    legs = compute_clouds(path[:-1], path[1:], connection, settings, attachments)
     boxes = np.unique(np.concatenate([c.boxes for c in legs]), axis=0)
     t0 = 0.0
     first: SelfCollision | None = None
@@ -126,6 +171,7 @@ def compute_clouds(
     q_to: npt.ArrayLike,
     connection: Connection | str,
     settings: CloudSettings = DEFAULT_CLOUD,
+    attachments: tuple[Attachment, ...] = (),
 ) -> list[Cloud]:
     """Clouds of N moves from ``q_from`` to ``q_to`` (rad), shape (N, 6) each."""
     from roombots import sweep
@@ -134,11 +180,12 @@ def compute_clouds(
     b = as_joint_batch(q_to, "q_to")
     if a.shape != b.shape:
         raise ValueError(f"q_from and q_to: expected the same shape, got {a.shape} and {b.shape}")
-    return sweep.sweep_clouds(a, b, Connection.parse(connection), settings)
+    return sweep.sweep_clouds(a, b, Connection.parse(connection), settings, tuple(attachments))
 
 
 __all__ = [
     "DEFAULT_CLOUD",
+    "Attachment",
     "Cloud",
     "CloudSettings",
     "SelfCollision",

@@ -1,63 +1,1039 @@
-"""Swept-volume voxelisation kernel behind :func:`roombots.cloud.compute_clouds`.
+"""Exact swept-volume voxelisation: the kernel behind :func:`roombots.cloud.compute_clouds`.
 
-(Interim implementation: conservative ball bound with a motion bound between
-samples. To be replaced by the exact submodule kernel with the same interface.)
+Method (documented in docs/clouds.md):
+
+1. Each submodule is the ball of its element minus four disjoint flat caps
+   (three cube faces and the diagonal cut), so its support function is closed
+   form; a carried attachment is an oriented box. Distances between a body and
+   a grid box are computed with GJK on those support functions, to 10 µm, with
+   a lower bound (the support-plane bound) and an upper bound.
+2. Between two poses the joints move linearly (the servo law is piecewise
+   linear in joint space), so the path of any point of body ``k`` over a time
+   interval is at most ``δ = Σ_j |Δq_j| · L[j, k]`` long, where ``L`` bounds the
+   distance from joint ``j``'s axis. Every point swept during the interval is
+   then within ``δ/2`` of the body at one of the two ends. A second,
+   per-axis bound (a joint contributes nothing along its own axis) certifies
+   faces that slide in their own plane.
+3. For every box near the body's path, a time bisection decides: entered at a
+   sample (GJK finds an intersection) -> in the cloud; both ends farther than
+   ``δ/2`` (or the per-axis certificate) -> not touched in that interval;
+   otherwise split the interval. An interval still undecided when ``δ/2`` is
+   below a quarter of the contact margin is added (conservative).
+
+A box counts as entered when the solid enters it by more than
+``tolerance + contact_margin`` (the margin, 0.1 mm by default, is what makes a
+face lying flush on a box face — a module on the floor — not count as entering
+it). So the cloud contains every box entered by more than ``tolerance +
+contact_margin`` and only boxes the solid comes within ``contact_margin`` of
+entering, well inside the 2 mm accuracy.
+
+Self-collision uses the same bisection on pairs of submodules of non-adjacent
+elements, the solids eroded by ``(tolerance + contact_margin)/2``. Pairs of
+submodules of one element or of two adjacent elements are never checked: they
+are separated by the joint plane between the elements with at least
+``HALF_CUBE - BALL_RADIUS·sqrt(2/3)`` = 2.7 mm of clearance whatever the joint
+angles (tests/roombots/test_sweep.py checks this).
 """
 
 from __future__ import annotations
 
+import math
+from typing import TYPE_CHECKING
+
+import numba as nb
 import numpy as np
 
 from roombots import model
-from roombots.kinematics import submodule_poses
-from roombots.model import BALL_RADIUS, BOX, Connection, FloatArray
+from roombots.kinematics import CONNECTOR2SUB, CONNECTOR_SUBMODULE, submodule_poses
+from roombots.model import BALL_RADIUS, BOX, HALF_CUBE, Connection, FloatArray
 from roombots.motion import simulate_moves
 
-# Lever arm bound: element steps from the axis point of joint j to element of submodule k.
-_JOINT_ELEMENT = np.array([0, 0, 1, 2, 2, 3])
+if TYPE_CHECKING:
+    from roombots.cloud import Attachment, Cloud, CloudSettings
+
+# Element whose centre joint j's axis passes through (the first element it moves or its own).
+_JOINT_AXIS_ELEMENT = np.array([0, 1, 1, 2, 3, 3])
+# First submodule moved by joint j.
+_JOINT_FIRST_SUB = np.array([1, 2, 3, 5, 6, 7])
+GRID_HALF = 8
+"""Half size of the scratch grid of the kernel (boxes); a cloud beyond it is an error."""
+GJK_EPS = 1e-5
+"""Distance accuracy of GJK (m)."""
+MAX_DEPTH = 40
 
 
-def lever_arms() -> FloatArray:
-    """Upper bound (m) on the distance of any point of submodule k from joint j's axis,
-    shape (6, 8); 0 where joint j does not move submodule k."""
-    out = np.zeros((6, 8))
+def lever_arms(body_sub: np.ndarray, body_radius: np.ndarray) -> FloatArray:
+    """Upper bound (m) on the distance of any point of each body from joint j's axis.
+
+    Args:
+        body_sub: submodule (0..7) each body is fixed to, shape (B,).
+        body_radius: radius of each body about its submodule's element centre, shape (B,).
+
+    Returns:
+        shape (6, B); 0 where joint j does not move the body.
+    """
+    out = np.zeros((6, len(body_sub)))
     for j in range(6):
-        first_moved = [1, 2, 3, 5, 6, 7][j]
-        for k in range(8):
-            if k >= first_moved:
-                steps = abs(int(model.SUBMODULE_ELEMENT[k]) - int(_JOINT_ELEMENT[j]))
-                out[j, k] = steps * BOX + BALL_RADIUS
+        for b, sub in enumerate(body_sub):
+            if sub >= _JOINT_FIRST_SUB[j]:
+                steps = abs(int(model.SUBMODULE_ELEMENT[sub]) - int(_JOINT_AXIS_ELEMENT[j]))
+                out[j, b] = steps * BOX + body_radius[b]
     return out
 
 
-LEVER = lever_arms()
+def self_collision_pairs() -> np.ndarray:
+    """Pairs of submodules checked for self-collision: those of elements two or more apart,
+    shape (12, 2)."""
+    pairs = [
+        (k, m)
+        for k in range(8)
+        for m in range(k + 1, 8)
+        if abs(int(model.SUBMODULE_ELEMENT[k]) - int(model.SUBMODULE_ELEMENT[m])) >= 2
+    ]
+    return np.array(pairs, dtype=np.int64)
 
 
-def sweep_clouds(q_from: FloatArray, q_to: FloatArray, conn: Connection, settings):  # type: ignore[no-untyped-def]
-    from roombots.cloud import Cloud
+# ---------------------------------------------------------------------------------------------
+# numba kernels (scalar code: no temporary arrays in the hot loops)
+# ---------------------------------------------------------------------------------------------
+
+_N = model.DIAGONAL.copy()
+_KN = np.array([[0.0, -_N[2], _N[1]], [_N[2], 0.0, -_N[0]], [-_N[1], _N[0], 0.0]])
+_KN2 = _KN @ _KN
+_ROOT = model.ROOT2WORLD.copy()
+# Half-element planes for body types 0 (lower) and 1 (upper): (2, 4, 4), rows (m, a).
+_PLANES = np.stack([model.LOWER_HALF_PLANES, model.UPPER_HALF_PLANES])
+_INNER = 0.03
+"""Distance along ∓n of a point surely inside a half element (m)."""
+
+
+@nb.njit(cache=True)
+def _rot_diag(theta: float, out: np.ndarray) -> None:
+    s = math.sin(theta)
+    c = 1.0 - math.cos(theta)
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = (1.0 if i == j else 0.0) + s * _KN[i, j] + c * _KN2[i, j]
+
+
+@nb.njit(cache=True)
+def _rot_x(theta: float, out: np.ndarray) -> None:
+    c = math.cos(theta)
+    s = math.sin(theta)
+    out[:, :] = 0.0
+    out[0, 0] = 1.0
+    out[1, 1] = c
+    out[1, 2] = -s
+    out[2, 1] = s
+    out[2, 2] = c
+
+
+@nb.njit(cache=True)
+def _matmul(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
+
+
+@nb.njit(cache=True)
+def _fk(q: np.ndarray, roll: float, rot: np.ndarray, cen: np.ndarray, ws: np.ndarray) -> None:
+    """Submodule rotations (8,3,3) and centres (8,3) of one joint vector (the model chain).
+
+    ``ws`` is a (3, 3, 3) workspace."""
+    r = ws[0]
+    tmp = ws[1]
+    step = ws[2]
+    r[:, :] = _ROOT
+    c0 = 0.0
+    c1 = 0.0
+    c2 = 0.0
+    for m in range(2):
+        k = 4 * m
+        rot[k] = r
+        cen[k, 0] = c0
+        cen[k, 1] = c1
+        cen[k, 2] = c2
+        _rot_diag(q[3 * m], step)
+        _matmul(r, step, tmp)
+        r[:, :] = tmp
+        rot[k + 1] = r
+        cen[k + 1, 0] = c0
+        cen[k + 1, 1] = c1
+        cen[k + 1, 2] = c2
+        c0 += BOX * r[0, 0]
+        c1 += BOX * r[1, 0]
+        c2 += BOX * r[2, 0]
+        _rot_x(q[3 * m + 1], step)
+        _matmul(r, step, tmp)
+        r[:, :] = tmp
+        rot[k + 2] = r
+        cen[k + 2, 0] = c0
+        cen[k + 2, 1] = c1
+        cen[k + 2, 2] = c2
+        _rot_diag(q[3 * m + 2], step)
+        _matmul(r, step, tmp)
+        r[:, :] = tmp
+        rot[k + 3] = r
+        cen[k + 3, 0] = c0
+        cen[k + 3, 1] = c1
+        cen[k + 3, 2] = c2
+        if m == 0:
+            c0 += BOX * r[0, 0]
+            c1 += BOX * r[1, 0]
+            c2 += BOX * r[2, 0]
+            _rot_x(roll, step)
+            _matmul(r, step, tmp)
+            r[:, :] = tmp
+
+
+@nb.njit(cache=True)
+def _body_pose(
+    sub_rot: np.ndarray, sub_cen: np.ndarray, body_sub: np.ndarray, body_rot: np.ndarray,
+    body_off: np.ndarray, rot_out: np.ndarray, cen_out: np.ndarray,
+) -> None:
+    """Poses of all bodies (B,3,3), (B,3) from the submodule poses (8,3,3), (8,3)."""
+    for b in range(body_sub.shape[0]):
+        s = body_sub[b]
+        _matmul(sub_rot[s], body_rot[b], rot_out[b])
+        for i in range(3):
+            cen_out[b, i] = sub_cen[s, i] + (sub_rot[s, i, 0] * body_off[b, 0]
+                                             + sub_rot[s, i, 1] * body_off[b, 1]
+                                             + sub_rot[s, i, 2] * body_off[b, 2])
+
+
+@nb.njit(cache=True, inline="always")
+def _support(
+    btype: int, rot: np.ndarray, cen: np.ndarray, half: np.ndarray, ero: float,
+    dx: float, dy: float, dz: float,
+) -> tuple[float, float, float]:
+    """Support point of a body in world direction d (the point maximising d·p).
+
+    btype 0/1: lower/upper half element (ball minus 4 disjoint caps) eroded by ``ero``;
+    btype 2: oriented box of half extents ``half``."""
+    l0 = rot[0, 0] * dx + rot[1, 0] * dy + rot[2, 0] * dz
+    l1 = rot[0, 1] * dx + rot[1, 1] * dy + rot[2, 1] * dz
+    l2 = rot[0, 2] * dx + rot[1, 2] * dy + rot[2, 2] * dz
+    p0 = 0.0
+    p1 = 0.0
+    p2 = 0.0
+    if btype == 2:
+        p0 = half[0] if l0 >= 0.0 else -half[0]
+        p1 = half[1] if l1 >= 0.0 else -half[1]
+        p2 = half[2] if l2 >= 0.0 else -half[2]
+    else:
+        nrm = math.sqrt(l0 * l0 + l1 * l1 + l2 * l2)
+        if nrm > 0.0:
+            u0 = l0 / nrm
+            u1 = l1 / nrm
+            u2 = l2 / nrm
+            r = BALL_RADIUS - ero
+            p0 = r * u0
+            p1 = r * u1
+            p2 = r * u2
+            for i in range(4):
+                m0 = _PLANES[btype, i, 0]
+                m1 = _PLANES[btype, i, 1]
+                m2 = _PLANES[btype, i, 2]
+                a = _PLANES[btype, i, 3] - ero
+                mu = m0 * u0 + m1 * u1 + m2 * u2
+                if r * mu > a:
+                    w0 = u0 - mu * m0
+                    w1 = u1 - mu * m1
+                    w2 = u2 - mu * m2
+                    wn = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+                    p0 = a * m0
+                    p1 = a * m1
+                    p2 = a * m2
+                    if wn > 1e-12:
+                        rho = math.sqrt(max(r * r - a * a, 0.0)) / wn
+                        p0 += rho * w0
+                        p1 += rho * w1
+                        p2 += rho * w2
+                    break
+    return (cen[0] + rot[0, 0] * p0 + rot[0, 1] * p1 + rot[0, 2] * p2,
+            cen[1] + rot[1, 0] * p0 + rot[1, 1] * p1 + rot[1, 2] * p2,
+            cen[2] + rot[2, 0] * p0 + rot[2, 1] * p1 + rot[2, 2] * p2)
+
+
+@nb.njit(cache=True, inline="always")
+def _closest_triangle(
+    ax: float, ay: float, az: float, bx: float, by: float, bz: float,
+    cx: float, cy: float, cz: float,
+) -> tuple[int, float, float, float]:
+    """Closest point of triangle abc to the origin and the mask of the vertices kept
+    (Ericson, Real-Time Collision Detection, 5.1.5)."""
+    abx = bx - ax
+    aby = by - ay
+    abz = bz - az
+    acx = cx - ax
+    acy = cy - ay
+    acz = cz - az
+    d1 = -(abx * ax + aby * ay + abz * az)
+    d2 = -(acx * ax + acy * ay + acz * az)
+    if d1 <= 0.0 and d2 <= 0.0:
+        return 1, ax, ay, az
+    d3 = -(abx * bx + aby * by + abz * bz)
+    d4 = -(acx * bx + acy * by + acz * bz)
+    if d3 >= 0.0 and d4 <= d3:
+        return 2, bx, by, bz
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        v = d1 / (d1 - d3)
+        return 3, ax + v * abx, ay + v * aby, az + v * abz
+    d5 = -(abx * cx + aby * cy + abz * cz)
+    d6 = -(acx * cx + acy * cy + acz * cz)
+    if d6 >= 0.0 and d5 <= d6:
+        return 4, cx, cy, cz
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        w = d2 / (d2 - d6)
+        return 5, ax + w * acx, ay + w * acy, az + w * acz
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        return 6, bx + w * (cx - bx), by + w * (cy - by), bz + w * (cz - bz)
+    denom = 1.0 / (va + vb + vc)
+    v = vb * denom
+    w = vc * denom
+    return 7, ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w
+
+
+@nb.njit(cache=True, inline="always")
+def _outside(wk: np.ndarray, i0: int, i1: int, i2: int, i3: int) -> bool:
+    """Whether the origin lies beyond face (i0, i1, i2) of the tetrahedron, away from i3."""
+    ax, ay, az = wk[i0, 0], wk[i0, 1], wk[i0, 2]
+    ux, uy, uz = wk[i1, 0] - ax, wk[i1, 1] - ay, wk[i1, 2] - az
+    vx, vy, vz = wk[i2, 0] - ax, wk[i2, 1] - ay, wk[i2, 2] - az
+    nx = uy * vz - uz * vy
+    ny = uz * vx - ux * vz
+    nz = ux * vy - uy * vx
+    sp = -(nx * ax + ny * ay + nz * az)
+    sd = nx * (wk[i3, 0] - ax) + ny * (wk[i3, 1] - ay) + nz * (wk[i3, 2] - az)
+    if abs(sd) < 1e-20:
+        return True
+    return sp * sd < 0.0
+
+
+@nb.njit(cache=True)
+def _reduce(wk: np.ndarray, n: int, keep: np.ndarray) -> tuple[int, float, float, float]:
+    """Closest point of conv(wk[:n]) to the origin; compacts wk to the vertices needed.
+
+    Returns (new count, v); count 0 means the origin is inside the tetrahedron."""
+    if n == 1:
+        return 1, wk[0, 0], wk[0, 1], wk[0, 2]
+    if n == 2:
+        ax, ay, az = wk[0, 0], wk[0, 1], wk[0, 2]
+        abx, aby, abz = wk[1, 0] - ax, wk[1, 1] - ay, wk[1, 2] - az
+        den = abx * abx + aby * aby + abz * abz
+        t = -(ax * abx + ay * aby + az * abz) / den if den > 0.0 else 0.0
+        if t <= 0.0:
+            return 1, ax, ay, az
+        if t >= 1.0:
+            wk[0, 0] = wk[1, 0]
+            wk[0, 1] = wk[1, 1]
+            wk[0, 2] = wk[1, 2]
+            return 1, wk[0, 0], wk[0, 1], wk[0, 2]
+        return 2, ax + t * abx, ay + t * aby, az + t * abz
+    if n == 3:
+        mask, vx, vy, vz = _closest_triangle(
+            wk[0, 0], wk[0, 1], wk[0, 2], wk[1, 0], wk[1, 1], wk[1, 2],
+            wk[2, 0], wk[2, 1], wk[2, 2])
+        k = 0
+        for i in range(3):
+            if mask & (1 << i):
+                keep[k] = i
+                k += 1
+        for i in range(k):
+            for c in range(3):
+                wk[4 + i, c] = wk[keep[i], c]
+        for i in range(k):
+            for c in range(3):
+                wk[i, c] = wk[4 + i, c]
+        return k, vx, vy, vz
+    best = 1e300
+    best_mask = 0
+    bf = -1
+    bx = 0.0
+    by = 0.0
+    bz = 0.0
+    for f in range(4):
+        if f == 0:
+            i0, i1, i2, i3 = 0, 1, 2, 3
+        elif f == 1:
+            i0, i1, i2, i3 = 0, 2, 3, 1
+        elif f == 2:
+            i0, i1, i2, i3 = 0, 3, 1, 2
+        else:
+            i0, i1, i2, i3 = 1, 3, 2, 0
+        if _outside(wk, i0, i1, i2, i3):
+            mask, vx, vy, vz = _closest_triangle(
+                wk[i0, 0], wk[i0, 1], wk[i0, 2], wk[i1, 0], wk[i1, 1], wk[i1, 2],
+                wk[i2, 0], wk[i2, 1], wk[i2, 2])
+            dd = vx * vx + vy * vy + vz * vz
+            if dd < best:
+                best = dd
+                best_mask = mask
+                bf = f
+                bx, by, bz = vx, vy, vz
+    if bf < 0:
+        return 0, 0.0, 0.0, 0.0
+    if bf == 0:
+        i0, i1, i2 = 0, 1, 2
+    elif bf == 1:
+        i0, i1, i2 = 0, 2, 3
+    elif bf == 2:
+        i0, i1, i2 = 0, 3, 1
+    else:
+        i0, i1, i2 = 1, 3, 2
+    k = 0
+    for i in range(3):
+        if best_mask & (1 << i):
+            keep[k] = i0 if i == 0 else (i1 if i == 1 else i2)
+            k += 1
+    for i in range(k):
+        for c in range(3):
+            wk[4 + i, c] = wk[keep[i], c]
+    for i in range(k):
+        for c in range(3):
+            wk[i, c] = wk[4 + i, c]
+    return k, bx, by, bz
+
+
+@nb.njit(cache=True)
+def _gjk(
+    type_a: int, rot_a: np.ndarray, cen_a: np.ndarray, half_a: np.ndarray, ero_a: float,
+    box_b: bool, lo: np.ndarray, hi: np.ndarray,
+    type_b: int, rot_b: np.ndarray, cen_b: np.ndarray, half_b: np.ndarray, ero_b: float,
+    far: float, wk: np.ndarray, keep: np.ndarray,
+) -> tuple[float, float]:
+    """Distance bounds (lower, upper) between body a and either the AABB [lo, hi] (``box_b``)
+    or body b; stops once the lower bound exceeds ``far``. (0, 0): they intersect.
+
+    ``wk`` is a (8, 3) and ``keep`` a (4,) integer workspace."""
+    if box_b:
+        dx = 0.5 * (lo[0] + hi[0]) - cen_a[0]
+        dy = 0.5 * (lo[1] + hi[1]) - cen_a[1]
+        dz = 0.5 * (lo[2] + hi[2]) - cen_a[2]
+    else:
+        dx = cen_b[0] - cen_a[0]
+        dy = cen_b[1] - cen_a[1]
+        dz = cen_b[2] - cen_a[2]
+    if dx * dx + dy * dy + dz * dz < 1e-24:
+        dx = 1.0
+    ax, ay, az = _support(type_a, rot_a, cen_a, half_a, ero_a, dx, dy, dz)
+    if box_b:
+        bx = hi[0] if -dx >= 0.0 else lo[0]
+        by = hi[1] if -dy >= 0.0 else lo[1]
+        bz = hi[2] if -dz >= 0.0 else lo[2]
+    else:
+        bx, by, bz = _support(type_b, rot_b, cen_b, half_b, ero_b, -dx, -dy, -dz)
+    vx = ax - bx
+    vy = ay - by
+    vz = az - bz
+    n = 0
+    lower = 0.0
+    for _ in range(64):
+        vv = vx * vx + vy * vy + vz * vz
+        if vv < 1e-24:
+            return 0.0, 0.0
+        vn = math.sqrt(vv)
+        ax, ay, az = _support(type_a, rot_a, cen_a, half_a, ero_a, -vx, -vy, -vz)
+        if box_b:
+            bx = hi[0] if vx >= 0.0 else lo[0]
+            by = hi[1] if vy >= 0.0 else lo[1]
+            bz = hi[2] if vz >= 0.0 else lo[2]
+        else:
+            bx, by, bz = _support(type_b, rot_b, cen_b, half_b, ero_b, vx, vy, vz)
+        wx = ax - bx
+        wy = ay - by
+        wz = az - bz
+        lb = (vx * wx + vy * wy + vz * wz) / vn
+        if lb > lower:
+            lower = lb
+        if lower > far or vn - lower <= GJK_EPS:
+            return lower, vn
+        for i in range(n):
+            if abs(wk[i, 0] - wx) + abs(wk[i, 1] - wy) + abs(wk[i, 2] - wz) < 1e-15:
+                return lower, vn
+        wk[n, 0] = wx
+        wk[n, 1] = wy
+        wk[n, 2] = wz
+        n, vx, vy, vz = _reduce(wk, n + 1, keep)
+        if n == 0:
+            return 0.0, 0.0
+    return lower, math.sqrt(vx * vx + vy * vy + vz * vz)
+
+
+@nb.njit(cache=True)
+def _interp(q: np.ndarray, tau: float, out: np.ndarray) -> None:
+    """Joint vector at fractional sample index tau (linear between samples)."""
+    i = math.floor(tau)
+    last = q.shape[0] - 1
+    if i >= last:
+        out[:] = q[last]
+        return
+    f = tau - i
+    for j in range(6):
+        out[j] = q[i, j] + f * (q[i + 1, j] - q[i, j])
+
+
+@nb.njit(cache=True)
+def _delta(cum: np.ndarray, lever: np.ndarray, b: int, ta: float, tb: float,
+           trav: np.ndarray) -> float:
+    """Bound on the path length of any point of body b between fractional sample indices
+    (cum: cumulative absolute joint travel (T, 6)); fills ``trav`` with the joint travel."""
+    last = cum.shape[0] - 1
+    ia = min(math.floor(ta), last)
+    ib = min(math.floor(tb), last)
+    out = 0.0
+    for j in range(6):
+        ca = cum[ia, j]
+        if ia < last:
+            ca += (ta - ia) * (cum[ia + 1, j] - cum[ia, j])
+        cb = cum[ib, j]
+        if ib < last:
+            cb += (tb - ib) * (cum[ib + 1, j] - cum[ib, j])
+        trav[j] = cb - ca
+        out += trav[j] * lever[j, b]
+    return out
+
+
+@nb.njit(cache=True)
+def _pose_body(
+    q: np.ndarray, tau: float, roll: float, brot: np.ndarray, bcen: np.ndarray,
+    body_sub: np.ndarray, body_rot: np.ndarray, body_off: np.ndarray,
+    qtmp: np.ndarray, srot: np.ndarray, scen: np.ndarray, ws: np.ndarray,
+    rot_out: np.ndarray, cen_out: np.ndarray,
+) -> None:
+    """Poses of all bodies at fractional sample index tau (cached at integer samples)."""
+    i = math.floor(tau)
+    if tau == i:
+        rot_out[:, :, :] = brot[i]
+        cen_out[:, :] = bcen[i]
+        return
+    _interp(q, tau, qtmp)
+    _fk(qtmp, roll, srot, scen, ws)
+    _body_pose(srot, scen, body_sub, body_rot, body_off, rot_out, cen_out)
+
+
+@nb.njit(cache=True)
+def _box_distance(
+    b: int, btype: int, rot: np.ndarray, cen: np.ndarray, sub_centre_x: float,
+    sub_centre_y: float, sub_centre_z: float, radius: float, half: np.ndarray,
+    lo: np.ndarray, hi: np.ndarray, far: float, wk: np.ndarray, keep: np.ndarray,
+) -> float:
+    """Lower bound on the distance from body b (pose rot (3,3), cen (3,)) to box [lo, hi];
+    0 when the body enters it. Cheap tests first: the bounding ball about the element
+    centre, then a point surely inside the body."""
+    ex = max(lo[0] - sub_centre_x, 0.0, sub_centre_x - hi[0])
+    ey = max(lo[1] - sub_centre_y, 0.0, sub_centre_y - hi[1])
+    ez = max(lo[2] - sub_centre_z, 0.0, sub_centre_z - hi[2])
+    ball = math.sqrt(ex * ex + ey * ey + ez * ez) - radius
+    if ball > far:
+        return ball
+    if btype == 2:
+        px, py, pz = cen[0], cen[1], cen[2]
+    else:
+        s = -_INNER if btype == 0 else _INNER
+        k = s / math.sqrt(3.0)
+        px = cen[0] + k * (rot[0, 0] + rot[0, 1] + rot[0, 2])
+        py = cen[1] + k * (rot[1, 0] + rot[1, 1] + rot[1, 2])
+        pz = cen[2] + k * (rot[2, 0] + rot[2, 1] + rot[2, 2])
+    if lo[0] < px < hi[0] and lo[1] < py < hi[1] and lo[2] < pz < hi[2]:
+        return 0.0
+    if btype != 2:
+        # the body lies inside each of its four cap planes: a box wholly beyond one is
+        # at least that far away
+        best = ball
+        for i in range(4):
+            m0 = _PLANES[btype, i, 0]
+            m1 = _PLANES[btype, i, 1]
+            m2 = _PLANES[btype, i, 2]
+            n0 = rot[0, 0] * m0 + rot[0, 1] * m1 + rot[0, 2] * m2
+            n1 = rot[1, 0] * m0 + rot[1, 1] * m1 + rot[1, 2] * m2
+            n2 = rot[2, 0] * m0 + rot[2, 1] * m1 + rot[2, 2] * m2
+            off = _PLANES[btype, i, 3] + n0 * cen[0] + n1 * cen[1] + n2 * cen[2]
+            near = (min(n0 * lo[0], n0 * hi[0]) + min(n1 * lo[1], n1 * hi[1])
+                    + min(n2 * lo[2], n2 * hi[2]))
+            if near - off > best:
+                best = near - off
+        if best > far:
+            return best
+    lower, upper = _gjk(btype, rot, cen, half, 0.0, True, lo, hi, 0, rot, cen, half, 0.0,
+                        far, wk, keep)
+    if upper <= 0.0:
+        return 0.0
+    return max(lower, ball, 0.0) if lower > 0.0 else max(ball, 1e-300)
+
+
+@nb.njit(cache=True)
+def _axis_bound(
+    rot_sub: np.ndarray, trav: np.ndarray, lever: np.ndarray, b: int, dax: np.ndarray,
+) -> None:
+    """Per-world-axis bound on the motion of body b over an interval (a joint moves nothing
+    along its own axis; the axis itself turns by at most the proximal joints' travel)."""
+    inv = 1.0 / math.sqrt(3.0)
+    dax[0] = 0.0
+    dax[1] = 0.0
+    dax[2] = 0.0
+    prox = 0.0
+    for j in range(6):
+        if lever[j, b] > 0.0 and trav[j] > 0.0:
+            for a in range(3):
+                if j == 0:
+                    u = (rot_sub[0, a, 0] + rot_sub[0, a, 1] + rot_sub[0, a, 2]) * inv
+                elif j == 1:
+                    u = rot_sub[1, a, 0]
+                elif j == 2:
+                    u = (rot_sub[2, a, 0] + rot_sub[2, a, 1] + rot_sub[2, a, 2]) * inv
+                elif j == 3:
+                    u = (rot_sub[4, a, 0] + rot_sub[4, a, 1] + rot_sub[4, a, 2]) * inv
+                elif j == 4:
+                    u = rot_sub[5, a, 0]
+                else:
+                    u = (rot_sub[6, a, 0] + rot_sub[6, a, 1] + rot_sub[6, a, 2]) * inv
+                sn = math.sqrt(max(0.0, 1.0 - u * u)) + prox
+                dax[a] += trav[j] * lever[j, b] * min(1.0, sn)
+        prox += trav[j]
+
+
+@nb.njit(cache=True)
+def _decide_run(
+    q: np.ndarray, cum: np.ndarray, roll: float, brot: np.ndarray, bcen: np.ndarray,
+    srot_s: np.ndarray, scen_s: np.ndarray,
+    b: int, body_type: np.ndarray, body_sub: np.ndarray, body_rot: np.ndarray,
+    body_off: np.ndarray, body_half: np.ndarray, lever: np.ndarray,
+    t_start: int, t_end: int, bi: int, bj: int, bk: int, shrink: float, margin: float,
+    sc: tuple,  # scratch arrays
+) -> tuple[bool, int]:
+    """Whether body b enters box (bi, bj, bk) (shrunk by ``shrink``) during samples
+    [t_start, t_end], by bisection in time; also returns the number of distance
+    evaluations. An interval [ta, tb] is cleared when d(ta) + d(tb) > δ(ta, tb)."""
+    (trav, qtmp, srot, scen, ws, rot_a, cen_a, lo, hi, lo2, hi2, dax, wk, keep,
+     _dist, stack_a, stack_b, stack_da, stack_db, stack_d) = sc
+    btype = body_type[b]
+    sub = body_sub[b]
+    radius = lever[6, b]
+    half = body_half[b]
+    hb = 0.5 * BOX - shrink
+    lo[0] = bi * BOX - hb
+    lo[1] = bj * BOX - hb
+    lo[2] = bk * BOX - hb
+    hi[0] = bi * BOX + hb
+    hi[1] = bj * BOX + hb
+    hi[2] = bk * BOX + hb
+    delta = _delta(cum, lever, b, float(t_start), float(t_end), trav)
+    da = _box_distance(b, btype, brot[t_start, b], bcen[t_start, b], scen_s[t_start, sub, 0],
+                       scen_s[t_start, sub, 1], scen_s[t_start, sub, 2], radius, half, lo,
+                       hi, delta, wk, keep)
+    if da <= 0.0:
+        return True, 1
+    if t_end == t_start or delta <= 0.0:
+        return False, 1
+    db = _box_distance(b, btype, brot[t_end, b], bcen[t_end, b], scen_s[t_end, sub, 0],
+                       scen_s[t_end, sub, 1], scen_s[t_end, sub, 2], radius, half, lo, hi,
+                       delta, wk, keep)
+    if db <= 0.0:
+        return True, 2
+    n_eval = 2
+    top = 0
+    stack_a[0] = float(t_start)
+    stack_b[0] = float(t_end)
+    stack_da[0] = da
+    stack_db[0] = db
+    stack_d[0] = 0
+    while top >= 0:
+        ta = stack_a[top]
+        tb = stack_b[top]
+        da = stack_da[top]
+        db = stack_db[top]
+        depth = stack_d[top]
+        top -= 1
+        delta = _delta(cum, lever, b, ta, tb, trav)
+        if da + db > delta:
+            continue
+        if tb - ta > 1.0:
+            tm = math.floor(0.5 * (ta + tb))
+        else:
+            # per-axis certificate at ta (a joint moves nothing along its own axis)
+            _pose_body(q, ta, roll, brot, bcen, body_sub, body_rot, body_off, qtmp, srot,
+                       scen, ws, rot_a, cen_a)
+            if ta == math.floor(ta):
+                srot[:, :, :] = srot_s[int(ta)]
+            _axis_bound(srot, trav, lever, b, dax)
+            for a in range(3):
+                lo2[a] = lo[a] - dax[a]
+                hi2[a] = hi[a] + dax[a]
+            lx, _ux = _gjk(btype, rot_a[b], cen_a[b], half, 0.0, True, lo2, hi2, 0, rot_a[b],
+                           cen_a[b], half, 0.0, 0.0, wk, keep)
+            n_eval += 1
+            if lx > 0.0:
+                continue
+            if delta < 0.5 * margin or depth >= MAX_DEPTH:
+                return True, n_eval
+            tm = 0.5 * (ta + tb)
+        if tm == math.floor(tm):
+            it = int(tm)
+            dm = _box_distance(b, btype, brot[it, b], bcen[it, b], scen_s[it, sub, 0],
+                               scen_s[it, sub, 1], scen_s[it, sub, 2], radius, half, lo, hi,
+                               delta, wk, keep)
+        else:
+            _pose_body(q, tm, roll, brot, bcen, body_sub, body_rot, body_off, qtmp, srot,
+                       scen, ws, rot_a, cen_a)
+            dm = _box_distance(b, btype, rot_a[b], cen_a[b], scen[sub, 0], scen[sub, 1],
+                               scen[sub, 2], radius, half, lo, hi, delta, wk, keep)
+        n_eval += 1
+        if dm <= 0.0:
+            return True, n_eval
+        top += 1
+        stack_a[top] = tm
+        stack_b[top] = tb
+        stack_da[top] = dm
+        stack_db[top] = db
+        stack_d[top] = depth + 1
+        top += 1
+        stack_a[top] = ta
+        stack_b[top] = tm
+        stack_da[top] = da
+        stack_db[top] = dm
+        stack_d[top] = depth + 1
+    return False, n_eval
+
+
+@nb.njit(cache=True)
+def _sweep_one(
+    q: np.ndarray, srot_s: np.ndarray, scen_s: np.ndarray, roll: float,
+    body_type: np.ndarray, body_sub: np.ndarray, body_rot: np.ndarray, body_off: np.ndarray,
+    body_half: np.ndarray, lever: np.ndarray, shrink: float, margin: float,
+    check_self: bool, pairs: np.ndarray,
+) -> tuple[np.ndarray, int, int, int, float, int]:
+    """Cloud of one move whose joint samples are q (T, 6), with the submodule poses at the
+    samples srot_s (T, 8, 3, 3), scen_s (T, 8, 3).
+
+    Returns (boxes (M, 3), evaluations, self_a, self_b, self_time_samples, error); self_a < 0
+    means no self-collision, error != 0 that the cloud left the scratch grid."""
+    t_count = q.shape[0]
+    n_bodies = body_type.shape[0]
+    g = GRID_HALF
+    size = 2 * g + 1
+    # body poses at the samples
+    brot = np.empty((t_count, n_bodies, 3, 3))
+    bcen = np.empty((t_count, n_bodies, 3))
+    for t in range(t_count):
+        _body_pose(srot_s[t], scen_s[t], body_sub, body_rot, body_off, brot[t], bcen[t])
+    cum = np.zeros((t_count, 6))
+    for t in range(1, t_count):
+        for j in range(6):
+            cum[t, j] = cum[t - 1, j] + abs(q[t, j] - q[t - 1, j])
+    sc = (np.empty(6), np.empty(6), np.empty((8, 3, 3)), np.empty((8, 3)),
+          np.empty((3, 3, 3)), np.empty((n_bodies, 3, 3)), np.empty((n_bodies, 3)),
+          np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3),
+          np.empty((8, 3)), np.empty(4, dtype=np.int64), np.empty(t_count),
+          np.empty(MAX_DEPTH + 4), np.empty(MAX_DEPTH + 4), np.empty(MAX_DEPTH + 4),
+          np.empty(MAX_DEPTH + 4), np.empty(MAX_DEPTH + 4, dtype=np.int64))
+    trav = sc[0]
+    inside = np.zeros((size, size, size), dtype=np.bool_)
+    run_end = np.full((size, size, size), -2, dtype=np.int64)
+    run_start = np.zeros((size, size, size), dtype=np.int64)
+    touched = np.empty((size * size * size, 3), dtype=np.int64)
+    out = np.empty((size * size * size, 3), dtype=np.int64)
+    n_out = 0
+    n_eval = 0
+    error = 0
+    intervals = max(t_count - 1, 1)
+    for b in range(n_bodies):
+        s = body_sub[b]
+        rad = lever[6, b]
+        n_touched = 0
+        for t in range(intervals):
+            ta = t
+            tb = min(t + 1, t_count - 1)
+            reach = rad + 0.5 * _delta(cum, lever, b, float(ta), float(tb), trav)
+            for e in range(2):
+                ts = ta if e == 0 else tb
+                i0 = math.floor((scen_s[ts, s, 0] - reach) / BOX + 0.5)
+                i1 = math.floor((scen_s[ts, s, 0] + reach) / BOX + 0.5)
+                j0 = math.floor((scen_s[ts, s, 1] - reach) / BOX + 0.5)
+                j1 = math.floor((scen_s[ts, s, 1] + reach) / BOX + 0.5)
+                k0 = math.floor((scen_s[ts, s, 2] - reach) / BOX + 0.5)
+                k1 = math.floor((scen_s[ts, s, 2] + reach) / BOX + 0.5)
+                if min(i0, j0, k0) < -g or max(i1, j1, k1) > g:
+                    error = 1
+                    continue
+                for bi in range(i0, i1 + 1):
+                    for bj in range(j0, j1 + 1):
+                        for bk in range(k0, k1 + 1):
+                            gi = bi + g
+                            gj = bj + g
+                            gk = bk + g
+                            if inside[gi, gj, gk]:
+                                continue
+                            re = run_end[gi, gj, gk]
+                            if re == t or re == t - 1:
+                                run_end[gi, gj, gk] = t
+                                continue
+                            if re >= 0:
+                                hit, ne = _decide_run(
+                                    q, cum, roll, brot, bcen, srot_s, scen_s, b, body_type,
+                                    body_sub, body_rot, body_off, body_half, lever,
+                                    run_start[gi, gj, gk], min(re + 1, t_count - 1),
+                                    bi, bj, bk, shrink, margin, sc)
+                                n_eval += ne
+                                if hit:
+                                    inside[gi, gj, gk] = True
+                                    out[n_out, 0] = bi
+                                    out[n_out, 1] = bj
+                                    out[n_out, 2] = bk
+                                    n_out += 1
+                                    run_end[gi, gj, gk] = -2
+                                    continue
+                            else:
+                                touched[n_touched, 0] = gi
+                                touched[n_touched, 1] = gj
+                                touched[n_touched, 2] = gk
+                                n_touched += 1
+                            run_start[gi, gj, gk] = t
+                            run_end[gi, gj, gk] = t
+        for c in range(n_touched):
+            gi = touched[c, 0]
+            gj = touched[c, 1]
+            gk = touched[c, 2]
+            re = run_end[gi, gj, gk]
+            if re >= 0 and not inside[gi, gj, gk]:
+                hit, ne = _decide_run(
+                    q, cum, roll, brot, bcen, srot_s, scen_s, b, body_type, body_sub,
+                    body_rot, body_off, body_half, lever, run_start[gi, gj, gk],
+                    min(re + 1, t_count - 1), gi - g, gj - g, gk - g, shrink, margin, sc)
+                n_eval += ne
+                if hit:
+                    inside[gi, gj, gk] = True
+                    out[n_out, 0] = gi - g
+                    out[n_out, 1] = gj - g
+                    out[n_out, 2] = gk - g
+                    n_out += 1
+            run_end[gi, gj, gk] = -2
+
+    self_a = -1
+    self_b = -1
+    self_t = 0.0
+    if check_self and t_count > 1:
+        self_a, self_b, self_t, ne = _self_collision(
+            q, cum, roll, brot, bcen, body_type, body_sub, body_rot, body_off, body_half,
+            lever, 0.5 * shrink, margin, pairs, sc)
+        n_eval += ne
+    return out[:n_out].copy(), n_eval, self_a, self_b, self_t, error
+
+
+@nb.njit(cache=True)
+def _pair_delta(cum: np.ndarray, lever: np.ndarray, ka: int, kb: int, ta: float, tb: float,
+                trav: np.ndarray) -> float:
+    """Bound on the relative motion of two bodies: only joints that move exactly one count."""
+    _delta(cum, lever, ka, ta, tb, trav)
+    out = 0.0
+    for j in range(6):
+        la = lever[j, ka]
+        lb = lever[j, kb]
+        if (la > 0.0) != (lb > 0.0):
+            out += trav[j] * max(la, lb)
+    return out
+
+
+@nb.njit(cache=True)
+def _pair_distance(
+    ka: int, kb: int, body_type: np.ndarray, rot: np.ndarray, cen: np.ndarray,
+    ero: float, far: float, half: np.ndarray, wk: np.ndarray, keep: np.ndarray,
+) -> float:
+    """Lower bound on the distance between two eroded bodies; 0 when they intersect."""
+    dx = cen[ka, 0] - cen[kb, 0]
+    dy = cen[ka, 1] - cen[kb, 1]
+    dz = cen[ka, 2] - cen[kb, 2]
+    ball = math.sqrt(dx * dx + dy * dy + dz * dz) - 2.0 * (BALL_RADIUS - ero)
+    if ball > far:
+        return ball
+    lower, upper = _gjk(body_type[ka], rot[ka], cen[ka], half, ero, False, half, half,
+                        body_type[kb], rot[kb], cen[kb], half, ero, far, wk, keep)
+    if upper <= 0.0:
+        return 0.0
+    return max(lower, ball, 1e-300)
+
+
+@nb.njit(cache=True)
+def _self_collision(
+    q: np.ndarray, cum: np.ndarray, roll: float, brot: np.ndarray, bcen: np.ndarray,
+    body_type: np.ndarray, body_sub: np.ndarray, body_rot: np.ndarray, body_off: np.ndarray,
+    body_half: np.ndarray, lever: np.ndarray, ero: float, margin: float, pairs: np.ndarray,
+    sc: tuple,
+) -> tuple[int, int, float, int]:
+    """First pair of submodules whose eroded solids meet during the move, and when
+    (in samples); (-1, -1, 0, n) when none."""
+    (trav, qtmp, srot, scen, ws, rot_a, cen_a, _lo, _hi, _lo2, _hi2, _dax, wk, keep,
+     _dist, stack_a, stack_b, stack_da, stack_db, stack_d) = sc
+    t_count = q.shape[0]
+    half = body_half[0]
+    n_eval = 0
+    best_t = 1e300
+    best_a = -1
+    best_b = -1
+    last = t_count - 1
+    for p in range(pairs.shape[0]):
+        ka = pairs[p, 0]
+        kb = pairs[p, 1]
+        delta = _pair_delta(cum, lever, ka, kb, 0.0, float(last), trav)
+        da = _pair_distance(ka, kb, body_type, brot[0], bcen[0], ero, delta, half, wk, keep)
+        n_eval += 1
+        if da <= 0.0:
+            best_t = 0.0
+            best_a = ka
+            best_b = kb
+            break
+        if delta <= 0.0:
+            continue
+        db = _pair_distance(ka, kb, body_type, brot[last], bcen[last], ero, delta, half, wk,
+                            keep)
+        n_eval += 1
+        hit_t = -1.0
+        top = 0
+        stack_a[0] = 0.0
+        stack_b[0] = float(last)
+        stack_da[0] = da
+        stack_db[0] = db
+        stack_d[0] = 0
+        if db <= 0.0:
+            # collides at the end; find the first time below
+            stack_db[0] = 0.0
+        while top >= 0:
+            ta = stack_a[top]
+            tb = stack_b[top]
+            da = stack_da[top]
+            db = stack_db[top]
+            depth = stack_d[top]
+            top -= 1
+            if ta >= best_t:
+                continue
+            delta = _pair_delta(cum, lever, ka, kb, ta, tb, trav)
+            if da + db > delta:
+                continue
+            if delta < 0.5 * margin or depth >= MAX_DEPTH:
+                hit_t = ta
+                break
+            if tb - ta > 1.0:
+                tm = math.floor(0.5 * (ta + tb))
+                it = int(tm)
+                dm = _pair_distance(ka, kb, body_type, brot[it], bcen[it], ero, delta, half,
+                                    wk, keep)
+            else:
+                tm = 0.5 * (ta + tb)
+                _pose_body(q, tm, roll, brot, bcen, body_sub, body_rot, body_off, qtmp,
+                           srot, scen, ws, rot_a, cen_a)
+                dm = _pair_distance(ka, kb, body_type, rot_a, cen_a, ero, delta, half, wk,
+                                    keep)
+            n_eval += 1
+            if dm <= 0.0:
+                # a collision at tm: look for an earlier one in [ta, tm] only
+                best_here = tm
+                if tm < best_t:
+                    best_t = tm
+                    best_a = ka
+                    best_b = kb
+                top += 1
+                stack_a[top] = ta
+                stack_b[top] = tm
+                stack_da[top] = da
+                stack_db[top] = 0.0
+                stack_d[top] = depth + 1
+                _ = best_here
+                if tm - ta <= 1.0 and delta < 4.0 * margin:
+                    break
+                continue
+            top += 1
+            stack_a[top] = tm
+            stack_b[top] = tb
+            stack_da[top] = dm
+            stack_db[top] = db
+            stack_d[top] = depth + 1
+            top += 1
+            stack_a[top] = ta
+            stack_b[top] = tm
+            stack_da[top] = da
+            stack_db[top] = dm
+            stack_d[top] = depth + 1
+        if hit_t >= 0.0 and hit_t < best_t:
+            best_t = hit_t
+            best_a = ka
+            best_b = kb
+    if best_a < 0:
+        return -1, -1, 0.0, n_eval
+    return best_a, best_b, best_t, n_eval
+
+
+# ---------------------------------------------------------------------------------------------
+# Python driver
+# ---------------------------------------------------------------------------------------------
+
+
+def _bodies(
+    attachments: tuple[Attachment, ...],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Arrays describing the 8 submodules plus any attachments: type, submodule, rotation
+    and offset in the submodule frame, half extents, radius about the element centre."""
+    n = 8 + len(attachments)
+    btype = np.zeros(n, dtype=np.int64)
+    bsub = np.zeros(n, dtype=np.int64)
+    brot = np.repeat(np.eye(3)[None], n, axis=0)
+    boff = np.zeros((n, 3))
+    bhalf = np.zeros((n, 3))
+    brad = np.zeros(n)
+    for k in range(8):
+        btype[k] = 1 if model.SUBMODULE_IS_UPPER[k] else 0
+        bsub[k] = k
+        brad[k] = BALL_RADIUS
+    for i, att in enumerate(attachments):
+        b = 8 + i
+        btype[b] = 2
+        bsub[b] = int(CONNECTOR_SUBMODULE[att.connector])
+        c2s = CONNECTOR2SUB[att.connector]
+        brot[b] = c2s
+        boff[b] = HALF_CUBE * c2s[:, 0] + c2s @ np.asarray(att.offset, dtype=np.float64)
+        bhalf[b] = np.asarray(att.half_extents, dtype=np.float64)
+        brad[b] = float(np.linalg.norm(boff[b]) + np.linalg.norm(bhalf[b]))
+    return btype, bsub, brot, boff, bhalf, brad
+
+
+def sweep_clouds(
+    q_from: FloatArray,
+    q_to: FloatArray,
+    conn: Connection,
+    settings: CloudSettings,
+    attachments: tuple[Attachment, ...] = (),
+) -> list[Cloud]:
+    """Clouds of N moves (rad, shape (N, 6) each) under ``settings.motion``."""
+    from roombots.cloud import Cloud, SelfCollision
 
     traj = simulate_moves(q_from, q_to, settings.motion)
-    out = []
-    offs = np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij")).reshape(3, -1).T
+    btype, bsub, brot, boff, bhalf, brad = _bodies(attachments)
+    lever = np.zeros((7, len(btype)))
+    lever[:6] = lever_arms(bsub, brad)
+    lever[6] = brad
+    shrink = settings.tolerance + settings.contact_margin
+    pairs = self_collision_pairs()
+    out: list[Cloud] = []
     for i in range(len(q_from)):
         _, q = traj.single(i)
-        dq = np.abs(np.diff(q, axis=0))
-        delta = dq @ LEVER  # (T-1, 8) bound of motion per interval
-        sub = np.maximum(1, np.ceil(delta.max(axis=1) / settings.accuracy)).astype(int)
-        pts = [q[:1]]
-        for t in range(len(dq)):
-            f = (np.arange(1, sub[t] + 1) / sub[t])[:, None]
-            pts.append(q[t] + f * (q[t + 1] - q[t]))
-        qs = np.concatenate(pts)
-        margin = settings.accuracy / 2
-        _, centres = submodule_poses(qs, conn)
-        c = centres.reshape(-1, 3)
-        base = np.rint(c / BOX).astype(np.int64)
-        cand = (base[:, None, :] + offs[None]).reshape(-1, 3)
-        cc = np.repeat(c, len(offs), axis=0)
-        gap = np.abs(cc - cand * BOX) - BOX / 2 + settings.tolerance
-        d = np.linalg.norm(np.maximum(gap, 0), axis=1)
-        hit = d < BALL_RADIUS + margin
-        boxes = np.unique(cand[hit], axis=0)
-        out.append(Cloud(boxes=boxes, duration_s=float(traj.durations[i])))
+        q = np.ascontiguousarray(q)
+        rot_s, cen_s = submodule_poses(q, conn)
+        boxes, _n_eval, sa, sb, st, err = _sweep_one(
+            q, np.ascontiguousarray(rot_s), np.ascontiguousarray(cen_s), conn.roll,
+            btype, bsub, brot, boff, bhalf, lever, shrink, settings.contact_margin,
+            settings.self_collision, pairs,
+        )
+        if err:
+            raise ValueError(
+                f"move {i}: the cloud leaves the kernel's {2 * GRID_HALF + 1}³ scratch grid"
+            )
+        order = np.lexsort((boxes[:, 2], boxes[:, 1], boxes[:, 0]))
+        collision = None
+        if sa >= 0:
+            collision = SelfCollision((int(sa), int(sb)), float(st) * settings.motion.dt)
+        out.append(Cloud(boxes=boxes[order], duration_s=float(traj.durations[i]),
+                         self_collision=collision))
     return out
