@@ -317,20 +317,43 @@ def heuristic(roadmap: Roadmap, goal: int, cost: Cost) -> FloatArray:
     the circle and in space), and so does their maximum.
     """
     prep = _prepared(roadmap)
-    dq = np.abs(model.wrap_angle(roadmap.q_rad[goal] - roadmap.q_rad))
-    dend = np.linalg.norm(roadmap.end_position[goal] - roadmap.end_position, axis=1)
-    safe = np.where(prep.max_joint_step > 1e-12, prep.max_joint_step, np.inf)
-    hops = (dq / safe).max(axis=1)
-    if prep.max_end_step > 1e-12:
-        hops = np.maximum(hops, dend / prep.max_end_step)
+    mode = {"hops": 0, "volume": 1, "time": 2}[cost]
+    return _heuristic_kernel(roadmap.q_rad, roadmap.end_position, goal, prep.max_joint_step,
+                             prep.max_end_step, model.MAX_SPEED, prep.time_alpha,
+                             prep.min_cost[cost], mode)
+
+
+@numba.njit(cache=True)
+def _heuristic_kernel(q: FloatArray, end: FloatArray, goal: int, max_joint_step: FloatArray,
+                      max_end_step: float, vmax: FloatArray, alpha: float, min_cost: float,
+                      mode: int) -> FloatArray:
+    """The bounds of :func:`heuristic`; mode 0 hops, 1 volume, 2 time. Shape (M,)."""
+    m = q.shape[0]
+    out = np.empty(m)
+    two_pi = 2.0 * np.pi
     # Shave a relative 1e-9 so that rounding never makes the bound exceed a true cost.
     shave = 1.0 - 1e-9
-    if cost == "hops":
-        return hops * shave
-    if cost == "volume":
-        return hops * prep.min_cost["volume"] * shave
-    t = prep.time_alpha * (dq / model.MAX_SPEED).max(axis=1)
-    return np.maximum(t, hops * prep.min_cost["time"]) * shave
+    for i in range(m):
+        hops = 0.0
+        tmin = 0.0
+        for j in range(6):
+            d = q[goal, j] - q[i, j]
+            d = abs(d - two_pi * np.floor(d / two_pi + 0.5))
+            if max_joint_step[j] > 1e-12:
+                hops = max(hops, d / max_joint_step[j])
+            tmin = max(tmin, d / vmax[j])
+        if max_end_step > 1e-12:
+            dx = end[goal, 0] - end[i, 0]
+            dy = end[goal, 1] - end[i, 1]
+            dz = end[goal, 2] - end[i, 2]
+            hops = max(hops, np.sqrt(dx * dx + dy * dy + dz * dz) / max_end_step)
+        if mode == 0:
+            out[i] = hops * shave
+        elif mode == 1:
+            out[i] = hops * min_cost * shave
+        else:
+            out[i] = max(alpha * tmin, hops * min_cost) * shave
+    return out
 
 
 # --- A* ---------------------------------------------------------------------------------
