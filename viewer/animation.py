@@ -16,6 +16,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -35,8 +36,12 @@ class Timeline:
         q: joint vectors (rad), shape (T, 6).
         step: index of the step each sample belongs to, shape (T,).
         step_starts: start time of each step (s), shape (S,).
-        step_clouds: the cloud of each step, boxes shape (M_s, 3).
+        step_clouds: the cloud of each step, world boxes shape (M_s, 3).
         label: what it animates ("path", "move", "program").
+        roots: the root of each sample, 0 (C0X) or 1 (C3X), shape (T,), or ``None`` (C0X).
+        root2world: the root frame of each step in the world, shape (S, 4, 4), or ``None``.
+        plate_events: a program's plate events (time_s, plate, action, plate2world,
+            connector), in time order.
     """
 
     times: FloatArray
@@ -45,6 +50,9 @@ class Timeline:
     step_starts: FloatArray
     step_clouds: tuple[IntArray, ...]
     label: str
+    roots: IntArray | None = None
+    root2world: FloatArray | None = None
+    plate_events: tuple[dict[str, Any], ...] = ()
 
     def __post_init__(self) -> None:
         if len(self.times) == 0 or self.q.shape != (len(self.times), 6):
@@ -75,6 +83,28 @@ class Timeline:
         t0, t1 = self.times[i], self.times[i + 1]
         w = 0.0 if t1 <= t0 else (tt - t0) / (t1 - t0)
         return (1.0 - w) * self.q[i] + w * self.q[i + 1]
+
+    def sample_at(self, t: float) -> int:
+        """Index of the last sample at or before time ``t`` (s)."""
+        i = int(np.searchsorted(self.times, t, side="right")) - 1
+        return min(max(i, 0), len(self.times) - 1)
+
+    def root_at(self, t: float) -> tuple[bool, FloatArray | None]:
+        """Whether the chain is rooted at C3X at time ``t``, and its root frame (4, 4)."""
+        backward = bool(self.roots[self.sample_at(t)] == 1) if self.roots is not None else False
+        if self.root2world is None or self.n_steps == 0:
+            return backward, None
+        return backward, self.root2world[self.step_at(t)]
+
+    def plates_at(self, t: float) -> dict[int, tuple[FloatArray, int | None]]:
+        """Each plate's last event at or before ``t``: its pose (4, 4) and holding connector."""
+        state: dict[int, tuple[FloatArray, int | None]] = {}
+        for e in self.plate_events:
+            if float(e.get("time_s", 0.0)) > t + 1e-9:
+                break
+            held = e.get("connector") if e.get("action") == "grab" else None
+            state[int(e["plate"])] = (np.asarray(e["plate2world"], dtype=np.float64), held)
+        return state
 
     def step_at(self, t: float) -> int:
         """The step under way at time ``t`` (s); -1 when there are no steps."""
@@ -142,12 +172,21 @@ def timeline_from_path(reply: PathReply, motion: MotionSettings = DEFAULT_MOTION
     return timeline_from_moves(qf, qt, [s.cloud for s in reply.steps], motion, label="path")
 
 
+def world_boxes(boxes: npt.ArrayLike, root2world: npt.ArrayLike) -> IntArray:
+    """Boxes (N, 3) of a root frame as world boxes, through ``root2world`` (4, 4)."""
+    b = np.asarray(boxes, dtype=np.float64).reshape(-1, 3)
+    t = np.asarray(root2world, dtype=np.float64)
+    centres = b * model.BOX @ t[:3, :3].T + t[:3, 3]
+    return np.rint(centres / model.BOX).astype(np.int64)
+
+
 def timeline_from_program(reply: ProgramReply) -> Timeline:
     """Timeline of a program's trajectory; each move's cloud shows from the move's start.
 
-    A move's start is its ``start_s`` (or ``t_start``) when the reply gives it; otherwise
-    the moves are spread over the trajectory in order, each starting at the first
-    sample after the previous move's start where the joints leave the move's ``from``.
+    A move starts at its ``t_start`` (or ``start_s``) when the reply gives it; otherwise
+    the moves are spread over the trajectory in order (where the joints start moving
+    again). Clouds (root frame of their move) are drawn in the world through the move's
+    ``root2world`` when given.
     """
     times = reply.times - (reply.times[0] if len(reply.times) else 0.0)
     q = reply.q
@@ -155,10 +194,14 @@ def timeline_from_program(reply: ProgramReply) -> Timeline:
         raise ValueError("program: expected a trajectory with at least one sample")
     starts: list[float] = []
     clouds: list[IntArray] = []
+    frames: list[FloatArray] = []
     for m in reply.moves:
-        start = m.get("start_s", m.get("t_start"))
+        start = m.get("t_start", m.get("start_s"))
         starts.append(float(start) if start is not None else np.nan)
-        clouds.append(np.asarray(m.get("cloud") or [], dtype=np.int64).reshape(-1, 3))
+        r2w = np.asarray(m.get("root2world") if m.get("root2world") is not None else np.eye(4),
+                         dtype=np.float64)
+        frames.append(r2w)
+        clouds.append(world_boxes(m.get("cloud") or [], r2w))
     st: FloatArray = np.asarray(starts, dtype=np.float64)
     if len(st) and np.isnan(st).any():
         st = _move_starts_from_motion(times, q, len(st))
@@ -166,7 +209,9 @@ def timeline_from_program(reply: ProgramReply) -> Timeline:
         np.clip(np.searchsorted(st, times, side="right") - 1, 0, None).astype(np.int64)
         if len(st) else np.zeros(len(times), dtype=np.int64)
     )
-    return Timeline(times, q, step, st, tuple(clouds), "program")
+    events = tuple(sorted(reply.plate_events, key=lambda e: float(e.get("time_s", 0.0))))
+    return Timeline(times, q, step, st, tuple(clouds), "program", roots=reply.roots,
+                    root2world=np.stack(frames) if frames else None, plate_events=events)
 
 
 def _move_starts_from_motion(times: FloatArray, q: FloatArray, n_moves: int) -> FloatArray:

@@ -413,14 +413,16 @@ class ViewerApp:
     def run_program(self) -> ProgramReply:
         """``/v1/programs`` of the text area; animate its trajectory and its moves' clouds."""
         reply = self.client.program(self.connection_dd.value, self.program_txt.value,
-                                    self.obstacles)
+                                    self.obstacles, q_start_move=self.start_move())
         self.state.last_program = reply
         self.state.last_error = None
         blocked = [m for m in reply.moves if m.get("free") is False]
         lines = [f"**Program:** {len(reply.moves)} moves, {reply.duration_s:.2f} s, "
-                 f"{len(blocked)} blocked"]
+                 f"{len(blocked)} blocked, {len(reply.issues)} issues"]
         lines += [f"- line {m.get('line')}: `{m.get('instruction', '')}` meets "
                   f"{m.get('colliding_boxes')}" for m in blocked[:5]]
+        lines += [f"- line {i.get('line')}: {i.get('kind')}: {i.get('message')}"
+                  for i in reply.issues[:5]]
         self.result_md.content = "\n".join(lines)
         if len(reply.times):
             if self.scene is not None:
@@ -432,19 +434,39 @@ class ViewerApp:
     def _play(self, timeline: Timeline) -> None:
         if self.scene is not None:
             self.scene.set_step_clouds(list(timeline.step_clouds))
+            self.scene.clear_plates()
         self.time_slider.max = max(timeline.duration, 0.01)
         self.player.load(timeline, play=True)
 
     def _on_frame(self, t: float, q: FloatArray, step: int) -> None:
         if self.scene is None:
             return
-        self.scene.set_pose(0, q)
         tl = self.player.timeline
+        if tl is not None and tl.label == "program":
+            backward, root2world = tl.root_at(t)
+            self.scene.set_pose(0, q, backward=backward,
+                                root2world=np.eye(4) if root2world is None else root2world)
+            self._show_plates(tl, t)
+        else:
+            self.scene.set_pose(0, q, backward=False, root2world=np.eye(4))
         if tl is not None and tl.step_clouds:
             self.scene.show_step(step)
         self.time_slider.value = round(t, 2)  # type: ignore[misc]
         n = 0 if tl is None else tl.n_steps
         self.step_md.content = f"{tl.label if tl else ''} step {step + 1}/{n}, t = {t:.2f} s"
+
+    def _show_plates(self, tl: Timeline, t: float) -> None:
+        assert self.scene is not None
+        for index, (pose, held) in tl.plates_at(t).items():
+            name = str(index)
+            if name not in self.scene.plates:
+                self.scene.add_plate(name, pose)
+            if held is not None:
+                if self.scene.plates[name].carrier != (0, int(held)):
+                    self.scene.attach_plate(name, 0, int(held))
+            elif self.scene.plates[name].carrier is not None or not np.allclose(
+                    self.scene.plates[name].plate2world, pose):
+                self.scene.set_plate_pose(name, pose)
 
     def _on_scrub(self, event: Any) -> None:
         if event.client is None:  # set by the player, not by a person

@@ -8,7 +8,6 @@ Replies are parsed into small frozen dataclasses at this edge.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -16,6 +15,7 @@ import httpx
 import numpy as np
 import numpy.typing as npt
 
+from roombots import model
 from roombots.model import FloatArray, IntArray
 
 
@@ -108,9 +108,13 @@ class ProgramReply:
     Attributes:
         times: sample times (s), shape (T,).
         q: joint vectors (rad), shape (T, 6).
-        moves: the raw ``moves`` objects (line, instruction, from, to, cloud, free, ...).
+        moves: the raw ``moves`` objects (line, instruction, from, to (rad), t_start,
+            root2world, cloud in the move's root frame, free, colliding_boxes, ...).
         locks: the raw lock events.
-        plates: the raw plate objects.
+        plates: the raw plate objects (index, plate2world, held_by) at the end.
+        roots: the root at each sample, 0 (C0X) or 1 (C3X), shape (T,).
+        plate_events: the raw plate events (time_s, plate, action, plate2world, connector).
+        issues: the raw issues (line, kind, message).
     """
 
     duration_s: float
@@ -119,6 +123,9 @@ class ProgramReply:
     moves: tuple[dict[str, Any], ...]
     locks: tuple[dict[str, Any], ...]
     plates: tuple[dict[str, Any], ...]
+    roots: IntArray | None = None
+    plate_events: tuple[dict[str, Any], ...] = ()
+    issues: tuple[dict[str, Any], ...] = ()
 
 
 def _q_list(q: npt.ArrayLike, name: str) -> list[float]:
@@ -274,14 +281,15 @@ class SupervisorClient:
 
     def program(
         self, connection: str, text: str, obstacles: npt.ArrayLike | None = None,
-        plates: Sequence[dict[str, Any]] | None = None,
+        q_start_move: npt.ArrayLike | None = None,
     ) -> ProgramReply:
-        """``POST /v1/programs``: run an instruction program."""
-        body: dict[str, Any] = {"connection": connection, "text": text}
+        """``POST /v1/programs``: run an instruction program (joints of the reply in rad)."""
+        body: dict[str, Any] = {"connection": connection, "text": text, "units": "rad"}
         if obstacles is not None:
             body["occupancy"] = _occupancy(obstacles)
-        if plates:
-            body["plates"] = list(plates)
+        if q_start_move is not None:
+            q0 = np.asarray(_q_list(q_start_move, "q_start"), dtype=np.float64)
+            body["q_start"] = [float(x) for x in model.rad_from_move(q0)]
         data = self._request("POST", "/v1/programs", body=body)
         traj = data.get("trajectory") or {}
         times = np.asarray(traj.get("times") or [], dtype=np.float64).reshape(-1)
@@ -297,7 +305,21 @@ class SupervisorClient:
             moves=tuple(data.get("moves") or []),
             locks=tuple(data.get("locks") or []),
             plates=tuple(data.get("plates") or []),
+            roots=_roots(traj.get("roots"), len(times)),
+            plate_events=tuple(data.get("plate_events") or []),
+            issues=tuple(data.get("issues") or []),
         )
+
+
+def _roots(value: Any, n: int) -> IntArray | None:
+    if value is None:
+        return None
+    roots = np.asarray(value, dtype=np.int64).reshape(-1)
+    if len(roots) != n:
+        raise SupervisorError(
+            f"POST /v1/programs: expected one root per sample ({n}), got {len(roots)}"
+        )
+    return roots
 
 
 def _occupancy(obstacles: npt.ArrayLike) -> dict[str, Any]:

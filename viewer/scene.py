@@ -77,9 +77,12 @@ def matrix_from_wxyz(wxyz: npt.ArrayLike) -> FloatArray:
     return m.reshape((*q.shape[:-1], 3, 3))
 
 
-PLATE2CONNECTOR_ROTATION = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
-"""A carried plate's frame in its connector's frame: the plate's thin axis (local z)
-along the connector's outward normal (x), its sides along the connector's y and z."""
+def transform(rotation: npt.ArrayLike, position: npt.ArrayLike) -> FloatArray:
+    """Homogeneous transform (4, 4) of a rotation (3, 3) and a position (3,)."""
+    t = np.eye(4)
+    t[:3, :3] = np.asarray(rotation, dtype=np.float64)
+    t[:3, 3] = np.asarray(position, dtype=np.float64)
+    return t
 
 
 @dataclass
@@ -105,6 +108,8 @@ class Metamodule:
     sub_centres_root: FloatArray = field(default_factory=lambda: np.zeros((8, 3)))
     connector2root: FloatArray = field(default_factory=lambda: np.zeros((20, 3, 3)))
     connector_positions_root: FloatArray = field(default_factory=lambda: np.zeros((20, 3)))
+    backward: bool = False
+    """Whether the chain is rooted at module 1's C3X (``movebw``) rather than C0X."""
 
     def connector_pose_world(self, connector: int) -> tuple[FloatArray, FloatArray]:
         """Rotation (3, 3) and origin (3,) of connector ``connector`` (0..19) in the world."""
@@ -117,22 +122,20 @@ class Metamodule:
 class Plate:
     """A plate: its node and either a world pose or the connector that carries it.
 
+    The plate frame is :mod:`roombots.plates`': origin at the plate's connector (the
+    centre of its top face), x = that connector's outward normal, the slab
+    ``-t <= x <= 0``; a held plate's frame is its connector's frame composed with
+    ``roombots.plates.PLATE2CONNECTOR`` (face to face).
+
     Attributes:
+        plate2world: its pose (4, 4) (updated while carried).
         carrier: ``(metamodule index, connector index 0..19)`` while carried, else ``None``.
-        plate2connector: rotation (3, 3) and ``offset`` (3,) of the plate in the
-            carrier connector's frame.
-        rotation / position: its world pose (updated while carried).
     """
 
     name: str
     handle: Any
-    rotation: FloatArray
-    position: FloatArray
+    plate2world: FloatArray
     carrier: tuple[int, int] | None = None
-    plate2connector: FloatArray = field(default_factory=lambda: PLATE2CONNECTOR_ROTATION.copy())
-    offset: FloatArray = field(
-        default_factory=lambda: np.array([model.PLATE_SIZE[2] / 2.0, 0.0, 0.0])
-    )
 
 
 class RobotScene:
@@ -227,14 +230,36 @@ class RobotScene:
         self.set_pose(r, np.zeros(6) if q is None else q)
         return r
 
-    def set_pose(self, robot: int, q: npt.ArrayLike, connection: str | None = None) -> None:
-        """Place metamodule ``robot`` at joint vector ``q`` (rad), shape (6,)."""
+    def set_pose(
+        self, robot: int, q: npt.ArrayLike, connection: str | None = None,
+        backward: bool | None = None, root2world: npt.ArrayLike | None = None,
+    ) -> None:
+        """Place metamodule ``robot`` at joint vector ``q`` (rad), shape (6,).
+
+        ``backward`` roots the chain at module 1's C3X (:mod:`roombots.backward`) instead
+        of module 0's C0X; ``root2world`` (4, 4) moves its root frame in the world. Either
+        left ``None`` keeps the previous value.
+        """
         rb = self.robots[robot]
         if connection is not None:
             rb.connection = model.Connection.parse(connection)
-        fk = forward_kinematics(q, rb.connection)
+        if backward is not None:
+            rb.backward = bool(backward)
+        if rb.backward:
+            from roombots.backward import backward_kinematics
+
+            fk = backward_kinematics(q, rb.connection)
+        else:
+            fk = forward_kinematics(q, rb.connection)
         wxyz = wxyz_from_matrix(fk.sub2world[0])
         with self.server.atomic(), self._lock:
+            if root2world is not None:
+                t = np.asarray(root2world, dtype=np.float64)
+                if t.shape != (4, 4):
+                    raise ValueError(f"root2world: expected shape (4, 4), got {t.shape}")
+                rb.root2world, rb.root_position = t[:3, :3].copy(), t[:3, 3].copy()
+                rb.frame.wxyz = wxyz_from_matrix(rb.root2world)
+                rb.frame.position = rb.root_position
             rb.q = fk.q[0].copy()
             rb.sub2root = fk.sub2world[0]
             rb.sub_centres_root = fk.sub_centres_world[0]
@@ -320,37 +345,44 @@ class RobotScene:
         return [s for s, h in enumerate(self.step_handles) if h.visible]
 
     # --- plates -----------------------------------------------------------
-    def add_plate(
-        self, name: str, rotation: npt.ArrayLike | None = None,
-        position: npt.ArrayLike | None = None,
-    ) -> Plate:
-        """A plate (0.22 × 0.22 × 0.0016 m, its thin axis local z) at a world pose."""
-        sx, sy, sz = model.PLATE_SIZE
-        rot = np.eye(3) if rotation is None else np.asarray(rotation, dtype=np.float64)
-        pos = np.zeros(3) if position is None else np.asarray(position, dtype=np.float64)
+    def add_plate(self, name: str, plate2world: npt.ArrayLike | None = None) -> Plate:
+        """A plate (0.22 × 0.22 × 0.0016 m) at ``plate2world`` (4, 4) (default: the origin)."""
+        pose = np.eye(4) if plate2world is None else np.asarray(plate2world, dtype=np.float64)
+        if pose.shape != (4, 4):
+            raise ValueError(f"plate2world: expected shape (4, 4), got {pose.shape}")
+        side, _, thickness = model.PLATE_SIZE
         with self._lock:
             if name in self.plates:
                 self.plates[name].handle.remove()
             handle = self.server.scene.add_box(
-                f"/plates/{name}", color=self.settings.plate_colour, dimensions=(sx, sy, sz),
-                wxyz=wxyz_from_matrix(rot), position=pos,
+                f"/plates/{name}", color=self.settings.plate_colour,
+                dimensions=(thickness, side, side),
             )
-            plate = Plate(name, handle, rot, pos)
+            plate = Plate(name, handle, pose)
             self.plates[name] = plate
+            self._place_plate(plate, pose)
             return plate
 
-    def attach_plate(
-        self, name: str, robot: int, connector: int,
-        offset: npt.ArrayLike | None = None,
-    ) -> None:
+    def clear_plates(self) -> None:
+        """Remove every plate."""
+        with self._lock:
+            for plate in self.plates.values():
+                plate.handle.remove()
+            self.plates.clear()
+
+    def set_plate_pose(self, name: str, plate2world: npt.ArrayLike) -> None:
+        """Put plate ``name`` down at ``plate2world`` (4, 4); it is no longer carried."""
+        with self._lock:
+            plate = self.plates[name]
+            plate.carrier = None
+            self._place_plate(plate, np.asarray(plate2world, dtype=np.float64))
+
+    def attach_plate(self, name: str, robot: int, connector: int) -> None:
         """Carry plate ``name`` on connector ``connector`` (0..19) of metamodule ``robot``."""
         if not 0 <= connector < 20:
             raise ValueError(f"connector: expected 0..19, got {connector}")
         with self._lock:
-            plate = self.plates[name]
-            plate.carrier = (robot, connector)
-            if offset is not None:
-                plate.offset = np.asarray(offset, dtype=np.float64).reshape(3)
+            self.plates[name].carrier = (robot, connector)
             self._update_carried_plates(robot)
 
     def detach_plate(self, name: str) -> None:
@@ -358,15 +390,21 @@ class RobotScene:
         with self._lock:
             self.plates[name].carrier = None
 
+    def _place_plate(self, plate: Plate, plate2world: FloatArray) -> None:
+        plate.plate2world = plate2world
+        rot = plate2world[:3, :3]
+        centre = plate2world[:3, 3] - rot[:, 0] * (model.PLATE_SIZE[2] / 2.0)
+        plate.handle.wxyz = wxyz_from_matrix(rot)
+        plate.handle.position = centre
+
     def _update_carried_plates(self, robot: int) -> None:
+        from roombots.plates import PLATE2CONNECTOR
+
         for plate in self.plates.values():
             if plate.carrier is None or plate.carrier[0] != robot:
                 continue
             rot_c, pos_c = self.robots[robot].connector_pose_world(plate.carrier[1])
-            plate.rotation = rot_c @ plate.plate2connector
-            plate.position = pos_c + rot_c @ plate.offset
-            plate.handle.wxyz = wxyz_from_matrix(plate.rotation)
-            plate.handle.position = plate.position
+            self._place_plate(plate, transform(rot_c, pos_c) @ PLATE2CONNECTOR)
 
     # --- camera -----------------------------------------------------------
     def frame_camera(self, centre: npt.ArrayLike = (0.05, 0.0, 0.16)) -> None:

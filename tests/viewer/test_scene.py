@@ -142,22 +142,46 @@ def test_step_clouds_appear_in_order(viser_server: viser.ViserServer) -> None:
 
 
 def test_carried_plate_follows_its_connector(viser_server: viser.ViserServer) -> None:
+    from roombots.plates import held_plate_pose, plate_on_floor
+
     scene = RobotScene(viser_server, GRID)
     r = scene.add_metamodule("SRS")
-    plate = scene.add_plate("p", position=[0.3, 0.0, -0.054])
+    lying = plate_on_floor([1, 0, 0])
+    plate = scene.add_plate("p", lying)
+    # Drawn as the slab -t <= x <= 0 of the plate frame: its centre half a thickness below.
+    np.testing.assert_allclose(plate.handle.position,
+                               lying[:3, 3] - lying[:3, 0] * model.PLATE_SIZE[2] / 2)
     scene.attach_plate("p", r, model.END_CONNECTOR_INDEX)
     for q_move in ([0, 0, 1, 1, 0, 0], [0, 1, 0, 0, -1, 0]):
         q = model.rad_from_move(q_move)
         scene.set_pose(r, q)
+        expected = held_plate_pose(q, "SRS", model.END_CONNECTOR_INDEX)
+        np.testing.assert_allclose(plate.plate2world, expected, atol=1e-9)
+        np.testing.assert_allclose(matrix_from_wxyz(plate.handle.wxyz), expected[:3, :3],
+                                   atol=1e-6)
+        # Face to face: the plate's normal is opposite the end connector's.
         fk = forward_kinematics(q, "SRS")
-        normal = fk.end_normal_world[0]
-        centre = fk.end_position_world[0] + normal * model.PLATE_SIZE[2] / 2
-        np.testing.assert_allclose(plate.handle.position, centre, atol=1e-6)
-        # The plate's thin axis (local z) is the connector's normal.
-        np.testing.assert_allclose(matrix_from_wxyz(plate.handle.wxyz)[:, 2], normal, atol=1e-6)
+        np.testing.assert_allclose(expected[:3, 0], -fk.end_normal_world[0], atol=1e-9)
     scene.detach_plate("p")
-    left = np.asarray(plate.handle.position).copy()
+    left = plate.plate2world.copy()
     scene.set_pose(r, np.zeros(6))
-    np.testing.assert_allclose(plate.handle.position, left)
-    h = viser_server.scene.get_handle_by_name("/plates/p")
-    assert h is not None
+    np.testing.assert_allclose(plate.plate2world, left)
+    assert viser_server.scene.get_handle_by_name("/plates/p") is not None
+
+
+def test_backward_root_and_root_pose(viser_server: viser.ViserServer) -> None:
+    from roombots.backward import backward_kinematics
+
+    scene = RobotScene(viser_server, GRID)
+    r = scene.add_metamodule("SRS")
+    q = model.rad_from_move([0, 1, 0, 1, -1, 0])
+    root2world = np.eye(4)
+    root2world[:3, 3] = [0.33, 0.0, 0.0]
+    scene.set_pose(r, q, backward=True, root2world=root2world)
+    bk = backward_kinematics(q, "SRS")
+    for k in range(8):
+        rot, pos = _world_pose(scene, r, k)
+        np.testing.assert_allclose(rot, bk.sub2world[0, k], atol=1e-6)
+        np.testing.assert_allclose(pos, bk.sub_centres_world[0, k] + [0.33, 0, 0], atol=1e-6)
+    scene.set_pose(r, q)  # stays backward until told otherwise
+    assert scene.robots[r].backward
