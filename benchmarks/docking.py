@@ -162,6 +162,7 @@ def run(n: int, seed: int, conn: Connection) -> dict[str, object]:
                 "fallback": plan.status is ApproachStatus.FALLBACK,
                 "n_moves": len(plan.waypoints) - 1,
                 "min_distance_mm": plan.measure.min_distance * 1000,
+                "max_lateral_mm": plan.measure.max_lateral * 1000,
                 "plan_ms": (time.perf_counter() - t1) * 1000,
             }
         rows.append(row)
@@ -171,11 +172,12 @@ def run(n: int, seed: int, conn: Connection) -> dict[str, object]:
         d = np.array([r[m.value]["duration_s"] for r in rows])  # type: ignore[index]
         ms = np.array([r[m.value]["plan_ms"] for r in rows])  # type: ignore[index]
         fb = sum(bool(r[m.value]["fallback"]) for r in rows)  # type: ignore[index]
+        lat = np.array([r[m.value]["max_lateral_mm"] for r in rows])  # type: ignore[index]
         summary[m.value] = {
             "mean_deg": float(a.mean()), "std_deg": float(a.std(ddof=1)) if len(a) > 1 else 0.0,
             "median_deg": float(np.median(a)), "max_deg": float(a.max()),
             "mean_duration_s": float(d.mean()), "fallbacks": fb,
-            "mean_plan_ms": float(ms.mean()),
+            "mean_plan_ms": float(ms.mean()), "mean_max_lateral_mm": float(lat.mean()),
         }
     return {
         "connection": conn.value, "n": len(rows), "seed": seed,
@@ -200,8 +202,8 @@ def table_markdown(result: dict[str, object]) -> str:
     assert isinstance(summary, dict)
     lines = [
         "| method | ours: mean ± std (°) | median (°) | max (°) | report Table 1 (°) "
-        "| mean duration (s) | IK fallbacks |",
-        "|---|---|---|---|---|---|---|",
+        "| mean duration (s) | lateral slide (mm) | IK fallbacks |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for m in METHODS:
         s = summary[m.value]
@@ -210,7 +212,7 @@ def table_markdown(result: dict[str, object]) -> str:
         lines.append(
             f"| {LABELS[m]} | {s['mean_deg']:.2f} ± {s['std_deg']:.2f} | {s['median_deg']:.2f} "
             f"| {s['max_deg']:.2f} | {rep_txt} | {s['mean_duration_s']:.2f} | "
-            f"{s['fallbacks']} |")
+            f"{s['mean_max_lateral_mm']:.2f} | {s['fallbacks']} |")
     return "\n".join(lines)
 
 
@@ -222,20 +224,22 @@ def histogram(result: dict[str, object], path: Path) -> None:
 
     rows = result["transitions"]
     assert isinstance(rows, list)
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig, axes = plt.subplots(len(METHODS), 1, figsize=(8, 1.45 * len(METHODS) + 0.8),
+                             sharex=True)
     all_angles = [r[m.value]["angle_deg"] for r in rows for m in METHODS]
     top = max(1.0, float(np.max(all_angles)))
-    bins = np.linspace(0.0, top * 1.001, 31)
-    for m in METHODS:
-        a = [r[m.value]["angle_deg"] for r in rows]
-        ax.hist(a, bins=bins, histtype="step", linewidth=1.8, label=LABELS[m])
-    ax.axvline(math.degrees(DEFAULT_DOCKING.vc_threshold), color="grey", linestyle=":",
-               label="2.9° threshold")
-    ax.set_xlabel("docking angle (°)")
-    ax.set_ylabel("transitions")
-    ax.set_title(f"Docking angle on {result['n']} transitions ({result['connection']}, "
-                 f"seed {result['seed']})")
-    ax.legend(fontsize=8)
+    bins = np.arange(0.0, top + 0.25, 0.25)
+    for ax, m, colour in zip(axes, METHODS, plt.rcParams["axes.prop_cycle"].by_key()["color"],
+                             strict=False):
+        a = np.array([r[m.value]["angle_deg"] for r in rows])
+        ax.hist(a, bins=bins, color=colour)
+        ax.axvline(math.degrees(DEFAULT_DOCKING.vc_threshold), color="grey", linestyle=":")
+        ax.text(0.99, 0.9, f"{LABELS[m]}: {a.mean():.2f}° ± {a.std(ddof=1):.2f}°",
+                transform=ax.transAxes, ha="right", va="top", fontsize=8)
+        ax.set_ylabel("n", fontsize=8)
+    axes[-1].set_xlabel("docking angle (°)  (dotted: the 2.9° threshold of the rule)")
+    axes[0].set_title(f"Docking angle on {result['n']} transitions ({result['connection']}, "
+                      f"seed {result['seed']})")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
@@ -294,6 +298,9 @@ Notes.
   Mayer's sequences; ours from our model (ROOMBOTS_MODEL.md) and the rule above, so the
   columns compare methods, not robots. The report's pattern — VC lowers the mean but can
   make single transitions worse, and the rule removes most of that — is what to compare.
+- *Lateral slide*: the mean over transitions of the largest distance of the end
+  connector from the goal's normal line while within 9 mm (the docking angle does not
+  see it; the report calls it "less harmful").
 - The straight-line approach costs time (several short moves, each ending under the servo
   law's exponential arrival): see the duration column.
 - Transition selection took {result['select_s']:.1f} s, the whole run {result['elapsed_s']:.1f} s on

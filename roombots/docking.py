@@ -97,6 +97,9 @@ class DockingSettings:
     """... executed through waypoints about this far apart (m of end motion)."""
     aligned_max_steps: int = 400
     """... and abandoned after this many steps."""
+    aligned_min_rate: float = 0.3
+    """Each step goes straight back along the normal (least-squares joint motion) when that
+    backs off at least this fraction of the fastest back-off rate, else the fastest."""
     ik: IKSettings = field(default_factory=lambda: DEFAULT_IK)
     """Fine IK (the goal of a reach, the virtual connector, the line waypoints)."""
     ik_same_solution: float = 1e-3
@@ -184,12 +187,16 @@ class DockingMeasure:
         min_distance: the smallest distance from the connector to the goal (m).
         n_close: number of (sub)samples within the close distance.
         duration_s: duration of the motion (s).
+        max_lateral: see below.
     """
 
     angle: float
     min_distance: float
     n_close: int
     duration_s: float
+    max_lateral: float = 0.0
+    """The largest distance (m) of the connector from the goal's normal line while close
+    (how far it slides sideways; the docking angle does not see it)."""
 
     @property
     def angle_deg(self) -> float:
@@ -246,7 +253,10 @@ def docking_angle_of_frames(
     angles = np.arctan2(np.linalg.norm(np.cross(normals, goal[:3, 0][None]), axis=1),
                         normals @ goal[:3, 0])
     angle = float(angles[close].max()) if close.any() else 0.0
-    return DockingMeasure(angle, float(dist.min()), int(close.sum()), duration_s)
+    rel = f[:, :3, 3] - goal[:3, 3][None]
+    lateral = np.linalg.norm(rel - (rel @ goal[:3, 0])[:, None] * goal[:3, 0][None], axis=1)
+    max_lateral = float(lateral[close].max()) if close.any() else 0.0
+    return DockingMeasure(angle, float(dist.min()), int(close.sum()), duration_s, max_lateral)
 
 
 # --- Planning an approach ---------------------------------------------------------------
@@ -410,10 +420,11 @@ def aligned_retreat(q_final: FloatArray, goal2world: FloatArray, chain: Chain,
     away within ``aligned_max_steps``).
 
     Each step moves in the null space of the normal's Jacobian (the joint motions that
-    leave the normal unchanged to first order: 4 of the 6 dimensions) along the direction
-    that backs the connector off fastest along ``-x`` (or, where that rate vanishes, the
-    fastest sideways motion that does not go into the goal surface), then a Newton step
-    puts the normal back on the goal's.
+    leave the normal unchanged to first order: 4 of the 6 dimensions): straight back along
+    ``-x`` (the least-squares joint motion) when that backs off at least
+    ``aligned_min_rate`` of the fastest rate, else along the direction that backs off
+    fastest (or, where that rate vanishes, the fastest sideways motion that does not go
+    into the goal surface); then a Newton step puts the normal back on the goal's.
     """
     x = goal2world[:3, 0]
     p_goal = goal2world[:3, 3]
@@ -428,8 +439,13 @@ def aligned_retreat(q_final: FloatArray, goal2world: FloatArray, chain: Chain,
         null = vt[rank:].T  # (6, 6 - rank)
         lin = dp @ null  # linear velocity per null-space coordinate (3, k)
         grad = -(x @ lin)
-        if np.linalg.norm(grad) > 1e-3:
-            z = grad / np.linalg.norm(grad)
+        rate = float(np.linalg.norm(grad))  # fastest retreat (m/rad)
+        z_ls = np.linalg.lstsq(lin, -x, rcond=1e-6)[0]
+        z_ls = z_ls / max(float(np.linalg.norm(z_ls)), 1e-12)
+        if rate > 1e-3 and -(x @ (lin @ z_ls)) >= settings.aligned_min_rate * rate:
+            z = z_ls  # straight back, if the joints allow it at a fair rate
+        elif rate > 1e-3:
+            z = grad / rate  # fastest back-off (slides sideways where it must)
         else:
             _, _, lvt = np.linalg.svd(lin)
             z = lvt[0]
