@@ -40,6 +40,8 @@ class Timeline:
         label: what it animates ("path", "move", "program").
         roots: the root of each sample, 0 (C0X) or 1 (C3X), shape (T,), or ``None`` (C0X).
         root2world: the root frame of each step in the world, shape (S, 4, 4), or ``None``.
+        step_backward: whether each step is rooted at C3X, shape (S,), or ``None``
+            (then ``roots`` decides).
         plate_events: a program's plate events (time_s, plate, action, plate2world,
             connector), in time order.
     """
@@ -53,6 +55,7 @@ class Timeline:
     roots: IntArray | None = None
     root2world: FloatArray | None = None
     plate_events: tuple[dict[str, Any], ...] = ()
+    step_backward: npt.NDArray[np.bool_] | None = None
 
     def __post_init__(self) -> None:
         if len(self.times) == 0 or self.q.shape != (len(self.times), 6):
@@ -92,6 +95,8 @@ class Timeline:
     def root_at(self, t: float) -> tuple[bool, FloatArray | None]:
         """Whether the chain is rooted at C3X at time ``t``, and its root frame (4, 4)."""
         backward = bool(self.roots[self.sample_at(t)] == 1) if self.roots is not None else False
+        if self.step_backward is not None and self.n_steps:
+            backward = bool(self.step_backward[self.step_at(t)])
         if self.root2world is None or self.n_steps == 0:
             return backward, None
         return backward, self.root2world[self.step_at(t)]
@@ -195,7 +200,9 @@ def timeline_from_program(reply: ProgramReply) -> Timeline:
     starts: list[float] = []
     clouds: list[IntArray] = []
     frames: list[FloatArray] = []
+    backward: list[bool] = []
     for m in reply.moves:
+        backward.append(str(m.get("root", "C0X")).upper() == "C3X")
         start = m.get("t_start", m.get("start_s"))
         starts.append(float(start) if start is not None else np.nan)
         r2w = np.asarray(m.get("root2world") if m.get("root2world") is not None else np.eye(4),
@@ -211,7 +218,8 @@ def timeline_from_program(reply: ProgramReply) -> Timeline:
     )
     events = tuple(sorted(reply.plate_events, key=lambda e: float(e.get("time_s", 0.0))))
     return Timeline(times, q, step, st, tuple(clouds), "program", roots=reply.roots,
-                    root2world=np.stack(frames) if frames else None, plate_events=events)
+                    root2world=np.stack(frames) if frames else None, plate_events=events,
+                    step_backward=np.asarray(backward, dtype=bool) if backward else None)
 
 
 def _move_starts_from_motion(times: FloatArray, q: FloatArray, n_moves: int) -> FloatArray:

@@ -121,3 +121,66 @@ def test_clicks_add_and_remove_boxes(viewer: ViewerHandle) -> None:
     assert len(app.obstacles) == 0
     with pytest.raises(ValueError, match="inside the grid"):
         app.set_obstacles([[99, 0, 0]])
+
+
+def _sub_centres_world(app) -> np.ndarray:  # type: ignore[no-untyped-def]
+    rb = app.scene.robots[0]
+    return rb.sub_centres_root @ rb.root2world.T + rb.root_position
+
+
+def test_program_with_a_root_swap_is_drawn_continuously(viewer: ViewerHandle) -> None:
+    app = viewer.app
+    app.set_shape("start", [0, 0, 0, 0, 0, 0])
+    app.program_txt.value = ("move 0 0 1 1 0 0\nlock 1 C3X\nunlock 0 C0X\n"
+                             "movebw 0 0 0 0 0 0\n")
+    app._run(app.run_program)
+    reply = app.state.last_program
+    assert reply is not None, app.state.last_error
+    app.player.pause()
+    tl = app.player.timeline
+    assert tl is not None and tl.label == "program" and tl.n_steps == 2
+    assert tl.step_backward is not None and tl.step_backward.tolist() == [False, True]
+    # The clouds drawn are the moves' clouds, in world boxes through each move's root frame.
+    for drawn, move in zip(app.scene.step_clouds, reply.moves, strict=True):
+        t = np.asarray(move["root2world"])
+        expected = {tuple(np.rint((t[:3, :3] @ (np.asarray(b) * model.BOX) + t[:3, 3])
+                                  / model.BOX).astype(int).tolist()) for b in move["cloud"]}
+        assert {tuple(b) for b in drawn.tolist()} == expected
+    # Just before and just after the root swap the metamodule is in the same place.
+    swap = float(tl.step_starts[1])
+    app.player.seek(swap - 1e-6)
+    before = _sub_centres_world(app)
+    assert not app.scene.robots[0].backward
+    app.player.seek(swap + 1e-6)
+    after = _sub_centres_world(app)
+    assert app.scene.robots[0].backward
+    np.testing.assert_allclose(after, before, atol=1e-3)
+    # At the end: the last sample of the trajectory.
+    app.player.seek(tl.duration)
+    np.testing.assert_allclose(app.scene.robots[0].q, reply.q[-1])
+
+
+def test_plate_program_carries_the_plate(viewer: ViewerHandle) -> None:
+    from roombots.plates import held_plate_pose
+
+    app = viewer.app
+    app.set_shape("start", [0, 0, 0, 0, 0, 0])
+    app.set_obstacles(np.zeros((0, 3), dtype=np.int64))
+    app.program_txt.value = "plate 1 0 0\nmove 0 0 1 1 0 0\ngrab\nmove 0 0 0 0 0 0\n"
+    app._run(app.run_program)
+    reply = app.state.last_program
+    assert reply is not None, app.state.last_error
+    grabs = [e for e in reply.plate_events if e["action"] == "grab"]
+    if not grabs:
+        pytest.skip(f"the supervisor's program did not grab the plate: {reply.issues}")
+    app.player.pause()
+    tl = app.player.timeline
+    assert tl is not None
+    app.player.seek(0.0)
+    plate = app.scene.plates["0"]
+    np.testing.assert_allclose(plate.plate2world, reply.plate_events[0]["plate2world"])
+    assert plate.carrier is None
+    app.player.seek(tl.duration)
+    assert plate.carrier == (0, grabs[0]["connector"])
+    expected = held_plate_pose(reply.q[-1], app.connection_dd.value, grabs[0]["connector"])
+    np.testing.assert_allclose(plate.plate2world, expected, atol=1e-6)
