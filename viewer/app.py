@@ -48,6 +48,28 @@ step 30
 move 0 0 0 0 0 0
 """
 CUSTOM = "(custom joints)"
+PLATE_DEMO = """# report 2.5: lift the plate under box (1, 0, 0), put it down at (-1, 0, 0)
+plate 1 0 0
+movePlate 0 0 1 1 0 0
+grab
+move 0 0 0 0 0 0
+movePlate 0 0 -1 -1 0 0
+release
+move 0 0 0 0 0 0
+"""
+
+
+def plate_demo_program() -> str:
+    """The plate demo: the model package's hand-over program when it has one, else a lift."""
+    try:
+        from roombots.plates import handover_program  # type: ignore[attr-defined]
+    except ImportError:
+        return PLATE_DEMO
+    try:
+        text = handover_program()
+    except TypeError:  # it needs arguments this viewer does not know
+        return PLATE_DEMO
+    return text if isinstance(text, str) else PLATE_DEMO
 
 
 @dataclass(frozen=True)
@@ -144,11 +166,9 @@ class ViewerApp:
             self.program_txt = gui.add_text("Instructions", DEFAULT_PROGRAM, multiline=True)
             self.program_btn = gui.add_button("Run program")
             self.plate_btn = gui.add_button(
-                "Plate demo", disabled=True,
-                hint="Disabled until the plate program (report 2.5) is served by "
-                "/v1/programs.",
+                "Plate demo", hint="Report 2.5: lift a plate from the floor with the virtual "
+                "connector approach, carry it over and put it down (runs /v1/programs).",
             )
-            gui.add_markdown("*Plate demo: waits for the plate program.*")
 
         self.connection_dd.on_update(lambda _: self._run(self._change_connection))
         self.preset_btn.on_click(lambda _: self._apply_preset(self.preset_dd.value))
@@ -156,6 +176,7 @@ class ViewerApp:
         self.path_btn.on_click(lambda _: self._run(self.find_path))
         self.cloud_btn.on_click(lambda _: self._run(self.show_cloud))
         self.program_btn.on_click(lambda _: self._run(self.run_program))
+        self.plate_btn.on_click(lambda _: self._run(self.plate_demo))
         self.playback.on_click(
             lambda ev: self.player.play() if ev.target.value == "Play" else self.player.pause()
         )
@@ -429,6 +450,12 @@ class ViewerApp:
                 self.scene.set_cloud(None)
             self._play(timeline_from_program(reply))
         return reply
+
+    def plate_demo(self) -> ProgramReply:
+        """Run the plate demo from the I shape (its text goes into the program box)."""
+        self.program_txt.value = plate_demo_program()  # type: ignore[misc]
+        self.set_shape("start", np.zeros(6))
+        return self.run_program()
 
     # --- animation -----------------------------------------------------------
     def _play(self, timeline: Timeline) -> None:

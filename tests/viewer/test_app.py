@@ -184,3 +184,15 @@ def test_plate_program_carries_the_plate(viewer: ViewerHandle) -> None:
     assert plate.carrier == (0, grabs[0]["connector"])
     expected = held_plate_pose(reply.q[-1], app.connection_dd.value, grabs[0]["connector"])
     np.testing.assert_allclose(plate.plate2world, expected, atol=1e-6)
+
+
+def test_plate_demo_runs_and_shows_the_plate(viewer: ViewerHandle) -> None:
+    app = viewer.app
+    app._run(app.plate_demo)
+    reply = app.state.last_program
+    assert reply is not None, app.state.last_error
+    assert app.program_txt.value.startswith("#")
+    assert "**Program:**" in app.result_md.content
+    app.player.pause()
+    app.player.seek(0.0)
+    assert app.scene is not None and "0" in app.scene.plates
