@@ -289,7 +289,9 @@ class Store:
         if sc is not None:
             d = json.loads(sc)
             collision = SelfCollision(tuple(d["submodules"]), float(d["time_s"]))  # type: ignore[arg-type]
-        return Cloud(boxes=self.grid.boxes_from_words(words), duration_s=float(duration),
+        boxes = self.grid.boxes_from_words(words)
+        boxes = boxes[np.lexsort(boxes.T[::-1])]  # Cloud.boxes are sorted lexicographically
+        return Cloud(boxes=boxes, duration_s=float(duration),
                      self_collision=collision)
 
     def _flat_ids(self, conn: Connection) -> IntArray:

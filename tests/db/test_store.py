@@ -172,3 +172,35 @@ def test_wrong_row_count(small_db: tuple[Path, BuildResult], tmp_path: Path) -> 
     with pytest.raises(DatabaseError, match="rows"):
         open_store(p)
     assert not partial_path(p).exists()
+
+
+def test_direct_clouds(tmp_path: Path) -> None:
+    """A build with the direct clouds of one source: the stored clouds are the absolute moves."""
+    from db.build import build_database
+    from roombots.cloud import compute_clouds
+    from tests.db.conftest import SMALL
+
+    out = tmp_path / "direct.sqlite"
+    build_database(out, workers=1, direct_pairs=True, **{**SMALL, "limit": 1, "chunk_size": 64})
+    table = shape_table("SRS")
+    flat = np.nonzero(table.q_move[:, 5] == 0)[0]
+    src = int(flat[0])
+    with open_store(out) as store:
+        assert store.has_direct("SRS")
+        assert store.info()["counts"]["SRS"]["direct_clouds"] == len(flat) == 432
+        picks = [int(j) for j in flat[[0, 7, 100, 431]]]
+        qa = np.repeat(table.q_rad[[src]], len(picks), axis=0)
+        qb = table.q_rad[picks]  # absolute targets, joint 5 at 0 on both ends
+        expected = compute_clouds(qa, qb, "SRS")
+        for j, c in zip(picks, expected, strict=True):
+            got = store.direct_cloud("SRS", src, j)
+            assert np.array_equal(got.boxes, np.unique(c.boxes, axis=0))
+            assert got.duration_s == pytest.approx(c.duration_s)
+            assert (got.self_collision is None) == (c.self_collision is None)
+            # Any milestone stands for its twin with joint 5 at 0 (the last servo is ignored).
+            twin_src = int(np.nonzero((table.q_move[:, :5] == table.q_move[src, :5]).all(axis=1)
+                                      & (table.q_move[:, 5] == 1))[0][0])
+            again = store.direct_cloud("SRS", twin_src, j)
+            assert np.array_equal(again.boxes, got.boxes)
+        with pytest.raises(DatabaseError, match="direct cloud"):
+            store.direct_cloud("SRS", int(flat[1]), src)  # not a source of this limited build
