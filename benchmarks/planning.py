@@ -8,9 +8,9 @@ baseline), and the report's greedy depth-first search (4.5.5).
 
 (b) Side by side with OMPL (PRM and RRTConnect) on a subset of the same queries: the
 same start, goal and occupancy; OMPL plans in joint space (six SO(2) joints, so it
-wraps like our moves) with a validity checker on our geometry (each submodule's
-half-cube and ball at the pose, from forward kinematics, against the occupied boxes,
-plus non-adjacent elements closer than one box) and its usual discrete motion check (the space's
+wraps like our moves) with a validity checker on our geometry (the metamodule's rest
+cloud at the pose, from the same cloud code as the edges, against the occupancy, and
+self-collision at the pose) and its usual discrete motion check (the space's
 default resolution). Each OMPL path is then swept under the servo law with
 :func:`roombots.cloud.compute_cloud` (the exact cloud of what the robot would do,
 waypoint to waypoint) and checked against the occupancy.
@@ -51,10 +51,10 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from roombots import model  # noqa: E402
-from roombots.cloud import compute_cloud  # noqa: E402
+from roombots.cloud import compute_cloud, compute_clouds  # noqa: E402
 from roombots.grid import Grid  # noqa: E402
 from roombots.kinematics import submodule_poses  # noqa: E402
-from roombots.model import BALL_RADIUS, BOX, Connection  # noqa: E402
+from roombots.model import BOX, Connection  # noqa: E402
 from roombots.planner import (  # noqa: E402
     PathResult,
     PlannerSettings,
@@ -194,57 +194,18 @@ def run_planner(rm: Roadmap, queries: list[Query], planner: Planner, cost: str,
 # --- OMPL ------------------------------------------------------------------------------
 
 
-_SAT_EPS = 1e-6
-_H = BOX / 2
-# The n·p <= 0 half of the element's cube (a convex polytope; the submodule is it ∩ the
-# ball): 4 cube corners and the 6 corners of the hexagonal cut, in the local frame. The
-# other half is its point reflection.
-_LOWER_VERTICES = np.array(
-    [[-1, -1, -1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1],
-     [1, -1, 0], [1, 0, -1], [-1, 1, 0], [0, 1, -1], [-1, 0, 1], [0, -1, 1]], dtype=float) * _H
-_HEX_EDGES = np.array([[0, 1, -1], [1, 0, -1], [1, -1, 0]], dtype=float) / math.sqrt(2)
-_SIGN = np.where(model.SUBMODULE_IS_UPPER, -1.0, 1.0)
-
-
-def pose_collides(q: np.ndarray, connection: str, occupied_centres: np.ndarray) -> bool:
-    """Our geometry at one pose (6,), conservative: a submodule enters an occupied box when
-    both its half-cube (the cube of its element cut by its diagonal plane; separating-axis
-    test) and its element's ball (radius 64 mm) enter the box's interior (the submodule
-    lies in both; at shape positions this is exact); or two non-adjacent elements are
-    closer than one box (self-collision)."""
-    rot, centres = submodule_poses(q[None], connection)
-    r, c = rot[0], centres[0]  # (8, 3, 3) columns = local axes in the world, (8, 3)
-    el = c[::2]
-    for i, j in ((0, 2), (0, 3), (1, 3)):
-        if np.linalg.norm(el[i] - el[j]) < BOX - 1e-6:
-            return True
-    if not len(occupied_centres):
-        return False
-    t = occupied_centres[None, :, :] - c[:, None, :]  # (8, K, 3) box centre - element centre
-    gap = np.abs(t) - _H
-    ball = np.linalg.norm(np.maximum(gap, 0.0), axis=2) < BALL_RADIUS - _SAT_EPS  # (8, K)
-    if not ball.any():
-        return False
-    local = _SIGN[:, None, None] * _LOWER_VERTICES[None]  # (8, 10, 3)
-    verts = np.einsum("sij,svj->svi", r, local)  # (8, 10, 3) relative to the centre
-    cube_axes = r.swapaxes(1, 2)  # (8, 3, 3): row e = local axis e in the world
-    normal = np.einsum("sij,j->si", r, model.DIAGONAL)[:, None, :]  # (8, 1, 3)
-    hex_dirs = np.einsum("sij,ej->sei", r, _HEX_EDGES)  # (8, 3, 3)
-    edges = np.concatenate([cube_axes, hex_dirs], axis=1)  # (8, 6, 3)
-    world = np.broadcast_to(np.eye(3), (8, 3, 3))
-    cross = np.cross(world[:, :, None, :], edges[:, None, :, :]).reshape(8, 18, 3)
-    axes = np.concatenate([world, cube_axes, normal, cross], axis=1)  # (8, 25, 3)
-    norm = np.linalg.norm(axes, axis=2, keepdims=True)
-    ok = norm[:, :, 0] > 1e-9
-    axes = axes / np.maximum(norm, 1e-12)
-    proj = np.einsum("svd,sad->sva", verts, axes)  # (8, 10, 25)
-    lo, hi = proj.min(axis=1), proj.max(axis=1)  # (8, 25)
-    centre = np.einsum("skd,sad->ska", t, axes)  # (8, K, 25)
-    rb = (_H * np.abs(axes).sum(axis=2))[:, None, :]  # (8, 1, 25)
-    overlap = np.minimum(hi[:, None, :] - (centre - rb), (centre + rb) - lo[:, None, :])
-    overlap = np.where(ok[:, None, :], overlap, np.inf)
-    solid = overlap.min(axis=2) > _SAT_EPS
-    return bool((solid & ball).any())
+def pose_collides(q: np.ndarray, connection: str, grid: Grid, occupied: np.ndarray) -> bool:
+    """Our geometry at one pose (6,): the metamodule's rest cloud (the boxes its 8
+    submodule solids enter at this pose, from the same cloud code as the edges, exact up
+    to its 2 mm accuracy) meets the occupancy bitset ``occupied`` (W,) over ``grid``, or
+    the pose self-collides."""
+    cloud = compute_clouds(q[None], q[None], connection)[0]
+    if cloud.self_collision is not None:
+        return True
+    boxes = cloud.boxes[grid.contains(cloud.boxes)]  # a box outside the grid is free
+    idx = grid.bit_index(boxes)
+    bits = (occupied[idx // 64] >> (idx % 64).astype(np.uint64)) & np.uint64(1)
+    return bool(bits.any())
 
 
 def ompl_plan(planner_name: str, rm: Roadmap, qu: Query, time_limit: float,
@@ -253,7 +214,6 @@ def ompl_plan(planner_name: str, rm: Roadmap, qu: Query, time_limit: float,
     from ompl import geometric as og
 
     conn = rm.connection.value
-    occupied_centres = qu.boxes.astype(float) * BOX
     space = ob.CompoundStateSpace()
     for _ in range(6):
         space.addSubspace(ob.SO2StateSpace(), 1.0)
@@ -263,7 +223,7 @@ def ompl_plan(planner_name: str, rm: Roadmap, qu: Query, time_limit: float,
     def valid(state: Any) -> bool:
         checks[0] += 1
         q = np.array([state[i].value for i in range(6)])
-        return not pose_collides(q, conn, occupied_centres)
+        return not pose_collides(q, conn, rm.grid, qu.words)
 
     ss.setStateValidityChecker(valid)
     start, goal = space.allocState(), space.allocState()
@@ -344,6 +304,14 @@ def markdown(report: dict[str, Any]) -> str:
         " the boxes any edge cloud touches (never the root box nor a box of the start's or"
         " goal's elements); cost = time.",
         "",
+        *([("**Dry run on a proxy roadmap** (no database was built yet: clouds approximated by"
+             " the element boxes at 8 poses per move). Timings show the method only;"
+             " regenerate on the default database: `python benchmarks/planning.py`."), ""]
+          if report["roadmap"]["source"].startswith("PROXY") else []),
+        f"Machine load during the run: the process got {report['cpu_share']:.0%} of one core"
+        " (CPU time / wall time); with other jobs running, the p99 figures include their"
+        " preemptions.",
+        "",
         "## In-process time per query",
         "",
         "| planner | p50 ms | p99 ms | mean ms | max ms | p50 ms (paths found) |"
@@ -383,22 +351,23 @@ def markdown(report: dict[str, Any]) -> str:
             "",
             f"{o['queries']} of the queries above, OMPL {o['version']} time limit"
             f" {o['time_limit_s']} s per query, joint space of six SO(2) joints, validity"
-            " checker on our geometry at the pose (forward kinematics): a submodule enters an"
-            " occupied box when both its half-cube (separating axes) and its element's 64 mm"
-            " ball do (conservative, exact at shape positions), or non-adjacent elements are"
-            " closer than 110 mm; motion check: OMPL's"
+            " checker on our geometry: the metamodule's rest cloud at the pose (the boxes its"
+            " submodule solids enter, from the cloud code, exact up to 2 mm) meets the"
+            " occupancy, or the pose self-collides; motion check: OMPL's"
             f" discrete check at its default resolution ({o['resolution']} of the space's"
             " extent). Each OMPL path is swept under the servo law, waypoint to waypoint"
-            " (`compute_cloud`), and checked against the occupancy.",
+            " (`compute_cloud`), and checked against the occupancy. The rows \"no"
+            " obstacles\" plan the same start and goal in an empty occupancy (a control: OMPL"
+            " works, and what a query costs it without obstacles).",
             "",
-            "| planner | success | p50 ms | p99 ms | mean ms | paths colliding (exact cloud) |"
-            " self-colliding | mean servo duration s |",
-            "|---|---:|---:|---:|---:|---:|---:|---:|",
+            "| planner | success | p50 ms | p99 ms | mean ms | validity checks / query |"
+            " paths colliding (exact cloud) | self-colliding | mean servo duration s |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
         ]
         for name, s in o["planners"].items():
             lines.append(
                 f"| {name} | {s['found']}/{o['queries']} | {fmt(s['p50_ms'])} |"
-                f" {fmt(s['p99_ms'])} | {fmt(s['mean_ms'])} |"
+                f" {fmt(s['p99_ms'])} | {fmt(s['mean_ms'])} | {s['mean_validity_checks']:.0f} |"
                 f" {s['colliding']}/{s['found']} | {s['self_colliding']}/{s['found']} |"
                 f" {fmt(s['mean_duration_s'])} |")
         lines += [
@@ -432,6 +401,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--md", type=Path, default=ROOT / "docs" / "results" / "planning.md")
     args = ap.parse_args(argv)
 
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     t0 = time.perf_counter()
     rm, source = load_roadmap(args.db, args.connection)
     load_s = time.perf_counter() - t0
@@ -486,20 +456,29 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     }
 
     if args.ompl_queries > 0:
-        import ompl
+        from importlib.metadata import version
+
         from ompl import util as ou
 
         ou.setLogLevel(ou.LogLevel.LOG_ERROR)
         ou.RNG.setSeed(args.seed + 1)
         sub = queries[: args.ompl_queries]
         ompl_out: dict[str, Any] = {"queries": len(sub), "time_limit_s": args.ompl_time,
-                                    "version": getattr(ompl, "__version__", "?"),
+                                    "version": version("ompl"),
                                     "planners": {}}
         per_query: dict[str, list[dict[str, Any]]] = {}
-        for name in ("PRM", "RRTConnect"):
+        empty = np.zeros(rm.grid.n_words, dtype=np.uint64)
+        no_obstacles = [Query(qu.start, qu.goal, np.zeros((0, 3), dtype=np.int64), empty)
+                        for qu in sub]
+        # Warm the cloud code's compilation outside the timed runs.
+        pose_collides(rm.q_rad[0], rm.connection.value, rm.grid, empty)
+        runs_of = {"PRM": ("PRM", sub), "RRTConnect": ("RRTConnect", sub),
+                   "PRM (no obstacles)": ("PRM", no_obstacles),
+                   "RRTConnect (no obstacles)": ("RRTConnect", no_obstacles)}
+        for name, (planner_name, qset) in runs_of.items():
             runs = []
-            for k, qu in enumerate(sub):
-                runs.append(ompl_plan(name, rm, qu, args.ompl_time, args.seed + k + 1))
+            for k, qu in enumerate(qset):
+                runs.append(ompl_plan(planner_name, rm, qu, args.ompl_time, args.seed + k + 1))
             per_query[name] = runs
             found = [r for r in runs if r["found"]]
             ompl_out["resolution"] = runs[0]["resolution"] if runs else math.nan
@@ -513,7 +492,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 "mean_validity_checks": float(np.mean([r["validity_checks"] for r in runs])),
             }
             s = ompl_out["planners"][name]
-            print(f"OMPL {name:11s} found {s['found']}/{len(sub)}  p50 {s['p50_ms']:8.1f} ms"
+            print(f"OMPL {name:26s} found {s['found']}/{len(sub)}  p50 {s['p50_ms']:8.1f} ms"
                   f"  colliding {s['colliding']}  self {s['self_colliding']}", flush=True)
         a_res = results["astar_lazy"][: len(sub)]
         a_found = [(r, qu) for r, qu in zip(a_res, sub, strict=True) if r.found]
@@ -527,11 +506,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             "ompl_only_free": sum(
                 1 for i in range(len(sub)) if not a_res[i].found
                 and any(per_query[n][i]["found"] and not per_query[n][i]["collides"]
-                        for n in per_query)),
+                        for n in ("PRM", "RRTConnect"))),
             "per_query": per_query,
         })
         report["ompl"] = ompl_out
 
+    report["cpu_share"] = (time.process_time() - cpu0) / (time.perf_counter() - wall0)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2, default=float) + "\n")
     args.md.parent.mkdir(parents=True, exist_ok=True)
