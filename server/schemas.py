@@ -244,5 +244,29 @@ class ProgramIn(Strict):
     q_start: JointVector | None = Field(None, description="start joint vector (default 0)")
 
 
+class ErrorItem(BaseModel):
+    loc: list[str]
+    msg: str
+    type: str
+
+
+class ErrorOut(BaseModel):
+    """Every 4xx/5xx body: ``detail`` names the field and says what was expected."""
+
+    detail: str
+    errors: list[ErrorItem] | None = Field(
+        None, description="request validation errors, one per field (422 only)")
+
+
+ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
+    400: {"model": ErrorOut, "description": "a body that is not JSON"},
+    401: {"model": ErrorOut, "description": "missing or wrong bearer token"},
+    422: {"model": ErrorOut, "description": "malformed request: detail names the field"},
+    413: {"description": "body larger than the limit (ROOMBOTS_MAX_BODY_BYTES)",
+          "content": {"text/plain": {"schema": {"type": "string"}}}},
+    503: {"model": ErrorOut, "description": "database not open or unusable"},
+}
+
+
 class HealthOut(BaseModel):
     status: str

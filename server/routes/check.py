@@ -14,11 +14,11 @@ from starlette.concurrency import run_in_threadpool
 from server.deps import SupervisorDep
 from server.occupancy import occupied_boxes_of, words_from_occupancy
 from server.routes.cloud import self_collision_out
-from server.schemas import CheckIn, CheckOut, SegmentOut
+from server.schemas import ERROR_RESPONSES, CheckIn, CheckOut, SegmentOut
 from server.state import ServedCloud
 from server.units import rad_from_units, units_from_rad
 
-router = APIRouter(prefix="/v1", tags=["clouds"])
+router = APIRouter(prefix="/v1", tags=["clouds"], responses=ERROR_RESPONSES)
 
 
 @router.post("/check", response_model=CheckOut)

@@ -10,11 +10,11 @@ from starlette.concurrency import run_in_threadpool
 
 from roombots import model
 from server.deps import SupervisorDep
-from server.schemas import CloudOut, SelfCollisionOut, Units
+from server.schemas import ERROR_RESPONSES, CloudOut, SelfCollisionOut, Units
 from server.state import ServedCloud, Supervisor
 from server.units import parse_joint_list, rad_from_units, units_from_rad
 
-router = APIRouter(prefix="/v1", tags=["clouds"])
+router = APIRouter(prefix="/v1", tags=["clouds"], responses=ERROR_RESPONSES)
 
 
 def self_collision_out(c: ServedCloud) -> SelfCollisionOut | Literal[False]:

@@ -8,9 +8,9 @@ from fastapi import APIRouter
 
 from roombots import model
 from server.deps import SupervisorDep
-from server.schemas import GridOut, InfoOut
+from server.schemas import ERROR_RESPONSES, GridOut, InfoOut
 
-router = APIRouter(prefix="/v1", tags=["database"])
+router = APIRouter(prefix="/v1", tags=["database"], responses=ERROR_RESPONSES)
 
 
 @router.get("/info", response_model=InfoOut)

@@ -9,10 +9,10 @@ from fastapi import APIRouter
 
 from roombots import model
 from roombots.kinematics import forward_kinematics
-from server.schemas import FKIn, IKIn, IKOut, PoseTarget
+from server.schemas import ERROR_RESPONSES, FKIn, IKIn, IKOut, PoseTarget
 from server.units import rad_from_units, units_from_rad
 
-router = APIRouter(prefix="/v1", tags=["kinematics"])
+router = APIRouter(prefix="/v1", tags=["kinematics"], responses=ERROR_RESPONSES)
 
 
 def _r(a: Any) -> Any:

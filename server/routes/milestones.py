@@ -8,10 +8,10 @@ from fastapi import APIRouter, Query
 
 from roombots import model
 from server.deps import SupervisorDep
-from server.schemas import MilestoneOut, MilestonesOut
+from server.schemas import ERROR_RESPONSES, MilestoneOut, MilestonesOut
 from server.units import units_from_rad
 
-router = APIRouter(prefix="/v1", tags=["database"])
+router = APIRouter(prefix="/v1", tags=["database"], responses=ERROR_RESPONSES)
 
 
 @router.get("/milestones", response_model=MilestonesOut)

@@ -18,11 +18,11 @@ from starlette.concurrency import run_in_threadpool
 from roombots import model, planner
 from server.deps import SupervisorDep
 from server.occupancy import words_from_occupancy
-from server.schemas import PathIn, PathOut, StepOut
+from server.schemas import ERROR_RESPONSES, PathIn, PathOut, StepOut
 from server.state import Supervisor, sorted_boxes
 from server.units import rad_from_units, units_from_rad
 
-router = APIRouter(prefix="/v1", tags=["planning"])
+router = APIRouter(prefix="/v1", tags=["planning"], responses=ERROR_RESPONSES)
 
 
 class UnsafePath(RuntimeError):

@@ -16,10 +16,10 @@ from fastapi import APIRouter
 from roombots.instructions import ProgramError, parse_program
 from roombots.program import ProgramSettings, run_program
 from server.deps import SupervisorDep
-from server.schemas import ProgramIn
+from server.schemas import ERROR_RESPONSES, ProgramIn
 from server.units import rad_from_units, units_from_rad
 
-router = APIRouter(prefix="/v1", tags=["programs"])
+router = APIRouter(prefix="/v1", tags=["programs"], responses=ERROR_RESPONSES)
 
 
 def _r(a: Any, digits: int = 9) -> Any:
