@@ -64,6 +64,21 @@ class ConnectionData:
     external_ids: IntArray
     """Milestone id (``Milestones.ids``) of each roadmap row, shape (M,)."""
     row_of_id: dict[int, int]
+    row_of_key: dict[tuple[int, ...], int]
+    """Roadmap row of each milestone's :func:`angle_key` (fast exact lookup)."""
+
+
+KEY_STEP = 1e-4
+"""Quantum (rad) of :func:`angle_key`."""
+_KEY_PERIOD = round(2 * np.pi / KEY_STEP)
+
+
+def angle_key(q_rad: FloatArray) -> tuple[int, ...]:
+    """A hashable key of a joint vector (6,) modulo 2π: equal positions (to well below
+    ``KEY_STEP``) get equal keys, except for values within rounding of a bin edge, which
+    :meth:`Supervisor.milestone_row` catches with its exact fallback."""
+    k = np.rint(np.mod(q_rad, 2 * np.pi) / KEY_STEP).astype(np.int64) % _KEY_PERIOD
+    return tuple(k.tolist())
 
 
 def sorted_boxes(boxes: IntArray) -> IntArray:
@@ -119,6 +134,7 @@ class Supervisor:
         self.cache = CloudCache(settings.cloud_cache_size)
         self._connections: dict[Connection, ConnectionData] = {}
         self._lock = threading.Lock()
+        self._edge_clouds: dict[tuple[Connection, int], ServedCloud] = {}
         self.available = tuple(Connection.parse(c) for c in store.connections)
         from roombots.planner import PlannerSettings
 
@@ -171,8 +187,11 @@ class Supervisor:
                 milestones = self.store.milestones(conn)
                 ids = np.asarray(getattr(milestones, "ids", np.arange(roadmap.n_milestones)),
                                  dtype=np.int64)
+                keys: dict[tuple[int, ...], int] = {}
+                for r in range(roadmap.n_milestones):
+                    keys.setdefault(angle_key(roadmap.q_rad[r]), r)
                 data = ConnectionData(roadmap, milestones, ids,
-                                      {int(v): r for r, v in enumerate(ids.tolist())})
+                                      {int(v): r for r, v in enumerate(ids.tolist())}, keys)
                 self._connections[conn] = data
         return data
 
@@ -180,7 +199,13 @@ class Supervisor:
         """Roadmap row of the milestone at ``q_rad`` (6,) (equal modulo 2π), or ``None``."""
         if connection not in self.available:
             return None
-        rm = self.connection(connection).roadmap
+        data = self.connection(connection)
+        rm = data.roadmap
+        row = data.row_of_key.get(angle_key(q_rad))
+        if row is not None:
+            d0 = np.abs(np.mod(rm.q_rad[row] - q_rad + np.pi, 2 * np.pi) - np.pi).max()
+            if d0 <= MATCH_TOLERANCE:
+                return row
         d = np.abs(wrap_angle(rm.q_rad - q_rad[None, :])).max(axis=1)
         hits = np.nonzero(d <= MATCH_TOLERANCE)[0]
         return int(hits[0]) if len(hits) else None
@@ -216,16 +241,22 @@ class Supervisor:
         return e, i, j
 
     def edge_cloud(self, connection: Connection, e: int, i: int, j: int) -> ServedCloud:
-        """The stored cloud of roadmap edge ``e`` (from row i to row j)."""
+        """The stored cloud of roadmap edge ``e`` (from row i to row j), decoded once."""
+        key = (connection, e)
+        hit = self._edge_clouds.get(key)
+        if hit is not None:
+            return hit
         data = self.connection(connection)
         rm = data.roadmap
         words = rm.words[e]
         sc = None
         if rm.self_collides is not None and bool(rm.self_collides[e]):
             sc = (-1, -1, 0.0)
-        return ServedCloud(sorted_boxes(self.grid.boxes_from_words(words)), words,
-                           float(rm.duration[e]),
-                           sc, "database", int(data.external_ids[i]), int(data.external_ids[j]))
+        served = ServedCloud(sorted_boxes(self.grid.boxes_from_words(words)), words,
+                             float(rm.duration[e]), sc, "database", int(data.external_ids[i]),
+                             int(data.external_ids[j]))
+        self._edge_clouds[key] = served  # at most one per edge
+        return served
 
     def _cache_key(self, connection: Connection, q_from: FloatArray,
                    q_to: FloatArray) -> tuple[Any, ...]:
