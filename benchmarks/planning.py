@@ -378,6 +378,16 @@ def markdown(report: dict[str, Any]) -> str:
             f" Queries where A* has no path over the milestones but OMPL found one free under"
             f" the exact cloud: {o['ompl_only_free']}.",
             "",
+            "Narrow passages: of 50 random perturbations (σ = 0.05 rad per joint) of each"
+            " query's start pose, a median"
+            f" {fmt(float(np.median(o['start_neighbourhood_valid'])))} are valid; for"
+            f" {sum(v == 0 for v in o['start_neighbourhood_valid'])}/{o['queries']} starts"
+            " none is. At a shape position the elements fill their boxes exactly, so next to"
+            " an occupied box almost every small motion enters it: the free space around the"
+            " start is nearly lower-dimensional (moves that keep some joints on the grid),"
+            " which the milestone edges follow by construction and random sampling rarely"
+            " hits.",
+            "",
             "Why OMPL's paths can collide: its validity checker samples poses (every"
             " resolution step along a straight joint-space segment), but the robot sweeps"
             " between the samples, and under the servo law it does not follow the straight"
@@ -494,6 +504,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             s = ompl_out["planners"][name]
             print(f"OMPL {name:26s} found {s['found']}/{len(sub)}  p50 {s['p50_ms']:8.1f} ms"
                   f"  colliding {s['colliding']}  self {s['self_colliding']}", flush=True)
+        # How narrow the free space around the start is: valid fraction of 50 random
+        # perturbations (σ = 0.05 rad per joint) of the start pose.
+        prng = np.random.default_rng(args.seed)
+        nbhd = [float(np.mean([not pose_collides(
+            rm.q_rad[qu.start] + prng.normal(0.0, 0.05, 6), rm.connection.value, rm.grid,
+            qu.words) for _ in range(50)])) for qu in sub]
+        ompl_out["start_neighbourhood_valid"] = nbhd
         a_res = results["astar_lazy"][: len(sub)]
         a_found = [(r, qu) for r, qu in zip(a_res, sub, strict=True) if r.found]
         rechecked = [astar_path_recheck(rm, r, qu) for r, qu in a_found]
