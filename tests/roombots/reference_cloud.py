@@ -74,6 +74,8 @@ class ReferenceCloud:
     entered: np.ndarray
     """Boxes (E, 3) whose interior some sampled point is in: the ideal exact cloud at
     tolerance 0, up to the sampling (a slight under-estimate)."""
+    entered_depth: np.ndarray
+    """Deepest sampled point inside each box of ``entered`` (m), shape (E,)."""
     error: float
     """Sampling error bound (m): covering radius + max_step / 2."""
     n_poses: int
@@ -180,7 +182,7 @@ def _near(frac: float, reach: float) -> tuple[int, float]:  # pragma: no cover
 
 
 @numba.njit(cache=True)
-def _mark(rot, centre, sign, pts, deep, reach, surely, maybe, entered):  # type: ignore[no-untyped-def]
+def _mark(rot, centre, sign, pts, deep, reach, surely, maybe, entered, depths):  # type: ignore[no-untyped-def]
     """Mark the boxes of every sampled point of every pose (rot (M,3,3), centre (M,3),
     sign (M,) = +1 lower / -1 upper); returns False if a point leaves the grid."""
     g = GRID_HALF
@@ -207,6 +209,8 @@ def _mark(rot, centre, sign, pts, deep, reach, surely, maybe, entered):  # type:
                 surely[bx, by, bz] = True
             if depth > 1e-7:
                 entered[bx, by, bz] = True
+            if depth > depths[bx, by, bz]:
+                depths[bx, by, bz] = depth
             if depth >= reach:
                 continue
             ox, dx = _near(fx, reach)
@@ -274,9 +278,11 @@ def reference_clouds(
         surely = np.zeros((size, size, size), dtype=np.bool_)
         maybe = np.zeros((size, size, size), dtype=np.bool_)
         entered = np.zeros((size, size, size), dtype=np.bool_)
+        depths = np.zeros((size, size, size))
         ok = _mark(rot, centre, np.concatenate(signs), pts, settings.deep,
-                   settings.accuracy + error, surely, maybe, entered)
+                   settings.accuracy + error, surely, maybe, entered, depths)
         if not ok:
             raise ValueError(f"move {i}: a point left the reference grid ±{GRID_HALF}")
-        out.append(ReferenceCloud(_boxes(surely), _boxes(maybe), _boxes(entered), error, len(rot)))
+        out.append(ReferenceCloud(_boxes(surely), _boxes(maybe), _boxes(entered),
+                                  depths[entered], error, len(rot)))
     return out

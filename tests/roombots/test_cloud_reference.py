@@ -127,12 +127,17 @@ def test_product_is_tight(comparison: Comparison) -> None:
 @pytest.mark.slow
 def test_false_positive_rate_is_measured(comparison: Comparison) -> None:
     n_prod = n_fp = n_fp_band = n_ideal = 0
-    for prod, ref in zip(comparison.product, comparison.reference, strict=True):
+    shallow_missing = []
+    for label, prod, ref in zip(comparison.labels, comparison.product, comparison.reference,
+                                strict=True):
         p, ideal = _set(prod.boxes), _set(ref.entered)
         n_prod += len(p)
         n_ideal += len(ideal)
         n_fp += len(p - ideal)
         n_fp_band += len(p - _set(ref.maybe))
+        for box, depth in zip(ref.entered.tolist(), ref.entered_depth.tolist(), strict=True):
+            if tuple(box) not in p:
+                shallow_missing.append({"move": label, "box": box, "depth_m": depth})
     rate = n_fp / n_prod
     report = {
         "moves": len(comparison.labels),
@@ -141,6 +146,7 @@ def test_false_positive_rate_is_measured(comparison: Comparison) -> None:
         "false_positives": n_fp,
         "false_positive_rate": rate,
         "beyond_accuracy_band": n_fp_band,
+        "ideal_boxes_not_in_product": shallow_missing,
         "sampling_error_m": comparison.reference[0].error,
         "product_s": comparison.product_s,
         "reference_s": comparison.reference_s,
