@@ -51,6 +51,7 @@ from roombots.milestones import (
     milestone_ids,
     moves_from_keys,
     neighbour_pairs,
+    representative_keys,
     wrapped_increments,
 )
 from roombots.model import Connection, FloatArray, IntArray
@@ -102,6 +103,7 @@ class BuildSettings:
             "cloud": self.cloud.key(),
             "direct_pairs": [c.value for c in self.direct_pairs],
             "limit": self.limit,
+            "symmetries": ["joint0", "joint5_start", "mirror"],
         }
 
     def chunking(self) -> dict[str, int]:
@@ -243,20 +245,53 @@ def _plan_connection(conn: Connection, settings: BuildSettings) -> _ConnectionPl
     )
 
 
-def _tasks(plan: _ConnectionPlan, settings: BuildSettings) -> list[Task]:
-    conn = plan.connection.value
+@dataclass(frozen=True)
+class _Placement:
+    """Where the clouds of a plan's distinct keys come from: representative connection,
+    row of each key's representative in that connection's table, and whether mirrored."""
+
+    rep_connection: str
+    rows: IntArray           # (U,)
+    mirrored: np.ndarray     # (U,) bool
+
+
+def _representatives(
+    plans: Sequence[_ConnectionPlan],
+) -> tuple[dict[str, IntArray], dict[str, _Placement]]:
+    """The keys to compute per representative connection (sorted, distinct), and each
+    plan's placement in them (mirror symmetry: SRZ from SRS, PAR and PER halved)."""
+    found: dict[str, list[IntArray]] = {}
+    per: dict[str, tuple[str, IntArray, np.ndarray]] = {}
+    for p in plans:
+        rep, rk, mir = representative_keys(p.connection, p.keys)
+        found.setdefault(rep.value, []).append(rk)
+        per[p.connection.value] = (rep.value, rk, mir)
+    tables = {c: np.unique(np.concatenate(v), axis=0) for c, v in sorted(found.items())}
+    placements: dict[str, _Placement] = {}
+    for conn, (rc, rk, mir) in per.items():
+        table = tables[rc]
+        _, inverse = np.unique(np.concatenate([table, rk]), axis=0, return_inverse=True)
+        placements[conn] = _Placement(rc, inverse.reshape(-1)[len(table):], mir)
+    return tables, placements
+
+
+def _tasks(plans: Sequence[_ConnectionPlan], tables: dict[str, IntArray],
+           settings: BuildSettings) -> list[Task]:
     out: list[Task] = []
-    q_from, q_to = moves_from_keys(plan.keys)
     step = settings.chunk_size
-    for n, lo in enumerate(range(0, len(plan.keys), step)):
-        out.append(Task(f"clouds/{conn}/{n:06d}", "clouds", conn, q_from[lo: lo + step],
-                        q_to[lo: lo + step], settings.cloud))
-    qa = plan.table.q_rad[plan.src]
-    qb = qa + wrapped_increments(qa, plan.table.q_rad[plan.dst])
+    for conn, keys in tables.items():
+        q_from, q_to = moves_from_keys(keys)
+        for n, lo in enumerate(range(0, len(keys), step)):
+            out.append(Task(f"clouds/{conn}/{n:06d}", "clouds", conn, q_from[lo: lo + step],
+                            q_to[lo: lo + step], settings.cloud))
     step = settings.eetl_chunk_size
-    for n, lo in enumerate(range(0, len(plan.src), step)):
-        out.append(Task(f"eetl/{conn}/{n:06d}", "eetl", conn, qa[lo: lo + step],
-                        qb[lo: lo + step], settings.cloud))
+    for plan in plans:
+        conn = plan.connection.value
+        qa = plan.table.q_rad[plan.src]
+        qb = qa + wrapped_increments(qa, plan.table.q_rad[plan.dst])
+        for n, lo in enumerate(range(0, len(plan.src), step)):
+            out.append(Task(f"eetl/{conn}/{n:06d}", "eetl", conn, qa[lo: lo + step],
+                            qb[lo: lo + step], settings.cloud))
     return out
 
 
@@ -407,13 +442,17 @@ _PERM = ([0, 1, 2], [2, 0, 1], [1, 2, 0])
 """Column order of a box after 0, 1, 2 turns about the diagonal (see rotate_boxes)."""
 
 
-def _words_of(clouds: _Clouds, key_rows: IntArray, turns: IntArray, grid: Grid) -> U64:
-    """Bitsets (K, W) of canonical clouds ``key_rows`` (K,) turned ``turns`` (K,) times."""
+def _words_of(clouds: _Clouds, key_rows: IntArray, mirrored: np.ndarray, turns: IntArray,
+              grid: Grid) -> U64:
+    """Bitsets (K, W) of the representative clouds ``key_rows`` (K,), mirrored where
+    ``mirrored`` (K,) (x <-> y), then turned ``turns`` (K,) times about the diagonal."""
     sizes = np.diff(clouds.offsets)[key_rows]
     owner = np.repeat(np.arange(len(key_rows)), sizes)
     starts = np.repeat(clouds.offsets[:-1][key_rows], sizes)
     within = np.arange(len(owner)) - np.repeat(np.cumsum(sizes) - sizes, sizes)
     boxes = clouds.boxes[starts + within]
+    mir = np.asarray(mirrored, dtype=bool)[owner]
+    boxes[mir] = boxes[mir][:, [1, 0, 2]]
     t = np.mod(turns, 3)[owner]
     rotated = boxes.copy()
     for k in (1, 2):
@@ -448,56 +487,73 @@ def _milestone_rows(plan: _ConnectionPlan) -> Iterable[tuple[Any, ...]]:
         )
 
 
+def _extent(ext: IntArray, rows: IntArray, mirrored: np.ndarray, turns: IntArray) -> IntArray:
+    """Largest |coordinate| per axis (3,) over clouds ``rows``, mirrored and turned."""
+    e = ext[rows]
+    mir = np.asarray(mirrored, dtype=bool)
+    e[mir] = e[mir][:, [1, 0, 2]]
+    out = np.zeros(3, dtype=np.int64)
+    for k in range(3):
+        sel = np.mod(turns, 3) == k
+        if sel.any():
+            np.maximum(out, e[sel][:, _PERM[k]].max(axis=0), out=out)
+    return out
+
+
 def _finalise(con: sqlite3.Connection, plans: list[_ConnectionPlan], settings: BuildSettings,
               results: dict[str, bytes], build_info: dict[str, Any]) -> str:
     """Write milestones, edges, direct clouds and meta; drop the work; returns the checksum."""
-    clouds = {p.connection.value: _collect_clouds(results, p.connection.value, len(p.keys))
-              for p in plans}
+    tables, placements = _representatives(plans)
+    clouds = {c: _collect_clouds(results, c, len(keys)) for c, keys in tables.items()}
+    extents = {c: cl.extent() for c, cl in clouds.items()}
+    # Per plan: representative row and mirror flag of every edge and direct move.
+    edge_rep: dict[str, tuple[_Clouds, IntArray, np.ndarray, np.ndarray]] = {}
+    direct_rep: dict[str, tuple[IntArray, np.ndarray]] = {}
     # Grid extent: over every stored cloud (edges that do not self-collide, direct clouds).
     half_edges = np.zeros(3, dtype=np.int64)
     half_all = np.zeros(3, dtype=np.int64)
-    keep: dict[str, np.ndarray] = {}
     for p in plans:
-        c = clouds[p.connection.value]
-        ext = c.extent()
-        ok = c.collision[p.edge_key, 0] < 0
-        keep[p.connection.value] = ok
-        for rows, turns, target in ((p.edge_key[ok], p.edge_turns[ok], (half_edges, half_all)),
-                                    (p.direct_key, p.direct_turns, (half_all,))):
-            for k in range(3):
-                sel = rows[np.mod(turns, 3) == k]
-                if len(sel):
-                    e = ext[sel][:, _PERM[k]].max(axis=0)
-                    for arr in target:
-                        np.maximum(arr, e, out=arr)
+        pl = placements[p.connection.value]
+        c = clouds[pl.rep_connection]
+        ext = extents[pl.rep_connection]
+        rows, mir = pl.rows[p.edge_key], pl.mirrored[p.edge_key]
+        ok = c.collision[rows, 0] < 0
+        edge_rep[p.connection.value] = (c, rows, mir, ok)
+        e = _extent(ext, rows[ok], mir[ok], p.edge_turns[ok])
+        np.maximum(half_edges, e, out=half_edges)
+        np.maximum(half_all, e, out=half_all)
+        drows, dmir = pl.rows[p.direct_key], pl.mirrored[p.direct_key]
+        direct_rep[p.connection.value] = (drows, dmir)
+        if len(drows):
+            np.maximum(half_all, _extent(ext, drows, dmir, p.direct_turns), out=half_all)
     grid = Grid.centred((int(half_all[0]), int(half_all[1]), int(half_all[2])))
 
     counts: dict[str, dict[str, int]] = {}
     for p in plans:
         conn = p.connection.value
-        c = clouds[conn]
-        ok = keep[conn]
+        c, rows, mir, ok = edge_rep[conn]
         eetl_all, dur_all = _collect_eetl(results, conn, len(p.src))
         con.executemany(
             "INSERT INTO milestones VALUES (?,?, ?,?,?,?,?,?, ?,?,?,?,?,?, ?, ?,?,?, ?,?)",
             _milestone_rows(p),
         )
         sizes = np.diff(c.offsets)
-        words = _words_of(c, p.edge_key[ok], p.edge_turns[ok], grid).astype("<u8")
-        rows = zip(
+        words = _words_of(c, rows[ok], mir[ok], p.edge_turns[ok], grid).astype("<u8")
+        edge_rows = zip(
             p.src[ok].tolist(), p.dst[ok].tolist(), (w.tobytes() for w in words),
-            sizes[p.edge_key[ok]].tolist(), dur_all[ok].tolist(), eetl_all[ok].tolist(),
+            sizes[rows[ok]].tolist(), dur_all[ok].tolist(), eetl_all[ok].tolist(),
             strict=True,
         )
         con.executemany(
             "INSERT INTO edges VALUES (?, ?, ?, ?, ?, ?, ?)",
-            ((conn, *r) for r in rows),
+            ((conn, *r) for r in edge_rows),
         )
+        drows, dmir = direct_rep[conn]
         n_direct = len(p.direct_src)
         for lo in range(0, n_direct, 20000):
             sl = slice(lo, lo + 20000)
-            dk = p.direct_key[sl]
-            dw = _words_of(c, dk, p.direct_turns[sl], grid).astype("<u8")
+            dk = drows[sl]
+            dw = _words_of(c, dk, dmir[sl], p.direct_turns[sl], grid).astype("<u8")
             col = c.collision[dk]
             con.executemany(
                 "INSERT INTO direct_clouds VALUES (?, ?, ?, ?, ?, ?, ?)",
@@ -515,8 +571,9 @@ def _finalise(con: sqlite3.Connection, plans: list[_ConnectionPlan], settings: B
             "self_colliding_dropped": int((~ok).sum()),
             "distinct_clouds": len(p.keys),
             "direct_clouds": n_direct,
-            "direct_self_colliding": int((c.collision[p.direct_key, 0] >= 0).sum()),
+            "direct_self_colliding": int((c.collision[drows, 0] >= 0).sum()),
         }
+    computed = {c: len(keys) for c, keys in tables.items()}
     checksum = _checksum(con)
     meta: dict[str, Any] = {
         "schema_version": SCHEMA_VERSION,
@@ -532,8 +589,10 @@ def _finalise(con: sqlite3.Connection, plans: list[_ConnectionPlan], settings: B
         "connections": [p.connection.value for p in plans],
         "direct_pairs": [c.value for c in settings.direct_pairs],
         "limit": settings.limit,
-        "symmetry": "joint 0 (turns about the world diagonal, box (i,j,k) -> (k,i,j)) and "
-                    "joint 5's start value; see roombots/milestones.py",
+        "symmetry": "joint 0 (turns about the world diagonal, box (i,j,k) -> (k,i,j)), "
+                    "joint 5's start value, mirror (SRS<->SRZ, PAR, PER; box (i,j,k) -> "
+                    "(j,i,k)); see roombots/milestones.py",
+        "clouds_computed": computed,
         "counts": counts,
         "checksum": checksum,
         "build": build_info,
@@ -629,7 +688,8 @@ def build_database(
     # Test aid: a pause after each committed task, so that a test can kill a build part way.
     throttle = float(os.environ.get("ROOMBOTS_BUILD_THROTTLE_S", "0") or 0)
     plans = [_plan_connection(c, settings) for c in conns]
-    tasks = [t for p in plans for t in _tasks(p, settings)]
+    tables, _ = _representatives(plans)
+    tasks = _tasks(plans, tables, settings)
     total = sum(t.size for t in tasks)
 
     con, _ = _open_partial(partial, settings.key(), settings.chunking())
@@ -675,6 +735,11 @@ def build_database(
             }
             with con:
                 _finalise(con, plans, settings, results, build_info)
+            build_info["computed_s"] = build_info.pop("duration_s")
+            build_info["duration_s"] = round(time.perf_counter() - t0, 3)
+            with con:
+                con.execute("UPDATE meta SET value = ? WHERE key = 'build'",
+                            (json.dumps(build_info, sort_keys=True),))
             con.execute("VACUUM")
         con.execute("PRAGMA journal_mode = DELETE")
     finally:

@@ -28,8 +28,17 @@ cloud once (proved in ``tests/roombots/test_milestones.py`` against
   its three rounded caps sweep into the boxes beyond its faces. So the canonical key
   keeps the joint-5 increment.
 
+- **mirror**: the reflection ``Q`` of an element's frame that swaps its local Y and Z
+  axes maps every half-element onto itself, keeps the diagonal and the long axis, and
+  reverses every rotation about them. Conjugating the whole chain by it negates every
+  joint and the connection roll, so connection ``SRS`` with joints ``q`` and ``SRZ`` with
+  ``-q`` are mirror images (``PAR`` and ``PER`` are their own mirrors), through the world
+  reflection that swaps x and y: box (i, j, k) -> (j, i, k) (:func:`mirror_boxes`). The
+  servo law is odd, so the mirrored move is the move with negated start and increments.
+
 The canonical key of a move from a shape position with increments ``dq`` (move units)
 is ``(q1, q2, q3, q4, dq0, dq1, dq2, dq3, dq4, dq5)`` in move units.
+:func:`representative_keys` picks one of a key and its mirror to compute.
 """
 
 from __future__ import annotations
@@ -41,7 +50,7 @@ import numpy as np
 import numpy.typing as npt
 
 from roombots import model
-from roombots.model import FloatArray, IntArray
+from roombots.model import BoolArray, Connection, FloatArray, IntArray
 from roombots.shapes import ShapeTable
 
 
@@ -160,6 +169,52 @@ def rotate_boxes(boxes: npt.ArrayLike, turns: int) -> IntArray:
     return b[:, [1, 2, 0]]
 
 
+MIRROR_CONNECTION: dict[Connection, Connection] = {
+    Connection.SRS: Connection.SRZ, Connection.SRZ: Connection.SRS,
+    Connection.PAR: Connection.PAR, Connection.PER: Connection.PER,
+}
+"""The connection type whose moves are the mirror images of a type's moves."""
+
+
+def mirror_boxes(boxes: npt.ArrayLike) -> IntArray:
+    """Boxes (M, 3) reflected through the plane x = y: (i, j, k) -> (j, i, k)."""
+    b = np.asarray(boxes, dtype=np.int64).reshape(-1, 3)
+    return b[:, [1, 0, 2]]
+
+
+def mirror_keys(keys: npt.ArrayLike) -> IntArray:
+    """Keys (K, 10) of the mirrored moves: start and increments negated, M starts kept in
+    -1..2 (a start of -2 M units is the same pose as +2)."""
+    k = -np.asarray(keys, dtype=np.int64).reshape(-1, 10)
+    for col in (0, 3):  # start joints 1 and 4 are M joints
+        k[:, col] = np.where(k[:, col] == -2, 2, k[:, col])
+    return k
+
+
+def representative_keys(
+    connection: Connection | str, keys: npt.ArrayLike
+) -> tuple[Connection, IntArray, BoolArray]:
+    """The move whose cloud is computed for each key (K, 10) of ``connection``.
+
+    ``SRS`` keys are their own representatives; ``SRZ`` keys are represented by their
+    mirrors in ``SRS``; for ``PAR`` and ``PER`` the lexicographically smaller of a key and
+    its mirror. Returns the connection of the representatives, their keys (K, 10) and
+    whether each is the mirror (K,): then the cloud is ``mirror_boxes`` of its cloud."""
+    conn = Connection.parse(connection)
+    k = np.asarray(keys, dtype=np.int64).reshape(-1, 10)
+    m = mirror_keys(k)
+    if conn is Connection.SRS:
+        return conn, k.copy(), np.zeros(len(k), dtype=bool)
+    if conn is Connection.SRZ:
+        return Connection.SRS, m, np.ones(len(k), dtype=bool)
+    # PAR, PER: first differing column decides which of k and m is smaller.
+    diff = m != k
+    first = np.argmax(diff, axis=1)
+    rows = np.arange(len(k))
+    use_mirror = diff.any(axis=1) & (m[rows, first] < k[rows, first])
+    return conn, np.where(use_mirror[:, None], m, k), use_mirror
+
+
 def move_increments_units(table: ShapeTable, src: npt.ArrayLike, dst: npt.ArrayLike) -> IntArray:
     """Wrapped increments of the moves src -> dst in move units, shape (E, 6) int64."""
     s = np.asarray(src, dtype=np.int64)
@@ -205,13 +260,17 @@ def moves_from_keys(keys: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
 
 __all__ = [
     "DEFAULT_NEIGHBOURS",
+    "MIRROR_CONNECTION",
     "NeighbourSettings",
     "canonical_keys",
     "milestone_ids",
+    "mirror_boxes",
+    "mirror_keys",
     "move_increments_units",
     "moves_from_keys",
     "neighbour_counts",
     "neighbour_pairs",
+    "representative_keys",
     "rotate_boxes",
     "wrapped_increments",
 ]

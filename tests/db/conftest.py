@@ -43,3 +43,11 @@ def small_db(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, BuildResul
     path = tmp_path_factory.mktemp("db") / "small.sqlite"
     result = build_database(path, workers=1, **SMALL)
     return path, result
+
+
+@pytest.fixture(scope="session")
+def mirror_db(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, BuildResult]:
+    """The small build of SRZ and PAR, whose clouds come from mirrored representatives."""
+    path = tmp_path_factory.mktemp("db") / "mirror.sqlite"
+    result = build_database(path, workers=1, **{**SMALL, "connections": ["SRZ", "PAR"]})
+    return path, result

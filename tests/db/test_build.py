@@ -34,11 +34,12 @@ def _sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def _edges(path: Path) -> list[tuple]:  # type: ignore[type-arg]
+def _edges(path: Path, connection: str = "SRS") -> list[tuple]:  # type: ignore[type-arg]
     con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
     try:
         return con.execute(
-            "SELECT src, dst, cloud, cloud_size, duration, eetl FROM edges ORDER BY src, dst"
+            "SELECT src, dst, cloud, cloud_size, duration, eetl FROM edges "
+            "WHERE connection = ? ORDER BY src, dst", (connection,)
         ).fetchall()
     finally:
         con.close()
@@ -52,43 +53,54 @@ def _meta(path: Path) -> dict:  # type: ignore[type-arg]
         con.close()
 
 
-def test_edges_hold_the_clouds_of_the_moves(small_db: tuple[Path, BuildResult]) -> None:
-    path, result = small_db
+@pytest.mark.parametrize("which", ["small_db", "mirror_db"])
+def test_edges_hold_the_clouds_of_the_moves(which: str, request: pytest.FixtureRequest) -> None:
+    """Every stored cloud (computed once per representative key, then mirrored and turned)
+    is the cloud compute_clouds gives for the edge's own move."""
+    path, result = request.getfixturevalue(which)
     meta = _meta(path)
     grid = Grid(tuple(meta["grid"]["lo"]), tuple(meta["grid"]["shape"]))  # type: ignore[arg-type]
-    table = shape_table("SRS")
-    src, dst = neighbour_pairs(table, SMALL["neighbours"], sources=[0, 1])
-    qa = table.q_rad[src]
-    qb = qa + wrapped_increments(qa, table.q_rad[dst])
-    clouds = compute_clouds(qa, qb, "SRS")
-    free = [c.self_collision is None for c in clouds]
-    stored = {(r[0], r[1]): r for r in _edges(path)}
-    # Every neighbour move that does not self-collide is an edge, and only those.
-    assert set(stored) == {(int(s), int(d)) for s, d, f in
-                           zip(src, dst, free, strict=True) if f}
-    counts = meta["counts"]["SRS"]
-    assert counts["edges"] == sum(free) == result.edges["SRS"]
-    assert counts["self_colliding_dropped"] == len(src) - sum(free)
-    assert counts["neighbour_moves"] == len(src)
     all_boxes = []
-    durations = simulate_moves(qa, qb).durations
-    lengths = eetl(qa, qb, "SRS")
-    for k, (s, d, c) in enumerate(zip(src, dst, clouds, strict=True)):
-        if c.self_collision is not None:
-            continue
-        row = stored[(int(s), int(d))]
-        words = np.frombuffer(row[2], dtype="<u8")
-        # The stored cloud (computed once per canonical key, then turned) is the direct one.
-        assert np.array_equal(grid.boxes_from_words(words), grid.boxes_from_words(c.words(grid)))
-        assert row[3] == c.size
-        assert row[4] == pytest.approx(durations[k])
-        assert row[5] == pytest.approx(lengths[k])
-        all_boxes.append(c.boxes)
+    for connection in meta["connections"]:
+        table = shape_table(connection)
+        src, dst = neighbour_pairs(table, SMALL["neighbours"], sources=[0, 1])
+        qa = table.q_rad[src]
+        qb = qa + wrapped_increments(qa, table.q_rad[dst])
+        clouds = compute_clouds(qa, qb, connection)
+        free = [c.self_collision is None for c in clouds]
+        stored = {(r[0], r[1]): r for r in _edges(path, connection)}
+        # Every neighbour move that does not self-collide is an edge, and only those.
+        assert set(stored) == {(int(s), int(d)) for s, d, f in
+                               zip(src, dst, free, strict=True) if f}
+        counts = meta["counts"][connection]
+        assert counts["edges"] == sum(free) == result.edges[connection]
+        assert counts["self_colliding_dropped"] == len(src) - sum(free)
+        assert counts["neighbour_moves"] == len(src)
+        durations = simulate_moves(qa, qb).durations
+        lengths = eetl(qa, qb, connection)
+        for k, (s, d, c) in enumerate(zip(src, dst, clouds, strict=True)):
+            if c.self_collision is not None:
+                continue
+            row = stored[(int(s), int(d))]
+            words = np.frombuffer(row[2], dtype="<u8")
+            assert np.array_equal(grid.boxes_from_words(words),
+                                  grid.boxes_from_words(c.words(grid)))
+            assert row[3] == c.size
+            assert row[4] == pytest.approx(durations[k])
+            assert row[5] == pytest.approx(lengths[k])
+            all_boxes.append(c.boxes)
     # The grid is the smallest centred one holding every cloud.
     reach = np.abs(np.concatenate(all_boxes)).max(axis=0)
     assert list(grid.lo) == (-reach).tolist()
     assert meta["grid"]["half_extent"] == reach.tolist()
     assert meta["grid_extent_edges"] == reach.tolist()
+
+
+def test_mirrored_build_computes_fewer_clouds(mirror_db: tuple[Path, BuildResult]) -> None:
+    meta = _meta(mirror_db[0])
+    # SRZ's clouds come from SRS moves; PAR's from the smaller of each key and its mirror.
+    assert set(meta["clouds_computed"]) == {"SRS", "PAR"}
+    assert meta["clouds_computed"]["PAR"] <= meta["counts"]["PAR"]["distinct_clouds"]
 
 
 def test_meta_records_the_parameters(small_db: tuple[Path, BuildResult]) -> None:

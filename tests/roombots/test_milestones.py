@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -31,6 +32,11 @@ from roombots.shapes import shape_table
 CONNECTIONS = [c.value for c in model.Connection]
 
 
+@functools.cache
+def _default_pairs(connection: str) -> tuple[np.ndarray, np.ndarray]:
+    return neighbour_pairs(shape_table(connection))
+
+
 def _box_set(boxes: np.ndarray) -> set[tuple[int, int, int]]:
     return {(int(a), int(b), int(c)) for a, b, c in np.asarray(boxes).tolist()}
 
@@ -50,7 +56,7 @@ def _is_neighbour(table, i: int, j: int, s: NeighbourSettings) -> bool:  # type:
 @pytest.mark.parametrize("connection", CONNECTIONS)
 def test_default_roadmap_is_connected_and_symmetric(connection: str) -> None:
     table = shape_table(connection)
-    src, dst = neighbour_pairs(table)
+    src, dst = _default_pairs(connection)
     n = len(table)
     assert len(src) > 0 and not np.any(src == dst)
     pairs = set(zip(src.tolist(), dst.tolist(), strict=True))
@@ -83,7 +89,7 @@ def test_larger_thresholds_give_a_superset() -> None:
     table = shape_table("SRS")
     small = set(zip(*(a.tolist() for a in neighbour_pairs(
         table, NeighbourSettings(max_end_displacement=0.08))), strict=True))
-    large = set(zip(*(a.tolist() for a in neighbour_pairs(table)), strict=True))
+    large = set(zip(*(a.tolist() for a in _default_pairs("SRS")), strict=True))
     assert small < large
 
 
@@ -93,7 +99,7 @@ def test_counts_and_sources_subset() -> None:
     src, _ = neighbour_pairs(table, DEFAULT_NEIGHBOURS, sources=[5, 7])
     assert np.count_nonzero(src == 5) == counts[5]
     assert np.count_nonzero(src == 7) == counts[7]
-    assert counts.sum() == len(neighbour_pairs(table)[0])
+    assert counts.sum() == len(_default_pairs("PAR")[0])
 
 
 def test_bad_settings_are_rejected() -> None:
@@ -112,7 +118,7 @@ def test_every_shape_position_is_a_milestone() -> None:
 
 def test_increments_are_wrapped_whole_units() -> None:
     table = shape_table("SRS")
-    src, dst = neighbour_pairs(table)
+    src, dst = _default_pairs("SRS")
     units = move_increments_units(table, src, dst)
     rad = wrapped_increments(table.q_rad[src], table.q_rad[dst])
     assert np.allclose(model.rad_from_move(units), rad)
@@ -147,8 +153,7 @@ def test_joint0_turn_rotates_the_whole_metamodule() -> None:
 
 
 def _sample_edges(connection: str, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    table = shape_table(connection)
-    src, dst = neighbour_pairs(table)
+    src, dst = _default_pairs(connection)
     pick = np.random.default_rng(seed).choice(len(src), n, replace=False)
     return src[pick], dst[pick]
 
@@ -191,7 +196,7 @@ def test_joint5_increment_is_part_of_the_key() -> None:
     else:  # pragma: no cover - would mean the symmetry holds
         pytest.fail("no turn of the half-element reaches beyond its +X face")
     table = shape_table("SRS")
-    src, dst = neighbour_pairs(table)
+    src, dst = _default_pairs("SRS")
     keys, _ = canonical_keys(table, src, dst)
     # Moves that differ only in joint 5's increment have different keys.
     assert len(np.unique(keys, axis=0)) > len(np.unique(keys[:, :9], axis=0))
@@ -202,3 +207,42 @@ def test_joint5_move_sweeps_beyond_the_end_face() -> None:
     q = model.rad_from_move(np.array([[0, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 1]], dtype=float))
     (cloud,) = compute_clouds(q[:1], q[1:], "SRS")
     assert (0, 0, 4) in _box_set(cloud.boxes)
+
+
+def test_mirror_of_the_chain() -> None:
+    """FK: connection c with joints -q is the x <-> y mirror of MIRROR_CONNECTION[c] with q,
+    every submodule frame conjugated by the local Y <-> Z swap (which keeps a half-element)."""
+    from roombots.kinematics import submodule_poses
+    from roombots.milestones import MIRROR_CONNECTION
+
+    w = np.array([[0, 1, 0], [1, 0, 0], [0, 0, 1.0]])
+    q_local = np.array([[1, 0, 0], [0, 0, 1], [0, 1, 0.0]])
+    q = np.random.default_rng(4).uniform(-4, 4, size=(30, 6))
+    for c in model.Connection:
+        rot_a, centre_a = submodule_poses(q, c)
+        rot_b, centre_b = submodule_poses(-q, MIRROR_CONNECTION[c])
+        assert np.allclose(centre_b, centre_a @ w.T)
+        assert np.allclose(rot_b, w @ rot_a @ q_local)
+    for planes in (model.LOWER_HALF_PLANES, model.UPPER_HALF_PLANES):
+        swapped = planes[:, [0, 2, 1, 3]]
+        assert {tuple(r) for r in swapped.round(12).tolist()} == {
+            tuple(r) for r in planes.round(12).tolist()}
+
+
+@pytest.mark.parametrize("connection", ["SRZ", "PAR", "PER"])
+def test_representative_cloud_mapped_equals_direct_cloud(connection: str) -> None:
+    """The mirror symmetry, against compute_clouds: each key's cloud is its representative's,
+    mirrored where flagged."""
+    from roombots.milestones import mirror_boxes, representative_keys
+
+    table = shape_table(connection)
+    src, dst = _sample_edges(connection, 10, seed=5)
+    keys, _ = canonical_keys(table, src, dst)
+    rep_conn, rep_keys, mirrored = representative_keys(connection, keys)
+    assert mirrored.any()
+    own = compute_clouds(*moves_from_keys(keys), connection)
+    rep = compute_clouds(*moves_from_keys(rep_keys), rep_conn)
+    for a, b, m in zip(own, rep, mirrored, strict=True):
+        mapped = mirror_boxes(b.boxes) if m else b.boxes
+        assert _box_set(mapped) == _box_set(a.boxes)
+        assert (a.self_collision is None) == (b.self_collision is None)
