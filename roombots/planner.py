@@ -323,7 +323,7 @@ def heuristic(roadmap: Roadmap, goal: int, cost: Cost) -> FloatArray:
                              prep.min_cost[cost], mode)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _heuristic_kernel(q: FloatArray, end: FloatArray, goal: int, max_joint_step: FloatArray,
                       max_end_step: float, vmax: FloatArray, alpha: float, min_cost: float,
                       mode: int) -> FloatArray:
@@ -359,7 +359,7 @@ def _heuristic_kernel(q: FloatArray, end: FloatArray, goal: int, max_joint_step:
 # --- A* ---------------------------------------------------------------------------------
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _heap_push(keys: FloatArray, nodes: IntArray, size: int, key: float, node: int) -> int:
     i = size
     keys[i] = key
@@ -374,7 +374,7 @@ def _heap_push(keys: FloatArray, nodes: IntArray, size: int, key: float, node: i
     return size + 1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _heap_pop(keys: FloatArray, nodes: IntArray, size: int) -> int:
     """Move the last item to the root and sift it down; returns the new size (the popped
     item must be read from index 0 before the call)."""
@@ -398,7 +398,7 @@ def _heap_pop(keys: FloatArray, nodes: IntArray, size: int) -> int:
     return size
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _astar_kernel(
     offsets: IntArray, dst: IntArray, cost: FloatArray, words: U64, occ_idx: IntArray,
     occ_val: U64, state: npt.NDArray[np.int8], h: FloatArray, blocked_node: BoolArray,

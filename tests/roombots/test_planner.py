@@ -417,3 +417,17 @@ def test_astar_is_optimal_against_dijkstra(synthetic: Roadmap, cost: str) -> Non
         elif np.isinf(ref):
             assert lazy.status is PathStatus.NO_PATH
     assert found >= 10
+
+
+def test_concurrent_queries_give_the_sequential_answers(synthetic: Roadmap) -> None:
+    from concurrent.futures import ThreadPoolExecutor
+
+    rng = np.random.default_rng(21)
+    queries = [(*connected_pair(rng, synthetic), random_occupancy(rng, synthetic, 12))
+               for _ in range(40)]
+    expect = [astar(synthetic, s, g, occ) for s, g, occ in queries]
+    with ThreadPoolExecutor(4) as pool:
+        got = list(pool.map(lambda a: astar(synthetic, *a), queries))
+    for e, r in zip(expect, got, strict=True):
+        assert e.status is r.status and e.path.tolist() == r.path.tolist()
+        assert e.cost == r.cost
