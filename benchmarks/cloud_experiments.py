@@ -256,21 +256,18 @@ def markdown(res: dict[str, Any]) -> str:
                 f"{res['iter_scale']}, n_angle 4 → 3 and 6 → 4 in table 2: not the report's "
                 "settings. Run without `--quick` for the real tables.", ""]
     if SPEED_JSON.exists():
+        import importlib.util
+
+        spec = importlib.util.spec_from_file_location(
+            "bench_clouds", Path(__file__).with_name("clouds.py"))
+        assert spec is not None and spec.loader is not None
+        bench = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(bench)
         s = json.loads(SPEED_JSON.read_text())
-        r = s["results"]
         out += ["## Speed (direct clouds of shape-to-shape moves)", "",
                 f"`benchmarks/clouds.py`, connection {s['connection']}, accuracy 2 mm, batches "
                 f"of {s['batch']}" + (" (quick run)" if s.get("quick") else "") + ":", "",
-                "| method | ms per cloud (median) | mean size | moves | report |",
-                "|---|---|---|---|---|",
-                f"| product (exact, batched) | {r['product']['median_ms_per_cloud']:.2f} | "
-                f"{r['product']['mean_size']} | {r['product']['moves']} | — |",
-                f"| {{sphere + cube}} (ours) | {r['sphere_cube']['median_ms_per_cloud']:.2f} | "
-                f"{r['sphere_cube']['mean_size']} | {r['sphere_cube']['moves']} | 20 ms |",
-                f"| mesh, ~1000 points (ours) | {r['mesh']['median_ms_per_cloud']:.1f} | "
-                f"{r['mesh']['mean_size']} | {r['mesh']['moves']} | 480 ms |",
-                f"| EETL, ms per move (batched) | {r['eetl']['ms_per_move']:.4f} | — | "
-                f"{r['eetl']['moves']} | 1.37 ms |", "",
+                bench.markdown(s), "",
                 "Targets: product ≤ 2 ms per cloud, EETL ≤ 0.05 ms per move.", ""]
     if REFERENCE_JSON.exists():
         f = json.loads(REFERENCE_JSON.read_text())
@@ -282,7 +279,15 @@ def markdown(res: dict[str, Any]) -> str:
                 f"point of the solid is in): {100 * f['false_positive_rate']:.1f}% "
                 f"({f['false_positives']} of {f['product_boxes']} boxes); boxes beyond the "
                 f"accuracy band (2 mm + sampling error {1e3 * f['sampling_error_m']:.1f} mm): "
-                f"{f['beyond_accuracy_band']}.", ""]
+                f"{f['beyond_accuracy_band']}."]
+        shallow = f.get("ideal_boxes_not_in_product")
+        if shallow is not None:
+            deepest = max((x["depth_m"] for x in shallow), default=0.0)
+            out += [f"Boxes of the ideal cloud that the product lacks: {len(shallow)}"
+                    + (f", all entered by at most {1e6 * deepest:.0f} µm" if shallow else "")
+                    + " (the product counts a box when the solid enters it by more than the "
+                    "tolerance, 0, up to its 10 µm distance resolution)."]
+        out += [""]
     pos = ", ".join(f"{k} `{' '.join(map(str, q))}`" for k, q in
                     zip(res["position_kinds"], res["position_q_move"], strict=True))
     out += ["## The report's experiment (4.3)", "",
@@ -348,6 +353,8 @@ def main() -> None:
     p.add_argument("--only", nargs="*", default=None, help="run only these columns (e.g. 2B 3C)")
     p.add_argument("--quick", action="store_true",
                    help="3 positions, iterations / 5, smaller angle grids in table 2")
+    p.add_argument("--from-json", action="store_true",
+                   help="only rewrite the markdown and the plot from the last run's JSON")
     p.add_argument("--md", type=Path, default=OUT_MD)
     p.add_argument("--png", type=Path, default=OUT_PNG)
     args = p.parse_args()
@@ -356,6 +363,12 @@ def main() -> None:
         args.iter_scale = min(args.iter_scale, 0.2)
         args.correlation_moves = min(args.correlation_moves, 120)
     console = Console()
+    if args.from_json:
+        res = json.loads(OUT_JSON.read_text())
+        plot(res, args.png)
+        args.md.write_text(markdown(res))
+        console.print(f"rewrote {args.md} and {args.png} from {OUT_JSON}")
+        return
     t0 = time.perf_counter()
     res = run(args, console)
     res["total_s"] = time.perf_counter() - t0

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import time
@@ -47,15 +48,23 @@ def shape_moves(n: int, connection: str, seed: int) -> tuple[np.ndarray, np.ndar
     return a, a + model.wrap_angle(t.q_rad[j] - a)
 
 
-def _per_cloud_ms(fn: Any, a: np.ndarray, b: np.ndarray, batch: int) -> tuple[list[float], int]:
-    """ms per cloud of each batch, and the mean cloud size."""
-    per, sizes = [], []
+CPU_MS: dict[str, float] = {}
+"""Median CPU ms per cloud of the last measurement of each method (process time: on a
+loaded machine the wall time overstates the cost)."""
+
+
+def _per_cloud_ms(fn: Any, a: np.ndarray, b: np.ndarray, batch: int,
+                  name: str = "") -> tuple[list[float], int]:
+    """Wall ms per cloud of each batch, and the mean cloud size."""
+    per, cpu, sizes = [], [], []
     for s in range(0, len(a), batch):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         clouds = fn(a[s:s + batch], b[s:s + batch])
-        dt = time.perf_counter() - t0
+        dt, dc = time.perf_counter() - t0, time.process_time() - c0
         per.append(1e3 * dt / len(clouds))
+        cpu.append(1e3 * dc / len(clouds))
         sizes += [c.size for c in clouds]
+    CPU_MS[name] = statistics.median(cpu)
     return per, round(float(np.mean(sizes)))
 
 
@@ -66,28 +75,41 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     compute_clouds(a[:2], b[:2], conn)
     eetl_timed(a[:2], b[:2], conn)
     rows: dict[str, Any] = {}
-    per, mean_size = _per_cloud_ms(lambda x, y: compute_clouds(x, y, conn), a, b, args.batch)
+    per, mean_size = _per_cloud_ms(lambda x, y: compute_clouds(x, y, conn), a, b, args.batch,
+                                   "product")
     rows["product"] = {"median_ms_per_cloud": statistics.median(per), "batches": len(per),
-                       "moves": len(a), "mean_size": mean_size}
+                       "moves": len(a), "mean_size": mean_size,
+                       "median_cpu_ms_per_cloud": CPU_MS["product"]}
     print(f"product          {statistics.median(per):9.3f} ms/cloud  ({len(a)} moves)")
     nb = min(args.baseline_moves, len(a))
     per, mean_size = _per_cloud_ms(
-        lambda x, y: sphere_cube_clouds_timed(x, y, conn).clouds, a[:nb], b[:nb], args.batch)
+        lambda x, y: sphere_cube_clouds_timed(x, y, conn).clouds, a[:nb], b[:nb], args.batch,
+        "sphere_cube")
     rows["sphere_cube"] = {"median_ms_per_cloud": statistics.median(per), "batches": len(per),
-                           "moves": nb, "mean_size": mean_size, "report_ms": 20.0}
+                           "moves": nb, "mean_size": mean_size, "report_ms": 20.0,
+                           "median_cpu_ms_per_cloud": CPU_MS["sphere_cube"]}
     print(f"sphere + cube    {statistics.median(per):9.3f} ms/cloud  ({nb} moves)")
     nm = min(args.mesh_moves, len(a))
     per, mean_size = _per_cloud_ms(
-        lambda x, y: mesh_clouds_timed(x, y, conn).clouds, a[:nm], b[:nm], max(1, args.batch // 4))
+        lambda x, y: mesh_clouds_timed(x, y, conn).clouds, a[:nm], b[:nm], max(1, args.batch // 4),
+        "mesh")
     rows["mesh"] = {"median_ms_per_cloud": statistics.median(per), "batches": len(per),
-                    "moves": nm, "mean_size": mean_size, "report_ms": 480.0}
+                    "moves": nm, "mean_size": mean_size, "report_ms": 480.0,
+                    "median_cpu_ms_per_cloud": CPU_MS["mesh"]}
     print(f"mesh             {statistics.median(per):9.3f} ms/cloud  ({nm} moves)")
     ea, eb = shape_moves(args.eetl_moves, conn, args.seed + 1)
-    reps = [eetl_timed(ea, eb, conn).elapsed_s for _ in range(3)]
+    reps, cpu = [], []
+    for _ in range(3):
+        c0 = time.process_time()
+        reps.append(eetl_timed(ea, eb, conn).elapsed_s)
+        cpu.append(time.process_time() - c0)
     eetl_ms = 1e3 * min(reps) / len(ea)
-    rows["eetl"] = {"ms_per_move": eetl_ms, "moves": len(ea), "repeats": 3, "report_ms": 1.37}
+    rows["eetl"] = {"ms_per_move": eetl_ms, "moves": len(ea), "repeats": 3, "report_ms": 1.37,
+                    "cpu_ms_per_move": 1e3 * min(cpu) / len(ea)}
     print(f"EETL             {eetl_ms:9.4f} ms/move   ({len(ea)} moves, best of 3)")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     result = {
+        "load_average_1min": load,
         "benchmark": "direct clouds of shape-to-shape moves",
         "connection": conn, "seed": args.seed, "batch": args.batch, "accuracy_m": 0.002,
         "machine": {"python": platform.python_version(), "processor": platform.processor(),
@@ -103,19 +125,25 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def markdown(result: dict[str, Any]) -> str:
+    """The speed table (wall and CPU medians) as markdown."""
     r = result["results"]
     lines = [
-        "| method | ms per cloud (median) | mean size | moves | report |",
-        "|---|---|---|---|---|",
-        f"| product (exact, batched) | {r['product']['median_ms_per_cloud']:.2f} | "
-        f"{r['product']['mean_size']} | {r['product']['moves']} | — |",
-        f"| {{sphere + cube}} (ours) | {r['sphere_cube']['median_ms_per_cloud']:.2f} | "
-        f"{r['sphere_cube']['mean_size']} | {r['sphere_cube']['moves']} | 20 ms |",
-        f"| mesh, 1000 points (ours) | {r['mesh']['median_ms_per_cloud']:.1f} | "
-        f"{r['mesh']['mean_size']} | {r['mesh']['moves']} | 480 ms |",
-        f"| EETL (ms per move, batched) | {r['eetl']['ms_per_move']:.4f} | — | "
-        f"{r['eetl']['moves']} | 1.37 ms |",
+        "| method | ms per cloud (median, wall) | CPU ms | mean size | moves | report |",
+        "|---|---|---|---|---|---|",
     ]
+    for key, name, report in (("product", "product (exact, batched)", "—"),
+                              ("sphere_cube", "{sphere + cube} (ours)", "20 ms"),
+                              ("mesh", "mesh, ~1000 points (ours)", "480 ms")):
+        row = r[key]
+        lines.append(f"| {name} | {row['median_ms_per_cloud']:.2f} | "
+                     f"{row['median_cpu_ms_per_cloud']:.2f} | {row['mean_size']} | "
+                     f"{row['moves']} | {report} |")
+    e = r["eetl"]
+    lines.append(f"| EETL (ms per move, batched) | {e['ms_per_move']:.4f} | "
+                 f"{e['cpu_ms_per_move']:.4f} | — | {e['moves']} | 1.37 ms |")
+    load = result.get("load_average_1min")
+    if load is not None:
+        lines += ["", f"Machine load (1 min) during the run: {load:.1f}."]
     return "\n".join(lines)
 
 
