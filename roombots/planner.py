@@ -33,6 +33,7 @@ import math
 import time
 import weakref
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Literal
 
 import numba
@@ -224,7 +225,6 @@ class _Prepared:
     position_of_edge: IntArray  # (E,) inverse permutation
     dst: IntArray  # (E,) CSR order
     words: U64  # (E, W) CSR order, row-major (lazy checks)
-    words_t: U64  # (W, E) CSR order, word-major (vectorised mask)
     base_state: npt.NDArray[np.int8]  # (E,) 0 unknown, 2 self-colliding
     costs: dict[str, FloatArray]  # cost -> (E,) CSR order
     wrapped_span: FloatArray  # (E, 6) |wrapped joint change| of each edge, CSR order
@@ -233,6 +233,11 @@ class _Prepared:
     max_joint_step: FloatArray  # (6,) largest |wrapped dq_j| over edges
     max_end_step: float
     min_cost: dict[str, float]
+
+    @cached_property
+    def words_t(self) -> U64:
+        """(W, E) CSR order, word-major, for the vectorised mask (built on first use)."""
+        return np.ascontiguousarray(self.words.T)
 
 
 _CACHE: weakref.WeakKeyDictionary[Roadmap, _Prepared] = weakref.WeakKeyDictionary()
@@ -256,7 +261,10 @@ def _prepare(rm: Roadmap) -> _Prepared:
     order = rm.out_edges
     inv = np.empty_like(order)
     inv[order] = np.arange(len(order))
-    words = np.ascontiguousarray(rm.words[order])
+    if np.array_equal(order, np.arange(len(order))):
+        words = np.ascontiguousarray(rm.words)  # already by source (the store's order): no copy
+    else:
+        words = np.ascontiguousarray(rm.words[order])
     state = np.zeros(rm.n_edges, dtype=np.int8)
     if rm.self_collides is not None:
         state[np.asarray(rm.self_collides, dtype=bool)[order]] = 2
@@ -280,7 +288,6 @@ def _prepare(rm: Roadmap) -> _Prepared:
         position_of_edge=inv,
         dst=np.ascontiguousarray(dst),
         words=words,
-        words_t=np.ascontiguousarray(words.T),
         base_state=state,
         costs=costs,
         wrapped_span=span,

@@ -431,3 +431,21 @@ def test_concurrent_queries_give_the_sequential_answers(synthetic: Roadmap) -> N
     for e, r in zip(expect, got, strict=True):
         assert e.status is r.status and e.path.tolist() == r.path.tolist()
         assert e.cost == r.cost
+
+
+def test_edge_order_does_not_matter(synthetic: Roadmap) -> None:
+    perm = np.random.default_rng(22).permutation(synthetic.n_edges)
+    shuffled = dataclasses.replace(
+        synthetic, src=synthetic.src[perm], dst=synthetic.dst[perm],
+        duration=synthetic.duration[perm], cloud_size=synthetic.cloud_size[perm],
+        words=synthetic.words[perm])
+    rng = np.random.default_rng(23)
+    for _ in range(20):
+        s, g = connected_pair(rng, synthetic)
+        occ = random_occupancy(rng, synthetic, 12)
+        for settings in (MASK, LAZY):
+            a = astar(synthetic, s, g, occ, "time", settings)
+            b = astar(shuffled, s, g, occ, "time", settings)
+            assert a.status is b.status and a.cost == pytest.approx(b.cost, rel=1e-12)
+            if b.found:
+                check_found(shuffled, b, s, g, occ)
