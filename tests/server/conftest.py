@@ -55,12 +55,12 @@ def start_server(settings: ServerSettings) -> LiveServer:
 
 @pytest.fixture(scope="session")
 def db_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A real database built by ``db.build.build_database``: SRS, the first milestone
+    """A real database built by ``db.build.build_database``: SRS, the first 3 milestones
     as edge sources (a few hundred clouds, seconds)."""
     from db.build import build_database
 
     out = tmp_path_factory.mktemp("db") / "tiny.sqlite"
-    build_database(out, ["SRS"], workers=1, limit=1)
+    build_database(out, ["SRS"], workers=1, limit=3)
     return out
 
 

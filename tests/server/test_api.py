@@ -181,10 +181,10 @@ def test_every_path_returned_is_free_under_the_cloud_code(client: httpx.Client,
     sources = np.unique(roadmap.src)
     found = 0
     steps_checked = 0
-    for _ in range(30):
+    multi = 0
+    for _ in range(40):
         s = int(rng.choice(sources))
-        out = roadmap.dst[roadmap.src == s]
-        g = int(rng.choice(out)) if rng.random() < 0.9 else s
+        g = int(rng.choice(roadmap.dst)) if rng.random() < 0.9 else s
         n = int(rng.integers(0, 25))
         occ = grid.boxes_from_index(rng.choice(grid.n_bits, size=n, replace=False)).tolist()
         for algorithm in ("astar", "report"):
@@ -197,6 +197,7 @@ def test_every_path_returned_is_free_under_the_cloud_code(client: httpx.Client,
             if body["status"] != "found":
                 continue
             found += 1
+            multi += len(body["steps"]) > 1
             occupied = {tuple(b) for b in occ}
             for step in body["steps"]:
                 exact = compute_clouds(model.rad_from_move(np.array([step["from"]])),
@@ -205,7 +206,7 @@ def test_every_path_returned_is_free_under_the_cloud_code(client: httpx.Client,
                 assert not occupied & {tuple(b) for b in exact.boxes.tolist()}
                 assert step["cloud"] == exact.boxes.tolist()
                 steps_checked += 1
-    assert found > 5 and steps_checked > 5
+    assert found > 5 and steps_checked > 5 and multi > 0
 
 
 def test_fk_matches_cli(client: httpx.Client) -> None:
