@@ -167,14 +167,26 @@ Planner = Callable[..., PathResult]
 
 
 def run_planner(rm: Roadmap, queries: list[Query], planner: Planner, cost: str,
-                settings: PlannerSettings) -> tuple[dict[str, Any], list[PathResult]]:
+                settings: PlannerSettings,
+                repeats: int = 1) -> tuple[dict[str, Any], list[PathResult]]:
+    """Each query once (the figures), and with ``repeats`` > 1 the per-query minimum over
+    that many further runs (``min_repeat``: what the code costs without other jobs'
+    preemptions on a shared machine)."""
     results = []
     times = []
+    best = []
     for qu in queries:
         t0 = time.perf_counter()
         res = planner(rm, qu.start, qu.goal, qu.words, cost, settings)
         times.append((time.perf_counter() - t0) * 1e3)
         results.append(res)
+        if repeats > 1:
+            again = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                planner(rm, qu.start, qu.goal, qu.words, cost, settings)
+                again.append((time.perf_counter() - t0) * 1e3)
+            best.append(min(again))
     statuses: dict[str, int] = {}
     for r in results:
         statuses[r.status.value] = statuses.get(r.status.value, 0) + 1
@@ -187,6 +199,7 @@ def run_planner(rm: Roadmap, queries: list[Query], planner: Planner, cost: str,
         "mean_path_edges": float(np.mean([len(r.edge_ids) for r in found])) if found else 0.0,
         "found_free_ms": percentiles([t for t, r in zip(times, results, strict=True)
                                       if r.found and len(r.edge_ids) > 0]),
+        "min_repeat": {**percentiles(best), "repeats": repeats} if best else None,
     }
     return summary, results
 
@@ -315,14 +328,17 @@ def markdown(report: dict[str, Any]) -> str:
         "## In-process time per query",
         "",
         "| planner | p50 ms | p99 ms | mean ms | max ms | p50 ms (paths found) |"
-        " clouds tested / query | milestones expanded | statuses |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---|",
+        " min-of-repeats p50 / p99 ms | clouds tested / query | milestones expanded |"
+        " statuses |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     for name, s in a.items():
         st = ", ".join(f"{k} {v}" for k, v in sorted(s["statuses"].items()))
+        mr = s.get("min_repeat")
+        mrs = f"{fmt(mr['p50_ms'])} / {fmt(mr['p99_ms'])}" if mr else "–"
         lines.append(
             f"| {name} | {fmt(s['p50_ms'])} | {fmt(s['p99_ms'])} | {fmt(s['mean_ms'])} |"
-            f" {fmt(s['max_ms'])} | {fmt(s['found_free_ms']['p50_ms'])} |"
+            f" {fmt(s['max_ms'])} | {fmt(s['found_free_ms']['p50_ms'])} | {mrs} |"
             f" {s['mean_edges_checked']:.0f} | {s['mean_expanded']:.1f} | {st} |")
     lines += [
         "",
@@ -333,6 +349,11 @@ def markdown(report: dict[str, Any]) -> str:
         f" Greedy paths cost on average {report['agreement']['greedy_cost_ratio']:.2f}× the"
         " optimum where both found one (report 4.5.5: 0.3 s free, 1.5 s with obstacles,"
         " 20–70 clouds, with clouds computed online; here they are looked up).",
+        "",
+        "p50/p99 ms: each query timed once, as a client sees it. Min-of-repeats: the same"
+        " queries each run again `--repeats` times, keeping each query's fastest run (the"
+        " code's own cost, without other processes' preemptions), then p50/p99 over the"
+        " queries.",
         "",
         "- `astar_lazy`: A* (numba kernel) testing an edge's cloud bitset only when the search"
         " would relax it (the default).",
@@ -407,6 +428,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--ompl-queries", type=int, default=50, help="0 to skip OMPL")
     ap.add_argument("--ompl-time", type=float, default=1.0, help="OMPL time limit per query (s)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="also time each query this many more times and keep the minimum "
+                         "(exact planners; 1 to skip)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "out" / "planning.json")
     ap.add_argument("--md", type=Path, default=ROOT / "docs" / "results" / "planning.md")
     args = ap.parse_args(argv)
@@ -433,7 +457,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     summaries: dict[str, Any] = {}
     results: dict[str, list[PathResult]] = {}
     for name, (f, st) in variants.items():
-        summaries[name], results[name] = run_planner(rm, queries, f, "time", st)
+        reps = args.repeats if name != "greedy_report" else 1
+        summaries[name], results[name] = run_planner(rm, queries, f, "time", st, reps)
         s = summaries[name]
         print(f"{name:18s} p50 {s['p50_ms']:8.3f} ms  p99 {s['p99_ms']:8.3f} ms  "
               f"mean {s['mean_ms']:8.3f} ms  clouds {s['mean_edges_checked']:8.0f}  "
