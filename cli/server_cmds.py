@@ -28,6 +28,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--no-viewer", action="store_true", help="do not start the viewer")
     p.add_argument("--workers", type=int, default=d.workers,
                    help="uvicorn worker processes (default %(default)s)")
+    p.add_argument("--access-log", action="store_true",
+                   help="log every request (off by default: /metrics counts them)")
     p.add_argument("--no-build", action="store_true",
                    help="fail instead of building a missing database")
     p.set_defaults(handler=run_serve)
@@ -70,10 +72,11 @@ def run_serve(args: argparse.Namespace) -> int:
             threading.Thread(target=_viewer_when_up, args=(api_url, settings), daemon=True
                              ).start()
         uvicorn.run("server.app:app_from_env", factory=True, host=settings.host,
-                    port=settings.port, workers=settings.workers, log_level="info")
+                    port=settings.port, workers=settings.workers, log_level="info",
+                    access_log=args.access_log)
         return 0
     config = uvicorn.Config(create_app(settings), host=settings.host, port=settings.port,
-                            log_level="info")
+                            log_level="info", access_log=args.access_log)
     server = uvicorn.Server(config)
     thread = threading.Thread(target=server.run, name="uvicorn")
     thread.start()
