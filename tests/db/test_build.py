@@ -186,7 +186,9 @@ def test_sigkill_leaves_the_old_database_and_the_rerun_resumes(
     assert done >= 2
     resumed = build_database(out, workers=1, **{**SMALL, "chunk_size": 4})
     assert resumed.tasks_resumed >= done
-    assert resumed.clouds_computed < sum(resumed.edges.values()) + 1000
+    # The first tasks are cloud chunks of 4 moves: at least 2 of them were not recomputed.
+    total_clouds = sum(_meta(out)["clouds_computed"].values())
+    assert resumed.clouds_computed <= total_clouds - 8
     assert not partial.exists()
     assert content(out) == content(small_db[0])
 
