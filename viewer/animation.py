@@ -283,7 +283,7 @@ class Player:
         with self._lock:
             self._timeline = timeline
             self._t = 0.0
-        self._draw()
+            self._draw()
         if play:
             self.play()
         else:
@@ -300,8 +300,9 @@ class Player:
         self._playing.set()
 
     def pause(self) -> None:
-        """Stop time where it is."""
-        self._playing.clear()
+        """Stop time where it is; no frame of the running time is drawn after this returns."""
+        with self._lock:
+            self._playing.clear()
 
     def seek(self, t: float) -> None:
         """Jump to time ``t`` (s), clipped to the timeline, and draw it."""
@@ -310,7 +311,7 @@ class Player:
             return
         with self._lock:
             self._t = float(np.clip(t, 0.0, tl.duration))
-        self._draw()
+            self._draw()
 
     def close(self) -> None:
         """Stop the thread."""
@@ -319,11 +320,11 @@ class Player:
         self._thread.join(timeout=2.0)
 
     def _draw(self) -> None:
+        """Draw the current time (the caller holds the lock)."""
         tl = self._timeline
         if tl is None:
             return
-        with self._lock:
-            t = self._t
+        t = self._t
         self._on_frame(t, tl.q_at(t), tl.step_at(t))
         self.frames_drawn += 1
 
@@ -338,18 +339,18 @@ class Player:
                 break
             now = time.monotonic()
             dt, last = now - last, now
-            tl = self._timeline
-            if tl is not None:
-                with self._lock:
+            with self._lock:  # frames are drawn under the lock, so pause() is final
+                tl = self._timeline
+                if tl is not None and self._playing.is_set():
                     self._t += dt * self.speed
                     end = self._t >= tl.duration
                     if end:
                         self._t = 0.0 if self.settings.loop else tl.duration
-                try:
-                    self._draw()
-                except Exception as exc:  # a failed frame stops playing, not the thread
-                    self.last_error = f"frame at t={self._t:.2f} s failed: {exc!r}"
-                    self._playing.clear()
-                if end and not self.settings.loop:
-                    self._playing.clear()
+                    try:
+                        self._draw()
+                    except Exception as exc:  # a failed frame stops playing, not the thread
+                        self.last_error = f"frame at t={self._t:.2f} s failed: {exc!r}"
+                        self._playing.clear()
+                    if end and not self.settings.loop:
+                        self._playing.clear()
             time.sleep(max(0.0, period - (time.monotonic() - now)))

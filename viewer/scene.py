@@ -285,7 +285,7 @@ class RobotScene:
                     self.settings.obstacle_colour,
                 ).astype(np.uint8)
                 self._obstacle_handle = self._batched_boxes(
-                    "/obstacles", b, self.settings.obstacle_fill, colours,
+                    "/obstacles", b, self.settings.obstacle_fill, colours, cast_shadow=False,
                 )
             self._recolour_cloud()
 

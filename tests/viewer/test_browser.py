@@ -70,7 +70,7 @@ def test_find_path_in_the_browser(supervisor: RunningSupervisor, tmp_path: Path)
                 button.wait_for(state="visible", timeout=60_000)
                 _wait(lambda: len(handle.server.get_clients()) >= 1, 30.0, "the page's socket")
                 requests = app.state.requests
-                button.click()
+                button.click(timeout=90_000, no_wait_after=True)
                 _wait(lambda: app.state.last_path is not None, 60.0, "the path")
                 assert app.state.requests == requests + 1
                 reply = app.state.last_path
@@ -88,6 +88,12 @@ def test_find_path_in_the_browser(supervisor: RunningSupervisor, tmp_path: Path)
                               ".forEach(e => e.remove())")
                 page.wait_for_timeout(1500)
                 png = page.screenshot()
+                # A click on the floor in front of the robot stacks a box on it.
+                n = len(app.obstacles)
+                page.mouse.click(420, 640)
+                _wait(lambda: len(app.obstacles) == n + 1, 30.0, "a clicked box")
+                added = {tuple(b) for b in app.obstacles.tolist()} - set()
+                assert any(b[2] == 0 for b in added)
             finally:
                 browser.close()
     finally:
