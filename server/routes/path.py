@@ -89,13 +89,19 @@ def plan(sup: Supervisor, body: PathIn) -> PathOut:
 
 def verify(sup: Supervisor, conn: model.Connection, path: np.ndarray, edges: np.ndarray,
            occ: np.ndarray) -> None:
-    """Independent re-check of a path before it is sent; a failure is a planner bug."""
+    """Independent re-check of a path before it is sent (the planner checks its own too):
+    the edges chain from start to goal along ``path``, no edge self-collides, every edge
+    cloud AND the occupancy is zero, and no milestone on it is occupied. A failure is a
+    planner bug: the path is not sent."""
     rm = sup.connection(conn).roadmap
-    ok = planner.verify_path(rm, edges, occ, path)
+    ok = len(path) == len(edges) + 1 and len(path) > 0
     if ok and len(edges):
         ok = (bool(np.array_equal(rm.src[edges], path[:-1]))
               and bool(np.array_equal(rm.dst[edges], path[1:]))
-              and not bool((rm.words[edges] & occ[None, :]).any()))
+              and not bool((rm.words[edges] & occ[None, :]).any())
+              and not (rm.self_collides is not None and bool(rm.self_collides[edges].any())))
+    if ok:
+        ok = not bool((rm.element_words[path] & occ[None, :]).any())
     if not ok:
         raise UnsafePath("path: the planner returned a path that fails re-verification "
                          "against the occupancy; not sent")

@@ -260,3 +260,25 @@ def test_segment_bound(client: httpx.Client) -> None:
     path = [[0, 0, 0, 0, 0, 0], [0, 0, 1, 0, 0, 0]] * 40
     r = client.post("/v1/check", json={"path": path, "occupancy": {"boxes": []}})
     assert r.status_code == 422 and "path" in r.json()["detail"]
+
+
+def test_reverification_rejects_an_unsafe_path(db_path: Path, roadmap) -> None:  # type: ignore[no-untyped-def]
+    """The server's own re-check (run on every path before it is sent) refuses a path whose
+    edge cloud meets the occupancy or whose edges do not chain."""
+    from server.routes.path import UnsafePath, verify
+    from server.settings import ServerSettings
+    from server.state import Supervisor
+
+    sup = Supervisor(open_store(db_path), ServerSettings(db=db_path))
+    e = 0
+    path = np.array([roadmap.src[e], roadmap.dst[e]])
+    edges = np.array([e])
+    free = np.zeros(roadmap.grid.n_words, dtype=np.uint64)
+    verify(sup, model.Connection.SRS, path, edges, free)
+    cloud = roadmap.grid.boxes_from_words(roadmap.words[e])
+    hit = roadmap.grid.words_from_boxes(cloud[-1:])
+    with pytest.raises(UnsafePath):
+        verify(sup, model.Connection.SRS, path, edges, hit)
+    with pytest.raises(UnsafePath):
+        verify(sup, model.Connection.SRS, path[::-1].copy(), edges, free)
+    sup.close()
