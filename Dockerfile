@@ -32,5 +32,5 @@ EXPOSE 8000 8080
 HEALTHCHECK --interval=30s --timeout=5s --start-period=60s --retries=3 \
     CMD python -c "import urllib.request, sys; sys.exit(0 if urllib.request.urlopen('http://127.0.0.1:8000/healthz', timeout=4).status == 200 else 1)"
 
-ENTRYPOINT ["roombots", "serve", "--host", "0.0.0.0", "--no-build"]
+ENTRYPOINT ["roombots", "serve", "--host", "0.0.0.0"]
 CMD ["--port", "8000", "--viewer-port", "8080"]
