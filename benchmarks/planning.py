@@ -395,7 +395,11 @@ def markdown(report: dict[str, Any]) -> str:
             "",
             f"A* on the same queries: found {o['astar_found']}/{o['queries']}; every A* path"
             f" re-swept with compute_cloud is free: {o['astar_recheck_free']}"
-            f" ({o['astar_rechecked']} paths); mean duration {fmt(o['astar_mean_duration_s'])} s."
+            f" ({o['astar_rechecked']} paths)"
+            + (" (expected to fail on the proxy roadmap, whose edge clouds are stand-ins; on"
+               " the database the edge clouds are these clouds)"
+               if report["roadmap"]["source"].startswith("PROXY") else "")
+            + f"; mean duration {fmt(o['astar_mean_duration_s'])} s."
             f" Queries where A* has no path over the milestones but OMPL found one free under"
             f" the exact cloud: {o['ompl_only_free']}.",
             "",
