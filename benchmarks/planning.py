@@ -379,7 +379,8 @@ def markdown(report: dict[str, Any]) -> str:
             " extent). Each OMPL path is swept under the servo law, waypoint to waypoint"
             " (`compute_cloud`), and checked against the occupancy. The rows \"no"
             " obstacles\" plan the same start and goal in an empty occupancy (a control: OMPL"
-            " works, and what a query costs it without obstacles).",
+            " works, and what a query costs it without obstacles); the row with a longer time"
+            " limit runs the first queries again with more time.",
             "",
             "| planner | success | p50 ms | p99 ms | mean ms | validity checks / query |"
             " paths colliding (exact cloud) | self-colliding | mean servo duration s |",
@@ -387,7 +388,7 @@ def markdown(report: dict[str, Any]) -> str:
         ]
         for name, s in o["planners"].items():
             lines.append(
-                f"| {name} | {s['found']}/{o['queries']} | {fmt(s['p50_ms'])} |"
+                f"| {name} | {s['found']}/{s.get('queries', o['queries'])} | {fmt(s['p50_ms'])} |"
                 f" {fmt(s['p99_ms'])} | {fmt(s['mean_ms'])} | {s['mean_validity_checks']:.0f} |"
                 f" {s['colliding']}/{s['found']} | {s['self_colliding']}/{s['found']} |"
                 f" {fmt(s['mean_duration_s'])} |")
@@ -431,6 +432,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--max-obstacles", type=int, default=60)
     ap.add_argument("--ompl-queries", type=int, default=50, help="0 to skip OMPL")
     ap.add_argument("--ompl-time", type=float, default=1.0, help="OMPL time limit per query (s)")
+    ap.add_argument("--ompl-long-queries", type=int, default=3,
+                    help="also run RRTConnect with --ompl-long-time on this many queries")
+    ap.add_argument("--ompl-long-time", type=float, default=10.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeats", type=int, default=3,
                     help="also time each query this many more times and keep the minimum "
@@ -511,17 +515,22 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                         for qu in sub]
         # Warm the cloud code's compilation outside the timed runs.
         pose_collides(rm.q_rad[0], rm.connection.value, rm.grid, empty)
-        runs_of = {"PRM": ("PRM", sub), "RRTConnect": ("RRTConnect", sub),
-                   "PRM (no obstacles)": ("PRM", no_obstacles),
-                   "RRTConnect (no obstacles)": ("RRTConnect", no_obstacles)}
-        for name, (planner_name, qset) in runs_of.items():
+        t1 = args.ompl_time
+        runs_of = {"PRM": ("PRM", sub, t1), "RRTConnect": ("RRTConnect", sub, t1),
+                   "PRM (no obstacles)": ("PRM", no_obstacles, t1),
+                   "RRTConnect (no obstacles)": ("RRTConnect", no_obstacles, t1)}
+        if args.ompl_long_queries > 0:
+            runs_of[f"RRTConnect ({args.ompl_long_time:g} s)"] = (
+                "RRTConnect", sub[: args.ompl_long_queries], args.ompl_long_time)
+        for name, (planner_name, qset, limit) in runs_of.items():
             runs = []
             for k, qu in enumerate(qset):
-                runs.append(ompl_plan(planner_name, rm, qu, args.ompl_time, args.seed + k + 1))
+                runs.append(ompl_plan(planner_name, rm, qu, limit, args.seed + k + 1))
             per_query[name] = runs
             found = [r for r in runs if r["found"]]
             ompl_out["resolution"] = runs[0]["resolution"] if runs else math.nan
             ompl_out["planners"][name] = {
+                "queries": len(runs), "time_limit_s": limit,
                 **percentiles([r["elapsed_ms"] for r in runs]),
                 "found": len(found),
                 "colliding": sum(r["collides"] for r in found),
@@ -531,7 +540,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 "mean_validity_checks": float(np.mean([r["validity_checks"] for r in runs])),
             }
             s = ompl_out["planners"][name]
-            print(f"OMPL {name:26s} found {s['found']}/{len(sub)}  p50 {s['p50_ms']:8.1f} ms"
+            print(f"OMPL {name:26s} found {s['found']}/{len(runs)}  p50 {s['p50_ms']:8.1f} ms"
                   f"  colliding {s['colliding']}  self {s['self_colliding']}", flush=True)
         # How narrow the free space around the start is: valid fraction of 50 random
         # perturbations (σ = 0.05 rad per joint) of the start pose.
