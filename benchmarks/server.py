@@ -97,12 +97,12 @@ def free_port() -> int:
 
 
 def start_uvicorn(db: Path, port: int, workers: int) -> subprocess.Popen[bytes]:
-    env = {**os.environ, "ROOMBOTS_DB": str(db), "PYTHONPATH": str(ROOT)}
-    cmd = [sys.executable, "-m", "uvicorn", "--factory", "server.app:app_from_env",
-           "--host", "127.0.0.1", "--port", str(port), "--workers", str(workers),
-           "--loop", "uvloop", "--http", "httptools", "--log-level", "warning",
-           "--no-access-log"]
-    proc = subprocess.Popen(cmd, env=env, cwd=ROOT)
+    """The server as shipped: ``roombots serve`` (uvicorn, uvloop and httptools when
+    installed, no access log), without the viewer."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    cmd = [sys.executable, "-m", "cli", "serve", "--db", str(db), "--host", "127.0.0.1",
+           "--port", str(port), "--workers", str(workers), "--no-viewer", "--no-build"]
+    proc = subprocess.Popen(cmd, env=env, cwd=ROOT, stderr=subprocess.DEVNULL)
     import httpx
 
     deadline = time.monotonic() + 120
@@ -234,7 +234,8 @@ def markdown(res: dict[str, Any]) -> str:
     h = res.get("http")
     if h:
         lines += ["", "## (b) Over HTTP", "",
-                  f"uvicorn ({h['workers']} worker(s), uvloop, httptools) on 127.0.0.1, "
+                  f"`roombots serve --workers {h['workers']}` (uvicorn, uvloop, httptools) on "
+                  "127.0.0.1, "
                   f"{h['clients']} concurrent keep-alive clients (raw HTTP/1.1 on asyncio, one "
                   "process). Targets: "
                   "check >= 1500 req/s, path >= 300 req/s, p99 <= 50 ms, 0 errors.", "",

@@ -282,3 +282,19 @@ def test_reverification_rejects_an_unsafe_path(db_path: Path, roadmap) -> None: 
     with pytest.raises(UnsafePath):
         verify(sup, model.Connection.SRS, path[::-1].copy(), edges, free)
     sup.close()
+
+
+def test_metrics_count_requests_by_route(client: httpx.Client) -> None:
+    def count() -> float:
+        for line in client.get("/metrics").text.splitlines():
+            if line.startswith("roombots_requests_total{") and 'route="/v1/fk"' in line \
+                    and 'status="200"' in line:
+                return float(line.rsplit(" ", 1)[1])
+        return 0.0
+
+    before = count()
+    for _ in range(3):
+        assert client.post("/v1/fk", json={"q": [0] * 6}).status_code == 200
+    assert count() == before + 3
+    text = client.get("/metrics").text
+    assert 'roombots_request_seconds_bucket{le="0.001",method="POST",route="/v1/fk"}' in text
