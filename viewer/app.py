@@ -59,17 +59,34 @@ move 0 0 0 0 0 0
 """
 
 
-def plate_demo_program() -> str:
-    """The plate demo: the model package's hand-over program when it has one, else a lift."""
+@dataclass(frozen=True)
+class PlateDemo:
+    """The plate demo: its program, and (for the hand-over) where metamodule B stands.
+
+    Attributes:
+        program: instruction text run by metamodule A (the one rooted at the origin).
+        b_root2world: B's root frame (4, 4), or ``None`` without a second metamodule.
+        obstacles: boxes (N, 3) A must not sweep (the floor, B), or ``None``: keep them.
+        note: where the program comes from.
+    """
+
+    program: str
+    b_root2world: FloatArray | None
+    obstacles: IntArray | None
+    note: str
+
+
+def plate_demo() -> PlateDemo:
+    """The model package's hand-over of report 2.5 when it can build one, else a lift."""
     try:
         from roombots.plates import handover_program  # type: ignore[attr-defined]
-    except ImportError:
-        return PLATE_DEMO
-    try:
-        text = handover_program()
-    except TypeError:  # it needs arguments this viewer does not know
-        return PLATE_DEMO
-    return text if isinstance(text, str) else PLATE_DEMO
+
+        h = handover_program()
+    except Exception as exc:  # not there, or it cannot build one: a simple lift instead
+        return PlateDemo(PLATE_DEMO, None, None, f"the built-in lift (hand-over: {exc})")
+    return PlateDemo(str(h.program), np.asarray(h.b_root2world, dtype=np.float64),
+                     np.asarray(h.occupancy_a, dtype=np.int64).reshape(-1, 3),
+                     "the hand-over of roombots.plates")
 
 
 @dataclass(frozen=True)
@@ -453,9 +470,18 @@ class ViewerApp:
 
     def plate_demo(self) -> ProgramReply:
         """Run the plate demo from the I shape (its text goes into the program box)."""
-        self.program_txt.value = plate_demo_program()  # type: ignore[misc]
+        demo = plate_demo()
+        self.program_txt.value = demo.program  # type: ignore[misc]
         self.set_shape("start", np.zeros(6))
-        return self.run_program()
+        if demo.obstacles is not None and self.state.grid is not None:
+            self.set_obstacles(demo.obstacles[self.state.grid.contains(demo.obstacles)])
+        if demo.b_root2world is not None and self.scene is not None:
+            if len(self.scene.robots) < 3:
+                self.scene.add_metamodule(self.connection_dd.value)
+            self.scene.set_pose(2, np.zeros(6), root2world=demo.b_root2world)
+        reply = self.run_program()
+        self.result_md.content += f"\n\n*Plate demo: {demo.note}.*"
+        return reply
 
     # --- animation -----------------------------------------------------------
     def _play(self, timeline: Timeline) -> None:

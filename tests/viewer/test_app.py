@@ -186,7 +186,16 @@ def test_plate_program_carries_the_plate(viewer: ViewerHandle) -> None:
     np.testing.assert_allclose(plate.plate2world, expected, atol=1e-6)
 
 
-def test_plate_demo_runs_and_shows_the_plate(viewer: ViewerHandle) -> None:
+def test_plate_demo_runs_and_shows_the_plate(
+    viewer: ViewerHandle, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import viewer.app as viewer_app
+
+    # The hand-over's IK search takes a minute; the demo's plumbing is what is tested here.
+    b_root2world = np.eye(4)
+    b_root2world[:3, 3] = [0.0, -0.22, 0.0]
+    monkeypatch.setattr(viewer_app, "plate_demo", lambda: viewer_app.PlateDemo(
+        viewer_app.PLATE_DEMO, b_root2world, None, "a test"))
     app = viewer.app
     app._run(app.plate_demo)
     reply = app.state.last_program
@@ -196,3 +205,7 @@ def test_plate_demo_runs_and_shows_the_plate(viewer: ViewerHandle) -> None:
     app.player.pause()
     app.player.seek(0.0)
     assert app.scene is not None and "0" in app.scene.plates
+    assert "Plate demo: a test" in app.result_md.content
+    # Metamodule B stands in the I shape at its root frame.
+    assert len(app.scene.robots) == 3
+    np.testing.assert_allclose(app.scene.robots[2].root_position, [0.0, -0.22, 0.0])
