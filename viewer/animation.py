@@ -261,6 +261,7 @@ class Player:
         self._thread = threading.Thread(target=self._run, name="viewer-player", daemon=True)
         self.frames_drawn = 0
         self.last_error: str | None = None
+        self._resumed = False
         self._thread.start()
 
     @property
@@ -297,6 +298,7 @@ class Player:
         with self._lock:
             if self._t >= tl.duration:
                 self._t = 0.0
+            self._resumed = True
         self._playing.set()
 
     def pause(self) -> None:
@@ -340,6 +342,8 @@ class Player:
             now = time.monotonic()
             dt, last = now - last, now
             with self._lock:  # frames are drawn under the lock, so pause() is final
+                if self._resumed:  # time paused does not count
+                    dt, self._resumed = 0.0, False
                 tl = self._timeline
                 if tl is not None and self._playing.is_set():
                     self._t += dt * self.speed

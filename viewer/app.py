@@ -144,6 +144,9 @@ class ViewerApp:
         gui = self.server.gui
         gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
         self.status_md = gui.add_markdown("**Supervisor:** connecting …")
+        self.reconnect_btn = gui.add_button(
+            "Reconnect", color="gray", hint="Ask the supervisor again for its info and milestones"
+        )
         self.result_md = gui.add_markdown("")
         with gui.add_folder("Plan"):
             self.path_btn = gui.add_button("Find path", color="blue")
@@ -187,6 +190,7 @@ class ViewerApp:
                 "connector approach, carry it over and put it down (runs /v1/programs).",
             )
 
+        self.reconnect_btn.on_click(lambda _: self._run(self.reload))
         self.connection_dd.on_update(lambda _: self._run(self._change_connection))
         self.preset_btn.on_click(lambda _: self._apply_preset(self.preset_dd.value))
         self.clear_btn.on_click(lambda _: self.set_obstacles(np.zeros((0, 3), dtype=np.int64)))
