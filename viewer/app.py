@@ -142,7 +142,8 @@ class ViewerApp:
     # --- GUI ----------------------------------------------------------------------------
     def _build_gui(self) -> None:
         gui = self.server.gui
-        gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
+        gui.configure_theme(control_width="large", dark_mode=False, show_logo=False,
+                            show_share_button=False)
         self.status_md = gui.add_markdown("**Supervisor:** connecting …")
         self.reconnect_btn = gui.add_button(
             "Reconnect", color="gray", hint="Ask the supervisor again for its info and milestones"
