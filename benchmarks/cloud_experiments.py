@@ -13,8 +13,9 @@ report's tables:
 
 Every cloud is the product's exact cloud (tolerance 0, accuracy 2 mm) unless
 ``--table2a-cloud sphere_cube`` asks for our {sphere + cube} re-implementation in
-column 2A, as in the report (much slower). Each method has its own leg cache (legs
-repeat across the 49 pairs), so its time is its own. Times are wall-clock totals over the
+column 2A, as in the report (much slower). Each method has its own leg caches (legs
+repeat across pairs and iterations), one per chunk of pairs with the same initial
+position; chunks run in ``--workers`` processes. Times are wall-clock totals over the
 pairs.
 
 Also: the correlation between EETL and cloud size on random moves (report 3.5 claims
@@ -22,7 +23,7 @@ Also: the correlation between EETL and cloud size on random moves (report 3.5 cl
 paths. Writes docs/results/clouds.md, docs/results/clouds_sizes.png and
 benchmarks/out/cloud_experiments.json.
 
-    python benchmarks/cloud_experiments.py            # the full run (~10 min on 2 cores)
+    python benchmarks/cloud_experiments.py            # the full run, 2 worker processes
     python benchmarks/cloud_experiments.py --quick    # 3 positions, fewer iterations
 """
 
@@ -41,7 +42,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from roombots import model
 from roombots.baselines import sphere_cube_clouds
-from roombots.cloud import Cloud
+from roombots.cloud import Cloud, CloudSettings
 from roombots.cloud_algebra import size as cloud_size
 from roombots.optimisers import (
     BruteForceSettings,
@@ -156,38 +157,63 @@ def correlation(connection: str, n: int, seed: int, positions: list[int]) -> dic
             "eetl_m": [float(x) for x in lengths], "size": [int(x) for x in sizes]}
 
 
+def run_chunk(name: str, chunk: list[tuple[int, int]], conn: str, quick: bool,
+              iter_scale: float, table2a_cloud: str) -> dict[str, Any]:
+    """One method on a chunk of pairs with its own leg cache (runs in a worker process)."""
+    t = shape_table(conn)
+    fn = methods(quick, iter_scale)[name]
+    cloud_fn = sphere_cube_fn if (name == "2A" and table2a_cloud == "sphere_cube") else None
+    cache = LegCache(conn, cloud_fn)
+    out: dict[str, Any] = {"sizes": [], "seconds": [], "statuses": []}
+    for i, j in chunk:
+        r = fn(t.q_rad[i], t.q_rad[j], cache)
+        out["sizes"].append(r.size)
+        out["seconds"].append(r.elapsed_s)
+        out["statuses"].append(r.status.value)
+    out.update(clouds_computed=cache.clouds_computed, eetls_computed=cache.eetls_computed,
+               cloud_s=cache.cloud_s, eetl_s=cache.eetl_s,
+               cloud_function="sphere_cube" if cloud_fn else "product")
+    return out
+
+
 def run(args: argparse.Namespace, console: Console) -> dict[str, Any]:
+    """All methods on all pairs (chunks of pairs with the same initial position, in
+    ``args.workers`` processes), then the correlation."""
+    from concurrent.futures import ProcessPoolExecutor
+
     conn = args.connection
     t = shape_table(conn)
     positions = choose_positions(conn, args.positions, args.seed)
     pairs = [(i, j) for i in positions for j in positions]
+    chunks = [[p for p in pairs if p[0] == i] for i in positions]
     console.print(f"positions {positions}: " + ", ".join(t.kinds[i] for i in positions))
     results: dict[str, Any] = {}
-    table = methods(args.quick, args.iter_scale)
+    names = [n for n in methods(args.quick, args.iter_scale)
+             if not args.only or n in args.only or n == "direct"]
     with Progress(TextColumn("{task.description:<8}"), BarColumn(), MofNCompleteColumn(),
-                  TimeElapsedColumn(), console=console) as progress:
-        for name, fn in table.items():
-            if args.only and name not in args.only and name != "direct":
-                continue
-            cloud_fn = sphere_cube_fn if (name == "2A" and args.table2a_cloud == "sphere_cube") \
-                else None
-            cache = LegCache(conn, cloud_fn)
+                  TimeElapsedColumn(), console=console) as progress, \
+            ProcessPoolExecutor(max_workers=args.workers) as pool:
+        for name in names:
             task = progress.add_task(name, total=len(pairs))
-            sizes, seconds, statuses = [], [], []
             t0 = time.perf_counter()
-            for i, j in pairs:
-                r = fn(t.q_rad[i], t.q_rad[j], cache)
-                sizes.append(r.size)
-                seconds.append(r.elapsed_s)
-                statuses.append(r.status.value)
-                progress.advance(task)
+            futures = [pool.submit(run_chunk, name, c, conn, args.quick, args.iter_scale,
+                                   args.table2a_cloud) for c in chunks]
+            parts = []
+            for f in futures:
+                parts.append(f.result())
+                progress.advance(task, len(parts[-1]["sizes"]))
+            sizes = [x for part in parts for x in part["sizes"]]
+            statuses = [x for part in parts for x in part["statuses"]]
             results[name] = {
                 "label": LABELS[name], "sizes": sizes, "mean": float(np.mean(sizes)),
                 "std": float(np.std(sizes)), "total_s": time.perf_counter() - t0,
-                "clouds_computed": cache.clouds_computed, "eetls_computed": cache.eetls_computed,
-                "cloud_s": cache.cloud_s, "eetl_s": cache.eetl_s,
+                "cpu_s": float(sum(sum(part["seconds"]) for part in parts)),
+                "clouds_computed": sum(part["clouds_computed"] for part in parts),
+                "eetls_computed": sum(part["eetls_computed"] for part in parts),
+                "cloud_s": sum(part["cloud_s"] for part in parts),
+                "eetl_s": sum(part["eetl_s"] for part in parts),
                 "improved": statuses.count("improved"),
-                "cloud_function": "sphere_cube" if cloud_fn else "product",
+                "cloud_function": parts[0]["cloud_function"],
             }
     console.print("EETL vs cloud size correlation ...")
     corr = correlation(conn, args.correlation_moves, args.seed + 1, positions)
@@ -196,7 +222,7 @@ def run(args: argparse.Namespace, console: Console) -> dict[str, Any]:
         "position_kinds": [t.kinds[i] for i in positions],
         "position_q_move": [t.q_move[i].tolist() for i in positions],
         "pairs": len(pairs), "quick": bool(args.quick), "iter_scale": args.iter_scale,
-        "methods": results, "correlation": corr,
+        "workers": args.workers, "methods": results, "correlation": corr,
     }
 
 
@@ -285,8 +311,9 @@ def markdown(res: dict[str, Any]) -> str:
             deepest = max((x["depth_m"] for x in shallow), default=0.0)
             out += [f"Boxes of the ideal cloud that the product lacks: {len(shallow)}"
                     + (f", all entered by at most {1e6 * deepest:.0f} µm" if shallow else "")
-                    + " (the product counts a box when the solid enters it by more than the "
-                    "tolerance, 0, up to its 10 µm distance resolution)."]
+                    + " (the product ignores contact shallower than its `contact_margin`, "
+                    f"{1e3 * CloudSettings().contact_margin:.1f} mm: a face flush on a box face "
+                    "is not in the box)."]
         out += [""]
     pos = ", ".join(f"{k} `{' '.join(map(str, q))}`" for k, q in
                     zip(res["position_kinds"], res["position_q_move"], strict=True))
@@ -295,8 +322,10 @@ def markdown(res: dict[str, Any]) -> str:
             f"position of each kind, then random ones; move units): {pos}. All "
             f"{res['pairs']} (initial, final) pairs, i = j included. Cloud size mean ± std over "
             "the pairs (the std reflects the spread of the transitions more than the method), "
-            "total wall time. Every leg turns each joint by the wrapped difference; the last "
-            "servo of the intermediate positions stays at its final value. Our clouds are "
+            "total wall time (with " + str(res.get("workers", 1)) + " worker processes; "
+            "the per-pair times summed are in the JSON). Every leg turns each joint by the "
+            "wrapped difference; the last servo of the intermediate positions stays at its "
+            "final value. Our clouds are "
             "exact (the report's were approximate), so sizes differ in level; compare the "
             "ordering of the methods.", ""]
     if "2A" in m and m["2A"]["cloud_function"] == "product":
@@ -325,6 +354,8 @@ def markdown(res: dict[str, Any]) -> str:
                              f"{m[k]['improved']} of {len(d)} pairs smaller than direct")
         out += ["", "Differences per pair (report: std 13.57 for direct − brute force, 11.3 for "
                 "direct − iterative): " + "; ".join(notes) + "."]
+    out += ["", "Each worker process has its own leg cache per method, shared by the pairs of one "
+            "initial position (a leg repeats across pairs and iterations)."]
     out += ["", "Counts (leg clouds / leg EETLs computed, with the per-method cache): " + ", ".join(
         f"{k} {v['clouds_computed']}/{v['eetls_computed']}" for k, v in m.items()) + ".", ""]
     c = res["correlation"]
@@ -345,6 +376,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--connection", default="SRS")
     p.add_argument("--positions", type=int, default=7)
+    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--seed", type=int, default=2011)
     p.add_argument("--iter-scale", type=float, default=1.0,
                    help="scale maxIteration of table 3 (1 = the report's)")
