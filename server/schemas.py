@@ -114,7 +114,9 @@ class CheckIn(Strict):
     path: Annotated[list[JointVector], Field(min_length=2, max_length=1024)] | None = None
     occupancy: Occupancy
 
-    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+    model_config = ConfigDict(extra="forbid", populate_by_name=True, json_schema_extra={
+        "examples": [{"connection": "SRS", "units": "move", "from": [0, 0, 0, 0, 0, 0],
+                      "to": [0, 0, 1, 1, 0, 0], "occupancy": {"boxes": [[1, 0, 2]]}}]})
 
     @model_validator(mode="after")
     def _one_form(self) -> CheckIn:
@@ -161,6 +163,11 @@ class PathIn(Strict):
     cost: Literal["time", "volume", "hops"] = "time"
     algorithm: Literal["astar", "report"] = "astar"
 
+    model_config = ConfigDict(extra="forbid", json_schema_extra={
+        "examples": [{"connection": "SRS", "units": "move", "start": [0, 0, 0, 0, 0, 0],
+                      "goal": [0, 0, 1, 1, 0, 0], "occupancy": {"boxes": [[1, 0, 2]]},
+                      "cost": "time", "algorithm": "astar"}]})
+
 
 class StepOut(BaseModel):
     from_: list[float] = Field(alias="from")
@@ -193,6 +200,9 @@ class FKIn(Strict):
     units: Units = "move"
     q: JointVector
 
+    model_config = ConfigDict(extra="forbid", json_schema_extra={
+        "examples": [{"connection": "SRS", "units": "move", "q": [0, 0, 1, 1, 0, 0]}]})
+
 
 class PoseTarget(Strict):
     position: Annotated[list[Annotated[float, Field(ge=-100, le=100, allow_inf_nan=False)]],
@@ -221,6 +231,9 @@ class IKIn(Strict):
         None
     )
 
+    model_config = ConfigDict(extra="forbid", json_schema_extra={
+        "examples": [{"connection": "SRS", "target": {"reach": [1, 0, 0, 0, 0, -1, 0]}}]})
+
 
 class IKOut(BaseModel):
     status: str
@@ -242,6 +255,10 @@ class ProgramIn(Strict):
     occupancy: Occupancy | None = Field(
         None, description="occupied world boxes (the root frame at the start)")
     q_start: JointVector | None = Field(None, description="start joint vector (default 0)")
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={
+        "examples": [{"connection": "SRS", "text": "lock 0 C0X\nmove 0 0 1 1 0 0\nstep 10\n",
+                      "occupancy": {"boxes": [[1, 0, 2]]}}]})
 
 
 class ErrorItem(BaseModel):
