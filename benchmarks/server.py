@@ -65,15 +65,39 @@ def random_queries(rm: Roadmap, n: int, seed: int) -> list[tuple[int, int, np.nd
     return out
 
 
-def bench_in_process(rm: Roadmap, n: int, seed: int) -> dict[str, Any]:
+def bench_in_process(rm: Roadmap, n: int, seed: int, db: Path) -> dict[str, Any]:
+    from server.routes.path import plan
+    from server.schemas import PathIn
+    from server.settings import ServerSettings
+    from server.state import Supervisor
+
     queries = random_queries(rm, n, seed)
     planner.prepare(rm)
+    sup = Supervisor(open_store(db), ServerSettings(db=db))
+    srm = sup.connection(rm.connection).roadmap
+    planner.prepare(srm)
+    grid = rm.grid
+
+    def served(s: int, g: int, o: np.ndarray) -> tuple[str, int]:
+        body = PathIn.model_validate({
+            "connection": rm.connection.value,
+            "start": model.move_from_rad(rm.q_rad[s]).tolist(),
+            "goal": model.move_from_rad(rm.q_rad[g]).tolist(),
+            "occupancy": {"bits": grid.hex_from_words(o)}})
+        out = plan(sup, body)
+        out.model_dump_json()
+        return out.status, out.edges_checked
+
+    def planned(res: planner.PathResult) -> tuple[str, int]:
+        return res.status.value, res.edges_checked
+
     runs = {
-        "astar_mask": lambda s, g, o: planner.astar(rm, s, g, o, "time",
-                                                    planner.PlannerSettings(edge_check="mask")),
-        "astar_lazy": lambda s, g, o: planner.astar(rm, s, g, o, "time",
-                                                    planner.PlannerSettings(edge_check="lazy")),
-        "greedy_report": lambda s, g, o: planner.greedy_report(rm, s, g, o, "time"),
+        "astar_mask": lambda s, g, o: planned(planner.astar(
+            rm, s, g, o, "time", planner.PlannerSettings(edge_check="mask"))),
+        "astar_lazy": lambda s, g, o: planned(planner.astar(
+            rm, s, g, o, "time", planner.PlannerSettings(edge_check="lazy"))),
+        "greedy_report": lambda s, g, o: planned(planner.greedy_report(rm, s, g, o, "time")),
+        "server_astar": served,
     }
     out: dict[str, Any] = {"queries": n, "milestones": rm.n_milestones, "edges": rm.n_edges}
     for name, fn in runs.items():
@@ -81,10 +105,10 @@ def bench_in_process(rm: Roadmap, n: int, seed: int) -> dict[str, Any]:
         times, statuses, checked = [], {}, []
         for s, g, o in queries:
             t0 = time.perf_counter()
-            res = fn(s, g, o)
+            status, n_checked = fn(s, g, o)
             times.append((time.perf_counter() - t0) * 1e3)
-            statuses[res.status.value] = statuses.get(res.status.value, 0) + 1
-            checked.append(res.edges_checked)
+            statuses[status] = statuses.get(status, 0) + 1
+            checked.append(n_checked)
         out[name] = {**percentiles(times), "statuses": statuses,
                      "edges_checked_mean": float(np.mean(checked))}
     return out
@@ -223,11 +247,13 @@ def markdown(res: dict[str, Any]) -> str:
         f"Machine: {res['machine']}. Run {res['date']}{' (quick run)' if res['quick'] else ''}.",
         "", "## (a) Path query in process", "",
         f"{a['queries']} random queries (random start and goal milestones, 10-60 occupied "
-        "boxes within 3 boxes of the root). Targets for A*: p50 <= 1 ms, p99 <= 5 ms.", "",
+        "boxes within 3 boxes of the root). Targets for A*: p50 <= 1 ms, p99 <= 5 ms. "
+        "`server_astar` is the whole `/v1/path` handler without HTTP (parse the request, "
+        "A* with masked edges, re-verify, build and serialise the response).", "",
         "| planner | p50 (ms) | p99 (ms) | mean (ms) | clouds tested (mean) | statuses |",
         "|---|---|---|---|---|---|",
     ]
-    for name in ("astar_mask", "astar_lazy", "greedy_report"):
+    for name in ("astar_mask", "astar_lazy", "greedy_report", "server_astar"):
         r = a[name]
         lines.append(f"| {name} | {r['p50_ms']:.3f} | {r['p99_ms']:.3f} | {r['mean_ms']:.3f} | "
                      f"{r['edges_checked_mean']:.0f} | {r['statuses']} |")
@@ -277,10 +303,10 @@ def main(argv: list[str] | None = None) -> int:
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
                    f"Python {platform.python_version()}",
-        "in_process": bench_in_process(rm, args.queries, args.seed),
+        "in_process": bench_in_process(rm, args.queries, args.seed, db),
     }
     a = res["in_process"]
-    for name in ("astar_mask", "astar_lazy", "greedy_report"):
+    for name in ("astar_mask", "astar_lazy", "greedy_report", "server_astar"):
         r = a[name]
         print(f"{name:14s} p50 {r['p50_ms']:.3f} ms  p99 {r['p99_ms']:.3f} ms  {r['statuses']}")
     if not args.no_http:
