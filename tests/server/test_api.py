@@ -298,3 +298,36 @@ def test_metrics_count_requests_by_route(client: httpx.Client) -> None:
     assert count() == before + 3
     text = client.get("/metrics").text
     assert 'roombots_request_seconds_bucket{le="0.001",method="POST",route="/v1/fk"}' in text
+
+
+def test_check_equals_set_intersection_for_random_occupancies(client: httpx.Client,
+                                                              roadmap) -> None:  # type: ignore[no-untyped-def]
+    """For random edges and random occupancies (as boxes and as bits), the colliding boxes
+    are exactly the edge cloud ∩ the occupancy, and both encodings agree."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    grid: Grid = roadmap.grid
+
+    @settings(max_examples=25, deadline=None,
+              suppress_health_check=[HealthCheck.function_scoped_fixture])
+    @given(e=st.integers(0, roadmap.n_edges - 1),
+           idx=st.lists(st.integers(0, grid.n_bits - 1), max_size=40, unique=True))
+    def check(e: int, idx: list[int]) -> None:
+        i, j = int(roadmap.src[e]), int(roadmap.dst[e])
+        a = np.asarray(q_move(roadmap, i))
+        b = a + model.move_from_rad(model.wrap_angle(roadmap.q_rad[j] - roadmap.q_rad[i]))
+        occ = grid.boxes_from_index(np.array(idx, dtype=np.int64)).tolist()
+        cloud = {tuple(x) for x in grid.boxes_from_words(roadmap.words[e]).tolist()}
+        expected = sorted(cloud & {tuple(x) for x in occ})
+        body = {"from": a.tolist(), "to": b.tolist(), "occupancy": {"boxes": occ}}
+        r1 = client.post("/v1/check", json=body).json()
+        bits = grid.hex_from_words(grid.words_from_boxes(np.array(occ).reshape(-1, 3)))
+        r2 = client.post("/v1/check", json={**body, "occupancy": {"bits": bits}}).json()
+        assert r1 == r2
+        seg = r1["segments"][0]
+        assert seg["source"] == "database"
+        assert sorted(map(tuple, seg["colliding_boxes"])) == expected
+        assert r1["free"] is (not expected)
+
+    check()
