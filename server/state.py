@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from db.errors import DatabaseError
+from db.store import Milestones, Store, open_store
 from roombots.cloud import DEFAULT_CLOUD, Cloud, CloudSettings, compute_clouds
 from roombots.grid import U64, Grid
 from roombots.model import Connection, FloatArray, IntArray, rad_from_move, wrap_angle
@@ -59,8 +60,8 @@ class ConnectionData:
     """What the supervisor keeps per connection type."""
 
     roadmap: Roadmap
-    milestones: Any
-    """The store's ``Milestones`` (ids, names, kinds, q_move, ...)."""
+    milestones: Milestones
+    """The store's milestones (ids, names, kinds, q_move, ...)."""
     external_ids: IntArray
     """Milestone id (``Milestones.ids``) of each roadmap row, shape (M,)."""
     row_of_id: dict[int, int]
@@ -123,7 +124,7 @@ class CloudCache:
 class Supervisor:
     """Owns the read-only store, the per-connection roadmaps and the cloud cache."""
 
-    def __init__(self, store: Any, settings: ServerSettings) -> None:
+    def __init__(self, store: Store, settings: ServerSettings) -> None:
         self.store = store
         self.settings = settings
         self.grid: Grid = store.grid
@@ -144,8 +145,6 @@ class Supervisor:
     def open(cls, settings: ServerSettings) -> Supervisor:
         """Open the database of ``settings`` read-only (checked by the store) and, if
         ``settings.preload``, load every connection's roadmap."""
-        from db.store import open_store
-
         sup = cls(open_store(Path(settings.db)), settings)
         if settings.preload:
             from roombots.planner import prepare
@@ -155,9 +154,8 @@ class Supervisor:
         return sup
 
     def close(self) -> None:
-        close = getattr(self.store, "close", None)
-        if callable(close):
-            close()
+        """Close the store (the loaded roadmaps stay usable)."""
+        self.store.close()
 
     # --- database ------------------------------------------------------------
 
@@ -178,15 +176,14 @@ class Supervisor:
         if conn not in self.available:
             raise ValueError(
                 f"connection: the database has {[c.value for c in self.available]}, "
-                f"not {conn.value} (build it with `roombots build-db --connections ...`)"
+                f"not {conn.value} (build it with `roombots build-db --connection ...`)"
             )
         with self._lock:
             data = self._connections.get(conn)
             if data is None:
                 roadmap = self.store.roadmap(conn)
                 milestones = self.store.milestones(conn)
-                ids = np.asarray(getattr(milestones, "ids", np.arange(roadmap.n_milestones)),
-                                 dtype=np.int64)
+                ids = np.asarray(milestones.ids, dtype=np.int64)
                 keys: dict[tuple[int, ...], int] = {}
                 for r in range(roadmap.n_milestones):
                     keys.setdefault(angle_key(roadmap.q_rad[r]), r)

@@ -25,8 +25,7 @@ async def milestones(
     rm, ms = data.roadmap, data.milestones
     q_move: list[list[float]] = units_from_rad(rm.q_rad, "move")  # type: ignore[assignment]
     q_rad: list[list[float]] = units_from_rad(rm.q_rad, "rad")  # type: ignore[assignment]
-    names = list(getattr(ms, "names", [""] * rm.n_milestones))
-    kinds = list(getattr(ms, "kinds", [""] * rm.n_milestones))
+    names, kinds = ms.names, ms.kinds
     boxes = rm.element_boxes.tolist()
     ids = data.external_ids.tolist()
     rows = [
