@@ -2,7 +2,8 @@
 
 The supervisor runs in this process (uvicorn in a thread on a free 127.0.0.1 port) on the
 default database when it opens, else on a small database built once per session into a
-temporary directory (one connection type, the first milestone's edges).
+temporary directory (one connection type, the first milestone's edges within 8 cm of end
+displacement: a few seconds).
 """
 
 from __future__ import annotations
@@ -59,9 +60,11 @@ def _database(tmp: Path) -> Path:
         except Exception:  # stale or partial default database: build a small one
             pass
     from db.build import build_database
+    from roombots.milestones import NeighbourSettings
 
     out = tmp / "viewer-test.sqlite"
-    build_database(out, connections=["SRS"], workers=1, limit=1)
+    build_database(out, connections=["SRS"], workers=1, limit=1, chunk_size=8,
+                   neighbours=NeighbourSettings(max_end_displacement=0.08))
     return out
 
 

@@ -112,10 +112,14 @@ def test_errors_are_shown_in_the_gui(viewer: ViewerHandle) -> None:
 def test_clicks_add_and_remove_boxes(viewer: ViewerHandle) -> None:
     app = viewer.app
     n = len(app.obstacles)
-    placed = app.click_box([0.22, 0.0, 1.0], [0.0, 0.0, -1.0], remove=False)
-    assert placed == (2, 0, 0)
+    grid = app.state.grid
+    assert grid is not None
+    i = grid.hi[0]  # the last column of the grid, where nothing stands on the floor
+    down = ([i * model.BOX, 0.0, 1.0], [0.0, 0.0, -1.0])
+    placed = app.click_box(*down, remove=False)
+    assert placed == (i, 0, 0)
     assert len(app.obstacles) == n + 1
-    assert app.click_box([0.22, 0.0, 1.0], [0.0, 0.0, -1.0], remove=True) == (2, 0, 0)
+    assert app.click_box(*down, remove=True) == (i, 0, 0)
     assert len(app.obstacles) == n
     app.set_obstacles(np.zeros((0, 3), dtype=np.int64))
     assert len(app.obstacles) == 0
