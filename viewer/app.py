@@ -193,8 +193,12 @@ class ViewerApp:
 
         self.reconnect_btn.on_click(lambda _: self._run(self.reload))
         self.connection_dd.on_update(lambda _: self._run(self._change_connection))
-        self.preset_btn.on_click(lambda _: self._apply_preset(self.preset_dd.value))
-        self.clear_btn.on_click(lambda _: self.set_obstacles(np.zeros((0, 3), dtype=np.int64)))
+        self.preset_btn.on_click(
+            lambda _: self._run(lambda: self._apply_preset(self.preset_dd.value))
+        )
+        self.clear_btn.on_click(
+            lambda _: self._run(lambda: self.set_obstacles(np.zeros((0, 3), dtype=np.int64)))
+        )
         self.path_btn.on_click(lambda _: self._run(self.find_path))
         self.cloud_btn.on_click(lambda _: self._run(self.show_cloud))
         self.program_btn.on_click(lambda _: self._run(self.run_program))
@@ -258,6 +262,9 @@ class ViewerApp:
         self._load_milestones()
         self.state.connected = True
         self.state.status = "connected"
+        if self.state.last_error is not None and self.state.last_error in self.result_md.content:
+            self.result_md.content = ""  # the connection errors are over
+        self.state.last_error = None
         self._apply_preset(self.settings.default_preset)
         counts = info.get("counts", {}).get(self.state.connection, {})
         self.status_md.content = (
@@ -370,7 +377,10 @@ class ViewerApp:
             if mode == "does nothing":
                 return
             remove = mode == "removes a box"
-        self.click_box(event.ray_origin, event.ray_direction, remove)
+        try:
+            self.click_box(event.ray_origin, event.ray_direction, remove)
+        except ValueError as exc:
+            self._error(str(exc))
 
     def click_box(
         self, ray_origin: npt.ArrayLike, ray_direction: npt.ArrayLike, remove: bool
