@@ -1,7 +1,7 @@
 """Database build benchmark: the full default build, the file, the store's load time.
 
 Runs :func:`db.build.build_database` with the default parameters (all four connection
-types, 120° / 16 cm neighbourhood) into a fresh file, then measures
+types, 120° / 18 cm neighbourhood) into a fresh file, then measures
 
 - the build's wall time (target <= 5 min on the 2-core machine) and the file size;
 - per connection type: milestones, neighbour moves, edges, self-colliding moves dropped,
@@ -29,6 +29,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
 
 from db.build import build_database, partial_path
 from db.store import open_store
@@ -90,9 +92,18 @@ def main() -> None:
         rm = s.roadmap(c)
         load_s = time.perf_counter() - t0
         s.close()
+        graph = csr_matrix((np.ones(rm.n_edges), (rm.src, rm.dst)),
+                           shape=(rm.n_milestones, rm.n_milestones))
+        n_comp, labels = connected_components(graph, directed=True, connection="strong")
+        out_degree = np.bincount(rm.src, minlength=rm.n_milestones)
         counts = neighbour_counts(shape_table(c), DEFAULT_NEIGHBOURS)
         q = np.percentile(counts, [0, 25, 50, 75, 100]).tolist()
         per[c] = {**info["counts"][c], "load_s": load_s, "load_edges": rm.n_edges,
+                  "strong_components": int(n_comp),
+                  "largest_component": int(np.bincount(labels).max()),
+                  "edge_out_degree_min_median_max": [int(out_degree.min()),
+                                                     float(np.median(out_degree)),
+                                                     int(out_degree.max())],
                   "neighbour_count_min_q1_median_q3_max": q,
                   "neighbour_count_mean": float(counts.mean())}
 
@@ -133,13 +144,16 @@ def main() -> None:
         f"| open_store | {open_s * 1000:.0f} ms |",
         "",
         "| connection | milestones | neighbour moves | edges | self-colliding dropped | "
-        "distinct clouds | neighbours min/q1/median/q3/max | roadmap load |",
-        "|---|---|---|---|---|---|---|---|",
+        "distinct clouds | neighbours min/q1/median/q3/max | edges out min/median/max | "
+        "strong components (largest) | roadmap load |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c, v in per.items():
         q = "/".join(f"{x:.0f}" for x in v["neighbour_count_min_q1_median_q3_max"])
+        d = "/".join(f"{x:.0f}" for x in v["edge_out_degree_min_median_max"])
         lines.append(f"| {c} | {v['milestones']} | {v['neighbour_moves']} | {v['edges']} | "
-                     f"{v['self_colliding_dropped']} | {v['distinct_clouds']} | {q} | "
+                     f"{v['self_colliding_dropped']} | {v['distinct_clouds']} | {q} | {d} | "
+                     f"{v['strong_components']} ({v['largest_component']}) | "
                      f"{v['load_s'] * 1000:.0f} ms |")
     text = "\n".join(lines) + "\n"
     if not args.quick:  # a quick run only checks the script; it does not replace the figures

@@ -37,7 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--max-joint-change", type=float, default=None, metavar="DEG",
                    help="neighbours: largest change of a joint (degrees, default 120)")
     p.add_argument("--max-end-displacement", type=float, default=None, metavar="M",
-                   help="neighbours: largest end connector displacement (m, default 0.16)")
+                   help="neighbours: largest end connector displacement (m, default 0.18)")
     p.add_argument("--limit", type=int, default=None, metavar="N",
                    help="only the first N milestones of each type are sources (for tests)")
     p.add_argument("--chunk-size", type=int, default=256, help="moves per task (%(default)s)")

@@ -56,11 +56,18 @@ from roombots.shapes import ShapeTable
 
 @dataclass(frozen=True)
 class NeighbourSettings:
-    """Thresholds of the neighbour relation (report 4.5.3: 120° and 16 cm)."""
+    """Thresholds of the neighbour relation.
+
+    The report (4.5.3) used 120° and 16 cm. With 16 cm, every neighbour move out of (and
+    into) 12 U positions of SRS and SRZ and 24 of PER self-collides (the end element lies
+    flush against the root element and any motion sweeps a rounded cap into it), so they
+    are isolated once self-colliding moves are dropped; their nearest free moves displace
+    the end connector by 17.4 cm. The default 18 cm keeps every roadmap connected
+    (docs/database.md, "Neighbours")."""
 
     max_joint_change: float = 2.0 * math.pi / 3.0
     """Largest change of any joint (rad), on the difference wrapped to (-π, π]."""
-    max_end_displacement: float = 0.16
+    max_end_displacement: float = 0.18
     """Largest displacement of the end connector between the two positions (m)."""
     slack: float = 1e-9
     """Rounding allowance added to both thresholds (rad, m)."""

@@ -246,3 +246,25 @@ def test_representative_cloud_mapped_equals_direct_cloud(connection: str) -> Non
         mapped = mirror_boxes(b.boxes) if m else b.boxes
         assert _box_set(mapped) == _box_set(a.boxes)
         assert (a.self_collision is None) == (b.self_collision is None)
+
+
+def test_default_neighbourhood_frees_the_locked_u_shapes() -> None:
+    """In this U of SRS the end element lies flush against the root element: every move to
+    a neighbour within the report's 16 cm self-collides, so 16 cm would isolate it once
+    self-colliding moves are dropped. The default 18 cm gives it free moves out and in."""
+    table = shape_table("SRS")
+    i = table.index_of([-1, -1, 1, 1, -1, 1])
+    assert i is not None and table.kinds[i] == "U"
+
+    def free(settings: NeighbourSettings) -> tuple[int, int]:
+        _, dst = neighbour_pairs(table, settings, sources=[i])
+        qa = np.repeat(table.q_rad[[i]], len(dst), axis=0)
+        out = compute_clouds(qa, qa + wrapped_increments(qa, table.q_rad[dst]), "SRS")
+        qb = table.q_rad[dst]
+        back = compute_clouds(qb, qb + wrapped_increments(qb, qa), "SRS")
+        return (sum(c.self_collision is None for c in out),
+                sum(c.self_collision is None for c in back))
+
+    assert free(NeighbourSettings(max_end_displacement=0.16)) == (0, 0)
+    n_out, n_in = free(DEFAULT_NEIGHBOURS)
+    assert n_out > 0 and n_in > 0
