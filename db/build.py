@@ -7,7 +7,9 @@ Steps (format in ``docs/database.md``):
    ordered pair of shape positions with joint 5 at 0 (direct moves, absolute targets).
 2. Each move has a canonical key (:func:`roombots.milestones.canonical_keys`): moves that
    differ only by joint 0 (turns of the whole metamodule about the world diagonal) or by
-   joint 5's start value share one cloud. Every distinct cloud is computed once, in
+   joint 5's start value share one cloud, and mirror-image moves (SRS <-> SRZ, PAR and PER
+   with themselves) share one up to the x <-> y reflection
+   (:func:`roombots.milestones.representative_keys`). Every distinct cloud is computed once, in
    chunks of ``chunk_size`` moves (one batched :func:`roombots.cloud.compute_clouds`
    call each), on local processes or a Dask cluster; durations and EETL are computed for
    every edge (they depend on joint 5).
