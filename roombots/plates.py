@@ -22,13 +22,15 @@ y and z along the plate's edges; the slab is ``-t <= x <= 0``, ``|y|, |z| <= a/2
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
+from functools import lru_cache
 
 import numpy as np
 import numpy.typing as npt
 
 from roombots import model
 from roombots.backward import backward_kinematics
+from roombots.ik import IKResult, IKSettings
 from roombots.kinematics import Kinematics, as_joint_batch, forward_kinematics
 from roombots.model import BOX, HALF_CUBE, Connection, FloatArray, IntArray
 from roombots.motion import DEFAULT_MOTION, MotionSettings, simulate_moves
@@ -37,6 +39,12 @@ PLATE_SIDE: float = model.PLATE_SIZE[0]
 """Side of the square plate (m)."""
 PLATE_THICKNESS: float = model.PLATE_SIZE[2]
 """Thickness of the plate (m)."""
+
+_DEBUG = False
+
+PLATE_IK = IKSettings(position_tolerance=1e-5, orientation_tolerance=1e-5)
+"""IK settings for plate poses: a plate lies flush on the floor, so the end connector must
+sit on it to well under the cloud's contact margin (0.1 mm)."""
 
 PLATE2CONNECTOR = np.diag([-1.0, -1.0, 1.0, 1.0])
 """Pose of a held plate's frame in the holding connector's frame, (4, 4): a half turn
@@ -53,18 +61,34 @@ class PlateSettings:
     """``grab`` needs a plate connector within this distance of the free end (m)."""
     grab_angle: float = 0.1
     """... and the two normals opposite within this angle (rad)."""
+    contact_distance: float = 0.02
+    """A lying plate is not an obstacle for a move that starts or ends with the free end
+    connector this close to its connector, facing it (docking onto it, leaving it) (m)."""
     tolerance: float = 0.0
     """A box counts when the plate enters it by more than this (m)."""
     accuracy: float = 0.002
     """Swept boxes: a box is only added if the plate comes within about this of it (m)."""
+    contact_margin: float = 1e-4
+    """Contact that enters a box by less than this (m) on top of ``tolerance`` does not count
+    (a plate lying flush on the floor is not in the floor's boxes), as in
+    :class:`roombots.cloud.CloudSettings`."""
 
     def __post_init__(self) -> None:
-        for name in ("side", "thickness", "grab_distance", "grab_angle", "accuracy"):
+        for name in ("side", "thickness", "grab_distance", "grab_angle", "accuracy",
+                     "contact_distance"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}: expected a finite number > 0, got {value!r}")
         if not self.tolerance >= 0:
             raise ValueError(f"tolerance: expected >= 0 m, got {self.tolerance}")
+        if not 0 <= self.contact_margin <= self.accuracy / 2:
+            raise ValueError(f"contact_margin: expected 0..accuracy/2 m, got "
+                             f"{self.contact_margin}")
+
+    @property
+    def box_tolerance(self) -> float:
+        """What a box is shrunk by before the overlap test (m)."""
+        return self.tolerance + self.contact_margin
 
     @property
     def half_extents(self) -> FloatArray:
@@ -169,7 +193,7 @@ def obb_boxes(
 def plate_boxes(plate2world: npt.ArrayLike, settings: PlateSettings = DEFAULT_PLATES) -> IntArray:
     """Boxes (M, 3) whose interior a plate at ``plate2world`` (4, 4) enters."""
     centre, rot, half = slab_obb(np.asarray(plate2world, dtype=np.float64), settings)
-    return obb_boxes(centre, rot, half, settings.tolerance)
+    return obb_boxes(centre, rot, half, settings.box_tolerance)
 
 
 # --- Held plates ------------------------------------------------------------------
@@ -250,7 +274,7 @@ def swept_plate_boxes(
     plate2root = connector_transforms(kin, connector) @ PLATE2CONNECTOR
     centre, rot, half = slab_obb(plate2root, settings)
     inflated = half[None, :] + near[:, None] / 2
-    return obb_boxes(centre, rot, inflated, settings.tolerance)
+    return obb_boxes(centre, rot, inflated, settings.box_tolerance)
 
 
 def held_plate_pose(
@@ -260,3 +284,349 @@ def held_plate_pose(
     kin = chain_kinematics(as_joint_batch(q), connection, backward)
     result: FloatArray = connector_transforms(kin, connector)[0] @ PLATE2CONNECTOR
     return result
+
+
+# --- The hand-over of report 2.5 ----------------------------------------------------
+
+
+@dataclass(frozen=True)
+class HandoverSettings:
+    """Where the hand-over happens (box units of metamodule A's root frame) and how.
+
+    A (root in box (0, 0, 0)) picks the plate up under box ``pick_box`` (2, 0, 0), lifts
+    it one box, carries it and puts it down under the first feasible ``put_boxes`` spot,
+    where B, whose root frame is A's moved by ``put - pick`` boxes (same orientation),
+    finds it exactly where A found its own: B runs the same program. While A works, B waits
+    in the shape position nearest the I shape that A's clouds never enter (``joints
+    ["b_wait"]``, an obstacle for A); while B works, A stands at home in the I shape.
+    """
+
+    pick_box: tuple[float, float, float] = (2.0, 0.0, 0.0)
+    """Half a box of clearance between the plate's edge and the root box (flush contact
+    would be within the clouds' accuracy)."""
+    put_boxes: tuple[tuple[float, float, float], ...] = (
+        (0.0, 2.5, 0.0), (0.0, -2.5, 0.0), (1.0, -2.5, 0.0), (1.0, 2.5, 0.0),
+        (-1.0, -2.5, 0.0), (-1.0, 2.5, 0.0), (-2.5, 0.0, 0.0), (-2.5, 1.0, 0.0),
+        (-2.5, -1.0, 0.0))
+    """Candidate put-down spots, tried in order (the first feasible one is used). The plate
+    must stay out of the boxes next to the root box (any turn of S1 sweeps them): its
+    centre at least 2.5 boxes from the root along one axis."""
+    max_solutions: int = 6
+    """IK solutions tried per spot (from the floor-facing shapes nearest the I shape)."""
+    max_seeds: int = 48
+    """IK seeds: the floor-facing shape positions nearest the I shape."""
+    max_verified: int = 3
+    """Programs checked by the runner before the one with the fewest issues is taken."""
+    lift_boxes: float = 1.0
+    """Height of the carry (boxes above the floor contact)."""
+    floor_half_extent: int = 5
+    """The floor in the check: boxes (i, j, -1) with |i|, |j| up to this."""
+    connection: Connection = Connection.SRS
+    ik: IKSettings = field(default_factory=lambda: PLATE_IK)
+    """IK of the plate poses (fine: a plate lying on the floor is flush with it)."""
+    method: str = "vc"
+    """The plate approach the runner will use (``ProgramSettings.plate_method``): ``vc``
+    (report 2.5) or ``aligned``; the builder checks the moves it plans."""
+
+    def b_root_box(self, put_box: tuple[float, float, float]) -> tuple[float, float, float]:
+        """B's root box in A's frame for a put-down spot: put - pick (same orientation)."""
+        return (put_box[0] - self.pick_box[0], put_box[1] - self.pick_box[1],
+                put_box[2] - self.pick_box[2])
+
+
+@dataclass(frozen=True)
+class Handover:
+    """A hand-over: the program each metamodule runs, where B stands, the occupancies.
+
+    Attributes:
+        program: the instruction text, the same for A and B (B's plate line places the
+            plate where A leaves it, in B's frame).
+        b_root2world: B's root frame in A's (world) frame (4, 4).
+        occupancy_a: boxes (M, 3) of A's frame that A must not sweep: the floor and B
+            waiting. ``occupancy_b``: the same for B, in B's frame (the floor and A at home).
+        joints: the named joint vectors (rad) of the program.
+    """
+
+    program: str
+    b_root2world: FloatArray
+    occupancy_a: IntArray
+    occupancy_b: IntArray
+    joints: dict[str, FloatArray]
+    put_box: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """The put-down spot used (box units of A's frame)."""
+    issues: tuple[str, ...] = ()
+    """What the runner still finds wrong with A's program when no candidate was clean
+    (the candidate with the fewest issues is returned); empty when it is clean."""
+
+
+def _floor_boxes(h: int) -> IntArray:
+    i, j = np.meshgrid(np.arange(-h, h + 1), np.arange(-h, h + 1), indexing="ij")
+    return np.stack([i.ravel(), j.ravel(), np.full(i.size, -1)], axis=1).astype(np.int64)
+
+
+def shifted_boxes(boxes: IntArray, shift: npt.ArrayLike) -> IntArray:
+    """The grid boxes that cubes of side BOX centred on ``boxes + shift`` (box units) enter:
+    one box per cube for an integer shift, two (or more) along a half-integer axis."""
+    sh = np.asarray(shift, dtype=np.float64)
+    lo = np.floor(sh + 1e-9).astype(np.int64)
+    frac = (sh - lo) > 1e-9
+    options = [np.array([0, 1]) if f else np.array([0]) for f in frac]
+    offs = np.array(np.meshgrid(*options, indexing="ij")).reshape(3, -1).T
+    out = (np.asarray(boxes, dtype=np.int64)[:, None, :] + lo + offs[None]).reshape(-1, 3)
+    return np.asarray(np.unique(out, axis=0), dtype=np.int64)
+
+
+def _i_shape_boxes(root_box: tuple[float, float, float]) -> IntArray:
+    return shifted_boxes(np.array([[0, 0, k] for k in range(4)]), root_box)
+
+
+def _fmt(q: FloatArray) -> str:
+    return " ".join(f"{v:.6f}" for v in model.move_from_rad(q))
+
+
+def handover_program(settings: HandoverSettings | None = None) -> Handover:
+    """The plate hand-over of report 2.5 as an instruction program (see :class:`Handover`).
+
+    The joint vectors are found once by IK from the floor-facing shape positions (the
+    nearest to the I shape whose moves, plate included, stay above the floor, out of B
+    and free of self-collision, checked with the cloud kernel); the pick-up and put-down
+    are ``movePlate`` instructions (a virtual connector above the plate connector, resp.
+    above the floor, both offset by the plate thickness), the lift-off after each is the
+    aligned retreat of :mod:`roombots.docking` run backwards (the plate leaves parallel
+    to the floor).
+    """
+    return _handover(settings or HandoverSettings())
+
+
+@lru_cache(maxsize=4)
+def _handover(s: HandoverSettings) -> Handover:
+    from roombots.cloud import Attachment, compute_clouds
+    from roombots.docking import (
+        DEFAULT_DOCKING,
+        ApproachStatus,
+        Goal,
+        aligned_retreat,
+        chain_of,
+        plan_approach,
+    )
+    from roombots.ik import solve_ik as _solve_ik
+    from roombots.ik import target_from_reach
+    from roombots.shapes import shape_table
+
+    fine = s.ik
+
+    def solve_ik(target2world: FloatArray, connection: Connection, seed: FloatArray
+                 ) -> IKResult:
+        return _solve_ik(target2world, connection, seed, fine)
+
+    conn = s.connection
+    chain = chain_of(conn)
+    t = PLATE_THICKNESS
+    floor = _floor_boxes(s.floor_half_extent)
+    occupied: set[tuple[int, ...]] = set()
+    half = (t / 2, PLATE_SIDE / 2, PLATE_SIDE / 2)
+    plate = (Attachment(model.END_CONNECTOR_INDEX, half, (t / 2, 0.0, 0.0)),)
+    table = shape_table(conn)
+    fk = forward_kinematics(table.q_rad, conn)
+    down = (np.rint(fk.end_normal_world[:, 2]) == -1) & (table.element_boxes[..., 2] >= 0).all(1)
+    seeds = table.q_rad[down]
+    seeds = seeds[np.argsort(np.abs(model.wrap_angle(seeds)).sum(axis=1),
+                             kind="stable")][: s.max_seeds]
+
+    def retreat(q: FloatArray) -> list[FloatArray]:
+        path = aligned_retreat(q, chain.free_frames(q)[0], chain, DEFAULT_DOCKING)
+        if path is None:
+            return []
+        pos = chain.free_frames(path)[:, :3, 3]
+        keep = [0]
+        for i in range(1, len(path)):
+            if np.linalg.norm(pos[i] - pos[keep[-1]]) >= DEFAULT_DOCKING.aligned_spacing:
+                keep.append(i)
+        return [path[i] for i in keep[1:]]
+
+    def floor_move(q_plate: FloatArray) -> FloatArray:
+        """The joint vector whose end frame is on the floor (the thickness below), near it."""
+        res = solve_ik(frame_offset(chain.free_frames(q_plate)[0], t), conn, q_plate)
+        return res.q
+
+    def frame_offset(frame: FloatArray, d: float) -> FloatArray:
+        out = frame.copy()
+        out[:3, 3] += d * out[:3, 0]
+        return out
+
+    def free(a: FloatArray, b: FloatArray, carry: bool) -> bool:
+        return free_path(np.stack([a, b]), carry)
+
+    def free_path(path: FloatArray, carry: bool) -> bool:
+        clouds = compute_clouds(path[:-1], path[1:], conn, attachments=plate if carry else ())
+        return all(c.self_collision is None and not any(tuple(x) in occupied
+                                                        for x in c.boxes.tolist())
+                   for c in clouds)
+
+    docking = replace(DEFAULT_DOCKING, ik=fine)
+
+    def approach(q_from: FloatArray, q_plate: FloatArray, carry: bool) -> FloatArray | None:
+        """The plate approach ``movePlate`` runs from ``q_from`` to ``q_plate`` (the end on
+        the plate), as the runner plans it; its final joint vector if every leg is free."""
+        goal = Goal(q_final=floor_move(q_plate), extra_offset=t)
+        plan = plan_approach(q_from, goal, s.method, chain, docking, measure=False)
+        if plan.status is not ApproachStatus.OK or not free_path(plan.waypoints, carry):
+            return None
+        return plan.q_final
+
+    def target(box: tuple[float, float, float], up: float, roll: int = 0) -> FloatArray:
+        tr = target_from_reach([box[0], box[1], box[2] + up, 0, 0, -1, roll])
+        tr[2, 3] += t
+        return tr
+
+    def floor_solutions(box: tuple[float, float, float], roll: int = 0) -> list[FloatArray]:
+        out: list[FloatArray] = []
+        for seed in seeds:
+            res = solve_ik(target(box, 0.0, roll), conn, seed)
+            if not res.reached:
+                continue
+            q = model.wrap_angle(res.q)
+            if (forward_kinematics(q, conn).element_centres_world[0, :, 2] < -1e-3).any():
+                continue
+            if all(np.abs(model.wrap_angle(q - o)).max() > 0.05 for o in out):
+                out.append(q)
+                if len(out) >= s.max_solutions:
+                    break
+        return out
+
+    def make_text(q_pick: FloatArray, q_pick_up: FloatArray, q_put: FloatArray,
+                  q_put_up: FloatArray, b_root: tuple[float, float, float],
+                  via: FloatArray | None = None) -> str:
+        px, py, pz = s.pick_box
+        lines = [
+            "# Plate hand-over (report 2.5), built by roombots.plates.handover_program.",
+            f"# Metamodule A (root box 0 0 0) and B (root box {b_root[0]:g} {b_root[1]:g} "
+            f"{b_root[2]:g} of A's frame, same orientation) run this same program.",
+            f"plate {px:g} {py:g} {pz:g}",
+            "# pick up: a virtual connector above the plate connector (offset by its thickness)",
+            f"movePlate {_fmt(floor_move(q_pick))}",
+            "grab",
+            "# lift parallel to the floor, then one box up",
+            *[f"move {_fmt(q)}" for q in retreat(q_pick)],
+            f"move {_fmt(q_pick_up)}",
+            "# carry",
+            f"move {_fmt(q_put_up)}",
+            "# put down: a virtual connector above the floor, so the plate arrives parallel",
+            f"movePlate {_fmt(floor_move(q_put))}",
+            "release",
+            "# back off and go home",
+            *[f"move {_fmt(q)}" for q in retreat(q_put)],
+            f"move {_fmt(q_put_up)}",
+            *([f"move {_fmt(via)}"] if via is not None else []),
+            "move 0 0 0 0 0 0",
+        ]
+        return "\n".join(lines) + "\n"
+
+    verified = [0]
+    best: list[tuple[int, tuple[FloatArray, FloatArray, FloatArray, FloatArray,
+                                tuple[float, float, float], str], tuple[str, ...]]] = []
+
+    def accepted(text: str, cand: tuple[FloatArray, FloatArray, FloatArray, FloatArray,
+                                        tuple[float, float, float], str]) -> bool:
+        """The runner's verdict on A's program: no issue, every move free of the floor and
+        of the lying plate. Remembers the candidate with the fewest issues."""
+        from roombots.instructions import parse_program
+        from roombots.program import ProgramSettings, run_program
+
+        run = run_program(parse_program(text), conn,
+                          ProgramSettings(plate_method=s.method),  # type: ignore[arg-type]
+                          occupancy=floor)
+        if _DEBUG:
+            print([(i.line, i.kind, i.message[:90]) for i in run.issues])
+        verified[0] += 1
+        notes = tuple(f"line {i.line}: {i.kind}: {i.message}" for i in run.issues)
+        if not best or len(notes) < best[0][0]:
+            best[:] = [(len(notes), cand, notes)]
+        return run.ok
+
+    home = np.zeros(6)
+    lift = s.lift_boxes
+    found: tuple[FloatArray, FloatArray, FloatArray, FloatArray,
+                 tuple[float, float, float], str] | None = None
+    picks = floor_solutions(s.pick_box)
+    for put_box in s.put_boxes:
+        if verified[0] >= s.max_verified:
+            break
+        b_root = s.b_root_box(put_box)
+        occupied.clear()
+        occupied.update(tuple(b) for b in floor.tolist())
+        for q_pick0 in picks:
+            q_pick_a = approach(home, q_pick0, False)
+            if q_pick_a is None:
+                continue
+            q_pick = q_pick_a
+            res = solve_ik(target(s.pick_box, lift), conn, q_pick)
+            if not (res.reached and free_path(np.stack([q_pick, *retreat(q_pick), res.q]),
+                                              True)):
+                continue
+            q_pick_up = res.q
+            for roll in range(4):
+                for q_put0 in floor_solutions(put_box, roll):
+                    res = solve_ik(target(put_box, lift, roll), conn, q_put0)
+                    if not res.reached:
+                        continue
+                    q_put_up = q_pick_up + model.wrap_angle(res.q - q_pick_up)
+                    q_near: FloatArray = q_put_up + model.wrap_angle(q_put0 - q_put_up)
+                    if not free(q_pick_up, q_put_up, True):
+                        continue
+                    q_put_a = approach(q_put_up, q_near, True)
+                    if q_put_a is None:
+                        continue
+                    high = solve_ik(target(put_box, lift + 1, roll), conn, q_put_up)
+                    vias: list[FloatArray | None] = [None, q_pick_up]
+                    if high.reached:
+                        vias.insert(1, q_put_up + model.wrap_angle(high.q - q_put_up))
+                    for via in vias:
+                        text = make_text(q_pick, q_pick_up, q_put_a, q_put_up, b_root, via)
+                        cand = (q_pick, q_pick_up, q_put_a, q_put_up, put_box, text)
+                        if accepted(text, cand):
+                            found = cand
+                            break
+                    if found is not None:
+                        break
+                if found is not None:
+                    break
+            if found is not None:
+                break
+        if found is not None:
+            break
+    notes: tuple[str, ...] = ()
+    if found is None and best:
+        _, found, notes = best[0]
+    if found is None:
+        raise ValueError(f"put_boxes: expected a feasible hand-over among {s.put_boxes}, "
+                         f"found none")
+    q_pick, q_pick_up, q_put, q_put_up, put_box, text = found  # type: ignore[assignment]
+    b_root = s.b_root_box(put_box)
+
+    b2w = np.eye(4)
+    b2w[:3, 3] = np.asarray(b_root) * BOX
+    # B waits (in its own frame) in the shape position nearest the I shape whose boxes A's
+    # clouds never enter; A ends at home, in the I shape, while B works.
+    from roombots.instructions import parse_program
+    from roombots.program import ProgramSettings, run_program
+
+    run_a = run_program(parse_program(text), conn, ProgramSettings(plate_method=s.method),  # type: ignore[arg-type]
+                        occupancy=floor)
+    swept = {tuple(b) for m in run_a.moves if m.cloud is not None for b in m.cloud.boxes.tolist()}
+    wait_ok = [
+        i for i in np.argsort(np.abs(model.wrap_angle(table.q_rad)).sum(axis=1), kind="stable")
+        if not table.overlapping[i] and (table.element_boxes[i, :, 2] >= 0).all()
+        and not any(tuple(b) in swept
+                    for b in shifted_boxes(table.element_boxes[i], b_root).tolist())
+    ]
+    if not wait_ok:
+        raise ValueError(f"b_root: expected a shape position for B (root box {b_root}) out of "
+                         f"A's clouds, found none (A sweeps B's root box: "
+                         f"{any(tuple(b) in swept for b in _i_shape_boxes(b_root)[:1])})")
+    b_wait = table.q_rad[wait_ok[0]]
+    occ_a = np.concatenate([floor, shifted_boxes(table.element_boxes[wait_ok[0]], b_root)])
+    occ_b = np.concatenate([floor, _i_shape_boxes((-b_root[0], -b_root[1], -b_root[2]))])
+    joints = {"pick": q_pick, "pick_up": q_pick_up, "put_up": q_put_up, "put": q_put,
+              "b_wait": b_wait}
+    return Handover(text, b2w, occ_a, occ_b, joints, put_box, notes)

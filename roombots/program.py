@@ -30,11 +30,13 @@ chain is rooted at the current root, which the result notes otherwise.
 
 **Plates.** ``plate x y z [roll]`` places a plate on the floor under box (x, y, z) of the
 current root frame. A lying plate is an obstacle (its boxes, :func:`roombots.plates.
-plate_boxes`) in every move's free check, except for the move of a plate approach that
-docks onto it (its own boxes are where the connector locks). ``grab`` locks the free end
-connector onto the plate connector in front of it (within ``grab_distance`` and
-``grab_angle``) and snaps the plate onto it; while held, each move's cloud includes the
-boxes the plate sweeps. ``release`` leaves it at its current pose.
+plate_boxes`) in every move's free check, except for the moves of a plate approach that
+docks onto it and for a move that starts or ends with the free end connector on it (within
+``contact_distance`` = 2 cm, facing it): docking onto it and leaving it enter its boxes by
+design (a plate lies in the bottom 1.6 mm of its boxes; the box grid cannot say more).
+``grab`` locks the free end connector onto the plate connector in front of it (within
+``grab_distance`` and ``grab_angle``) and snaps the plate onto it; while held, each move's
+cloud includes the boxes the plate sweeps. ``release`` leaves it at its current pose.
 """
 
 from __future__ import annotations
@@ -42,14 +44,21 @@ from __future__ import annotations
 import enum
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import numpy.typing as npt
 
 from roombots import model
 from roombots.backward import RZ90, q_from_movebw
-from roombots.cloud import DEFAULT_CLOUD, Cloud, CloudSettings, SelfCollision, compute_clouds
+from roombots.cloud import (
+    DEFAULT_CLOUD,
+    Attachment,
+    Cloud,
+    CloudSettings,
+    SelfCollision,
+    compute_clouds,
+)
 from roombots.docking import (
     DEFAULT_DOCKING,
     ApproachMethod,
@@ -60,7 +69,7 @@ from roombots.docking import (
     plan_approach,
 )
 from roombots.grid import Grid
-from roombots.ik import target_from_reach
+from roombots.ik import IKSettings, target_from_reach
 from roombots.instructions import (
     Approach,
     Grab,
@@ -77,6 +86,7 @@ from roombots.model import BOX, Connection, FloatArray, IntArray
 from roombots.motion import simulate_moves
 from roombots.plates import (
     DEFAULT_PLATES,
+    PLATE_IK,
     PlateSettings,
     chain_kinematics,
     held_plate_pose,
@@ -138,8 +148,13 @@ class ProgramSettings:
     """What the ``Aligned`` suffix does (``best`` for the best of all methods, simulated)."""
     plate_method: ApproachMethod = ApproachMethod.VC
     """What the ``Plate`` suffix does (report 2.5: the virtual connector)."""
+    plate_ik: IKSettings = field(default_factory=lambda: PLATE_IK)
+    """IK of the ``Plate`` approaches (fine: a plate lies flush on the floor)."""
     clouds: bool = True
-    """Compute each move's cloud."""
+    """Compute each move's cloud (a held plate included, as a kernel attachment)."""
+    plate_boxes: bool = False
+    """Also give the boxes a held plate sweeps on its own (:func:`roombots.plates.
+    swept_plate_boxes`, slower) in ``MoveRecord.plate_boxes``."""
     max_instructions: int = 2000
     max_duration_s: float = 1800.0
     """A program longer than this (simulated seconds) stops with an issue."""
@@ -181,7 +196,8 @@ class MoveRecord:
             there was nothing to check or the root frame is off the grid).
         colliding_boxes: the cloud's boxes that are occupied, shape (M, 3), root frame.
         plate: index of the plate held during the move, or ``None``.
-        plate_boxes: the boxes the held plate sweeps, shape (P, 3), root frame.
+        plate_boxes: the boxes the held plate sweeps on its own, shape (P, 3), root frame
+            (only with ``ProgramSettings.plate_boxes``; the cloud always includes them).
     """
 
     line: int
@@ -356,19 +372,34 @@ def _intersect(a: IntArray, b: IntArray) -> IntArray:
     return np.array(sorted(hit), dtype=np.int64).reshape(-1, 3)
 
 
+def plate_attachment(connector: int, backward: bool,
+                     settings: PlateSettings = DEFAULT_PLATES) -> Attachment:
+    """The cloud kernel's attachment of a plate held by end connector ``connector`` (0 or
+    17), for the forward chain of the root: in the backward root the clouds are computed
+    on the reversed chain (:func:`leg_clouds`), where module 0's C0X is module 1's C3X."""
+    if connector not in (model.ROOT_CONNECTOR_INDEX, model.END_CONNECTOR_INDEX):
+        raise ValueError(f"connector: expected an end connector (0 or 17), got {connector}")
+    if backward:
+        connector = model.END_CONNECTOR_INDEX + model.ROOT_CONNECTOR_INDEX - connector
+    t, a = settings.thickness, settings.side
+    return Attachment(connector, (t / 2, a / 2, a / 2), (t / 2, 0.0, 0.0))
+
+
 def leg_clouds(
     q_from: FloatArray, q_to: FloatArray, connection: Connection, backward: bool,
-    settings: CloudSettings,
+    settings: CloudSettings, attachments: tuple[Attachment, ...] = (),
 ) -> list[Cloud]:
     """Clouds (root frame) of moves (N, 6) -> (N, 6), forward or backward root.
 
     The backward chain is the forward chain of the reversed joint vector turned by
     +π/2 about z (:mod:`roombots.backward`), so its clouds are the forward clouds of
-    the reversed vectors with every box turned: (i, j, k) -> (-j, i, k).
+    the reversed vectors with every box turned: (i, j, k) -> (-j, i, k). ``attachments``
+    are given for that forward chain (see :func:`plate_attachment`).
     """
     if not backward:
-        return compute_clouds(q_from, q_to, connection, settings)
-    clouds = compute_clouds(q_from[:, ::-1], q_to[:, ::-1], connection, settings)
+        return compute_clouds(q_from, q_to, connection, settings, attachments)
+    clouds = compute_clouds(q_from[:, ::-1], q_to[:, ::-1], connection, settings,
+                            attachments)
     rot = np.rint(RZ90).astype(np.int64)
     out = []
     for c in clouds:
@@ -570,7 +601,10 @@ class _Run:
                   Approach.LINE: self.s.line_method, Approach.ALIGNED: self.s.aligned_method,
                   Approach.PLATE: self.s.plate_method}[ins.approach]
         measured = ins.approach is not Approach.DIRECT
-        plan = plan_approach(self.q, goal, method, chain, self.s.docking,
+        docking = self.s.docking
+        if ins.approach is Approach.PLATE:
+            docking = replace(docking, ik=self.s.plate_ik)
+        plan = plan_approach(self.q, goal, method, chain, docking,
                              self.s.cloud.motion, measure=measured)
         for what, res in plan.ik:
             if not res.reached and (what == "goal" or (plan.status is ApproachStatus.FALLBACK
@@ -601,31 +635,35 @@ class _Run:
         a, b = waypoints[:-1], waypoints[1:]
         traj = simulate_moves(a, b, self.s.cloud.motion)
         backward = self.root.backward
-        clouds: list[Cloud | None] = (
-            list(leg_clouds(a, b, self.conn, backward, self.s.cloud)) if self.s.clouds
-            else [None] * len(a))
         held = self.held_plate()
-        exempt: set[int] = set()
+        attachments: tuple[Attachment, ...] = ()
+        if held is not None:
+            connector = self.plates[held].held_by
+            assert connector is not None
+            attachments = (plate_attachment(connector, backward, self.s.plates),)
+        clouds: list[Cloud | None] = (
+            list(leg_clouds(a, b, self.conn, backward, self.s.cloud, attachments))
+            if self.s.clouds else [None] * len(a))
+        ends = self.free_end_world(np.concatenate([a, b[-1:]]))
+        target: set[int] = set()
         if plate_approach and held is None:
-            goal_world = self.root2world @ goal2root
-            for i, p in enumerate(self.plates):
-                if np.linalg.norm(p.plate2world[:3, 3] - goal_world[:3, 3]) <= \
-                        self.s.plates.grab_distance:
-                    exempt.add(i)
-        obstacles = self.obstacles_in_root(exempt)
+            target = self.plates_in_contact(self.root2world @ goal2root)
+        cache: dict[frozenset[int], IntArray | None] = {}
         for i in range(len(a)):
+            exempt = frozenset(target | self.plates_in_contact(ends[i]) |
+                               self.plates_in_contact(ends[i + 1]))
+            if exempt not in cache:
+                cache[exempt] = self.obstacles_in_root(set(exempt))
+            obstacles = cache[exempt]
             _, q = traj.single(i)
             t_start = self.time
             cloud = clouds[i]
             swept: IntArray = _NO_BOXES
-            if held is not None and self.s.clouds:
+            if held is not None and self.s.plate_boxes:
                 connector = self.plates[held].held_by
                 assert connector is not None
                 swept = swept_plate_boxes(np.stack([a[i], b[i]]), self.conn, connector,
                                           backward, self.s.plates, self.s.cloud.motion)
-                if cloud is not None:
-                    cloud = Cloud(_union(cloud.boxes, swept), cloud.duration_s,
-                                  cloud.self_collision)
             free: bool | None = None
             colliding: IntArray = _NO_BOXES
             if cloud is not None and obstacles is not None:
@@ -648,6 +686,33 @@ class _Run:
             self.q = b[i].copy()
             if self.stopped:
                 return
+
+    def free_end_world(self, q: FloatArray) -> FloatArray:
+        """World poses (K, 4, 4) of the free end connector at joint vectors ``q`` (K, 6)."""
+        kin = self.kinematics(q)
+        i = self.free_connector()
+        t = np.zeros((len(q), 4, 4))
+        t[:, :3, :3] = kin.connector2world[:, i]
+        t[:, :3, 3] = kin.connector_positions_world[:, i]
+        t[:, 3, 3] = 1.0
+        result: FloatArray = self.root2world[None] @ t
+        return result
+
+    def plates_in_contact(self, end2world: FloatArray) -> set[int]:
+        """Lying plates whose connector faces the free end within ``contact_distance``, the
+        end not inside the plate: a move that starts or ends there docks on the plate or
+        leaves it, by design."""
+        out = set()
+        for i, p in enumerate(self.plates):
+            if p.held_by is not None:
+                continue
+            rel = end2world[:3, 3] - p.plate2world[:3, 3]
+            cos = float(-(p.plate2world[:3, 0] @ end2world[:3, 0]))
+            above = float(rel @ p.plate2world[:3, 0]) >= -self.s.plates.contact_margin
+            if float(np.linalg.norm(rel)) <= self.s.plates.contact_distance and above and \
+                    cos >= math.cos(self.s.plates.grab_angle):
+                out.add(i)
+        return out
 
     def obstacles_in_root(self, exempt: set[int]) -> IntArray | None:
         """Occupied boxes in the current root frame: the occupancy and lying plates."""
@@ -814,6 +879,7 @@ __all__ = [
     "ProgramSettings",
     "Root",
     "leg_clouds",
+    "plate_attachment",
     "program_result_to_dict",
     "root_swap_transform",
     "run_program",
