@@ -72,6 +72,8 @@ LABELS = {
     ApproachMethod.ALIGNED: "improved: normal kept aligned (12 mm)",
     ApproachMethod.BEST: "improved: best of direct, VC, line, aligned",
 }
+SAFE = "best_free"
+SAFE_LABEL = "improved: best of direct, VC, line, aligned without self-collision"
 REPORT = {ApproachMethod.DIRECT: (4.0, 2.5), ApproachMethod.VC: (2.4, 4.1),
           ApproachMethod.VC_RULE: (1.3, 1.3)}
 
@@ -155,7 +157,9 @@ def run(n: int, seed: int, conn: Connection) -> dict[str, object]:
             assert plan.measure is not None
             if not np.array_equal(plan.q_final, qf):
                 raise AssertionError(f"{m}: the final joint vector changed")
+            legs = compute_clouds(plan.waypoints[:-1], plan.waypoints[1:], conn)
             row[m.value] = {
+                "self_collision": any(c.self_collision is not None for c in legs),
                 "angle_deg": plan.measure.angle_deg,
                 "duration_s": plan.measure.duration_s,
                 "used": plan.used.value,
@@ -165,15 +169,25 @@ def run(n: int, seed: int, conn: Connection) -> dict[str, object]:
                 "max_lateral_mm": plan.measure.max_lateral * 1000,
                 "plan_ms": (time.perf_counter() - t1) * 1000,
             }
+        # The supervisor can also reject self-colliding approaches: the best among the
+        # self-collision-free ones (direct is free by the selection rule).
+        cands = [m for m in (ApproachMethod.DIRECT, ApproachMethod.VC, ApproachMethod.LINE,
+                             ApproachMethod.ALIGNED)
+                 if not row[m.value]["self_collision"]]  # type: ignore[index]
+        pick = min(cands, key=lambda m: row[m.value]["angle_deg"])  # type: ignore[index]
+        row[SAFE] = dict(row[pick.value], used=pick.value)  # type: ignore[arg-type]
         rows.append(row)
     summary: dict[str, dict[str, float]] = {}
-    for m in METHODS:
-        a = np.array([r[m.value]["angle_deg"] for r in rows])  # type: ignore[index]
-        d = np.array([r[m.value]["duration_s"] for r in rows])  # type: ignore[index]
-        ms = np.array([r[m.value]["plan_ms"] for r in rows])  # type: ignore[index]
-        fb = sum(bool(r[m.value]["fallback"]) for r in rows)  # type: ignore[index]
-        lat = np.array([r[m.value]["max_lateral_mm"] for r in rows])  # type: ignore[index]
-        summary[m.value] = {
+    for m in [*METHODS, SAFE]:
+        key = str(m)
+        a = np.array([r[key]["angle_deg"] for r in rows])  # type: ignore[index]
+        d = np.array([r[key]["duration_s"] for r in rows])  # type: ignore[index]
+        ms = np.array([r[key]["plan_ms"] for r in rows])  # type: ignore[index]
+        fb = sum(bool(r[key]["fallback"]) for r in rows)  # type: ignore[index]
+        lat = np.array([r[key]["max_lateral_mm"] for r in rows])  # type: ignore[index]
+        sc = sum(bool(r[key]["self_collision"]) for r in rows)  # type: ignore[index]
+        summary[key] = {
+            "self_collisions": sc,
             "mean_deg": float(a.mean()), "std_deg": float(a.std(ddof=1)) if len(a) > 1 else 0.0,
             "median_deg": float(np.median(a)), "max_deg": float(a.max()),
             "mean_duration_s": float(d.mean()), "fallbacks": fb,
@@ -202,17 +216,19 @@ def table_markdown(result: dict[str, object]) -> str:
     assert isinstance(summary, dict)
     lines = [
         "| method | ours: mean ± std (°) | median (°) | max (°) | report Table 1 (°) "
-        "| mean duration (s) | lateral slide (mm) | IK fallbacks |",
-        "|---|---|---|---|---|---|---|---|",
+        "| mean duration (s) | lateral slide (mm) | IK fallbacks | self-collisions |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for m in METHODS:
-        s = summary[m.value]
-        rep = REPORT.get(m)
+    for m in [*METHODS, SAFE]:
+        key = str(m)
+        s = summary[key]
+        rep = None if key == SAFE else REPORT.get(ApproachMethod(key))
         rep_txt = f"{rep[0]:.1f} ± {rep[1]:.1f}" if rep else "—"
+        label = SAFE_LABEL if key == SAFE else LABELS[ApproachMethod(key)]
         lines.append(
-            f"| {LABELS[m]} | {s['mean_deg']:.2f} ± {s['std_deg']:.2f} | {s['median_deg']:.2f} "
+            f"| {label} | {s['mean_deg']:.2f} ± {s['std_deg']:.2f} | {s['median_deg']:.2f} "
             f"| {s['max_deg']:.2f} | {rep_txt} | {s['mean_duration_s']:.2f} | "
-            f"{s['mean_max_lateral_mm']:.2f} | {s['fallbacks']} |")
+            f"{s['mean_max_lateral_mm']:.2f} | {s['fallbacks']} | {s['self_collisions']} |")
     return "\n".join(lines)
 
 
@@ -298,6 +314,14 @@ Notes.
   Mayer's sequences; ours from our model (ROOMBOTS_MODEL.md) and the rule above, so the
   columns compare methods, not robots. The report's pattern — VC lowers the mean but can
   make single transitions worse, and the rule removes most of that — is what to compare.
+- *Self-collisions*: transitions whose approach makes two non-adjacent submodules
+  interpenetrate (cloud kernel). The selection rule keeps only direct moves without one;
+  every other method can create them, ours too: backing off while keeping the normal
+  slides the end element sideways (shape positions are singular), e.g. into the root
+  element beside it in a U shape. The last row is what the supervisor can do since it
+  checks every move anyway: the best method whose approach does not self-collide (direct
+  always qualifies). Goal of the issue: mean below 1.3° with a smaller spread than the
+  report's 1.3°.
 - *Lateral slide*: the mean over transitions of the largest distance of the end
   connector from the goal's normal line while within 9 mm (the docking angle does not
   see it; the report calls it "less harmful").
