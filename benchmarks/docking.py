@@ -216,7 +216,7 @@ def table_markdown(result: dict[str, object]) -> str:
     assert isinstance(summary, dict)
     lines = [
         "| method | ours: mean ± std (°) | median (°) | max (°) | report Table 1 (°) "
-        "| mean duration (s) | lateral slide (mm) | IK fallbacks | self-collisions |",
+        "| mean duration (s) | lateral slide (mm) | fallbacks | self-collisions |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for m in [*METHODS, SAFE]:
@@ -314,14 +314,15 @@ Notes.
   Mayer's sequences; ours from our model (ROOMBOTS_MODEL.md) and the rule above, so the
   columns compare methods, not robots. The report's pattern — VC lowers the mean but can
   make single transitions worse, and the rule removes most of that — is what to compare.
-- *Self-collisions*: transitions whose approach makes two non-adjacent submodules
-  interpenetrate (cloud kernel). The selection rule keeps only direct moves without one;
-  every other method can create them, ours too: backing off while keeping the normal
-  slides the end element sideways (shape positions are singular), e.g. into the root
-  element beside it in a U shape. The last row is what the supervisor can do since it
-  checks every move anyway: the best method whose approach does not self-collide (direct
-  always qualifies). Goal of the issue: mean below 1.3° with a smaller spread than the
-  report's 1.3°.
+- *Self-collisions*: transitions whose executed approach makes two non-adjacent
+  submodules interpenetrate (cloud kernel). The selection rule keeps only direct moves
+  without one; the report's VC creates some. Backing off while keeping the normal can too
+  (shape positions are singular: in a U shape it slides the end element into the root
+  element beside it), so the line, aligned and best methods check their moves with the
+  cloud kernel and do not use a self-colliding approach (line and aligned then fall back on
+  the rule of 2.4: these are most of their *fallbacks*, with the line's IK branch jumps).
+  The last row recomputes "best without self-collision" in the benchmark as a cross-check.
+  Goal of the issue: a mean below 1.3° with a spread below the report's 1.3°.
 - *Lateral slide*: the mean over transitions of the largest distance of the end
   connector from the goal's normal line while within 9 mm (the docking angle does not
   see it; the report calls it "less harmful").

@@ -34,6 +34,12 @@ orientation, measures 0.
 - ``BEST`` (improved, with a rule): simulate ``DIRECT``, ``VC``, ``LINE`` and ``ALIGNED``
   and keep the one with the smallest docking angle (the supervisor simulates anyway).
 
+Backing off while keeping the normal can slide the end element sideways into another
+element (shape positions are singular: in a U shape the end element lies against the
+root element), so ``LINE``, ``ALIGNED`` and ``BEST`` check their moves for
+self-collision with the cloud kernel (``check_self_collision``) and do not use an approach
+that self-collides (``LINE``/``ALIGNED`` fall back on the rule of 2.4).
+
 A plate approach (report 2.5) is the same with the goal and every offset frame moved
 back by the plate thickness (``extra_offset``).
 """
@@ -50,6 +56,7 @@ import numpy.typing as npt
 
 from roombots import model
 from roombots.backward import backward_kinematics, solve_ik_backward
+from roombots.cloud import CloudSettings, compute_clouds
 from roombots.ik import DEFAULT_IK, IKResult, IKSettings, IKStatus, solve_ik
 from roombots.kinematics import as_joint_batch, forward_kinematics
 from roombots.model import Connection, FloatArray
@@ -102,6 +109,10 @@ class DockingSettings:
     backs off at least this fraction of the fastest back-off rate, else the fastest."""
     ik: IKSettings = field(default_factory=lambda: DEFAULT_IK)
     """Fine IK (the goal of a reach, the virtual connector, the line waypoints)."""
+    check_self_collision: bool = True
+    """``LINE``, ``ALIGNED`` and ``BEST`` reject an approach whose moves self-collide (cloud
+    kernel): ``LINE``/``ALIGNED`` then fall back on the rule of 2.4, ``BEST`` picks among
+    the others (the report's ``VC`` and the rule are reproduced as they were)."""
     ik_same_solution: float = 1e-3
     """Two joint vectors closer than this (rad, max over joints) are the same solution."""
 
@@ -521,9 +532,34 @@ def plan_approach(
         measure and meth is ApproachMethod.DIRECT)
     direct_measure = simulate(direct_wp) if needs_direct else None
 
+    def self_collides(wp: list[FloatArray]) -> bool:
+        """Whether the moves through ``wp`` make two submodules interpenetrate."""
+        path = np.stack([q0, *wp])
+        if chain.backward:  # the backward chain is the forward one of reversed joints
+            path = path[:, ::-1].copy()
+        clouds = compute_clouds(path[:-1], path[1:], chain.connection,
+                                CloudSettings(motion=motion))
+        return any(c.self_collision is not None for c in clouds)
+
+    check = settings.check_self_collision
+    if check and meth in (ApproachMethod.LINE, ApproachMethod.ALIGNED) and \
+            not plans[meth][2] and self_collides(plans[meth][0]):
+        plans[meth] = ([], [], f"{meth.value} approach: two submodules collide on the way")
+
     status = ApproachStatus.OK
     message = ""
     used = meth
+    if meth in (ApproachMethod.LINE, ApproachMethod.ALIGNED) and plans[meth][2]:
+        # Fall back on the rule of 2.4 (direct under the threshold, else the VC).
+        status, message = ApproachStatus.FALLBACK, plans[meth][2]
+        if direct_measure is None:
+            direct_measure = simulate(direct_wp)
+        if ApproachMethod.VC not in plans:
+            plans[ApproachMethod.VC] = _vc_waypoints(q0, q_f, frame, goal, chain, settings, iks)
+        vc_wp, _, vc_fail = plans[ApproachMethod.VC]
+        use_vc = (direct_measure.angle >= settings.vc_threshold and not vc_fail
+                  and not (check and self_collides(vc_wp)))
+        used = ApproachMethod.VC if use_vc else ApproachMethod.DIRECT
     if meth is ApproachMethod.VC_RULE:
         assert direct_measure is not None
         used = (ApproachMethod.DIRECT if direct_measure.angle < settings.vc_threshold
@@ -534,12 +570,12 @@ def plan_approach(
         scores[ApproachMethod.DIRECT] = direct_measure
         for m in (ApproachMethod.VC, ApproachMethod.LINE, ApproachMethod.ALIGNED):
             wp, _, fail = plans[m]
-            if not fail:
+            if not fail and not (check and self_collides(wp)):
                 scores[m] = simulate([q0, *wp])
         used = min(scores, key=lambda m: (scores[m].angle, m != ApproachMethod.DIRECT))
     wp, phases, fail = plans[used]
     if fail:
-        status, message, used = ApproachStatus.FALLBACK, fail, ApproachMethod.DIRECT
+        status, message, used = ApproachStatus.FALLBACK, fail or message, ApproachMethod.DIRECT
         wp, phases, _ = plans[ApproachMethod.DIRECT]
     assert _same(wp[-1], q_f, 0.0)
     waypoints = np.stack([q0, *wp])

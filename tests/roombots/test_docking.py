@@ -152,8 +152,8 @@ def test_rule_of_2_4() -> None:
 
 
 def test_line_approach_runs_on_the_normal_and_keeps_the_final_shape() -> None:
-    s = DockingSettings()
-    plan = plan_approach(I_SHAPE, Goal(q_final=U_SHAPE), ApproachMethod.LINE, SRS)
+    s = DockingSettings(check_self_collision=False)
+    plan = plan_approach(I_SHAPE, Goal(q_final=U_SHAPE), ApproachMethod.LINE, SRS, s)
     assert plan.status is ApproachStatus.OK
     np.testing.assert_array_equal(plan.q_final, U_SHAPE)
     goal = SRS.free_frames(U_SHAPE)[0]
@@ -223,7 +223,7 @@ def test_aligned_retreat_keeps_the_normal_and_backs_off() -> None:
 
 @pytest.mark.parametrize(
     ("start", "goal"),
-    [([0, 0, 0, 0, 0, 0], [0, 0, 1, 1, 0, 0]),
+    [([0, 1, 1, 0, 2, 1], [-1, 1, 0, 0, 2, 1]),
      ([0, -1, 1, 0, 0, 1], [1, -2, 1, 0, 0, 2]),
      ([0, 0, 1, 0, 1, -1], [0, 1, 1, 0, 0, -1])],
 )
@@ -238,3 +238,26 @@ def test_aligned_approach_beats_direct_and_keeps_the_final_shape(
     assert plan.measure.angle < math.radians(0.3)
     assert plan.measure.n_close > 0
     assert "aligned" in plan.phases
+
+
+def _self_collides(waypoints: np.ndarray) -> bool:
+    from roombots.cloud import compute_clouds
+
+    clouds = compute_clouds(waypoints[:-1], waypoints[1:], "SRS")
+    return any(c.self_collision is not None for c in clouds)
+
+
+@pytest.mark.parametrize("method", [ApproachMethod.LINE, ApproachMethod.ALIGNED])
+def test_self_colliding_approach_falls_back_on_the_rule(method: ApproachMethod) -> None:
+    # In the U shape the end element lies against the root element: backing off with the
+    # normal kept slides it into the root element.
+    unchecked = plan_approach(I_SHAPE, Goal(q_final=U_SHAPE), method, SRS,
+                              DockingSettings(check_self_collision=False))
+    assert unchecked.used is method and _self_collides(unchecked.waypoints)
+    plan = plan_approach(I_SHAPE, Goal(q_final=U_SHAPE), method, SRS)
+    assert plan.status is ApproachStatus.FALLBACK and "collide" in plan.message
+    assert plan.used in (ApproachMethod.DIRECT, ApproachMethod.VC)
+    assert not _self_collides(plan.waypoints)
+    np.testing.assert_array_equal(plan.q_final, U_SHAPE)
+    best = plan_approach(I_SHAPE, Goal(q_final=U_SHAPE), ApproachMethod.BEST, SRS)
+    assert not _self_collides(best.waypoints)
