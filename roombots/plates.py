@@ -315,8 +315,12 @@ class HandoverSettings:
     """IK solutions tried per spot (from the floor-facing shapes nearest the I shape)."""
     max_seeds: int = 48
     """IK seeds: the floor-facing shape positions nearest the I shape."""
-    max_verified: int = 3
+    max_verified: int = 6
     """Programs checked by the runner before the one with the fewest issues is taken."""
+    max_via_candidates: int = 60
+    """Going home: shape positions tried as a way point (nearest the lifted pose first) ..."""
+    max_vias: int = 2
+    """... and how many of the free ones are offered to the runner."""
     lift_boxes: float = 1.0
     """Height of the carry (boxes above the floor contact)."""
     floor_half_extent: int = 5
@@ -522,6 +526,27 @@ def _handover(s: HandoverSettings) -> Handover:
         ]
         return "\n".join(lines) + "\n"
 
+    def home_vias(q_up: FloatArray, put_box: tuple[float, float, float]) -> list[FloatArray]:
+        """Shape positions to go home through, nearest ``q_up`` first, whose two moves stay
+        out of the floor and of the put-down plate's boxes (at most ``max_vias``)."""
+        plate_occ = {tuple(b) for b in plate_boxes(plate_on_floor(put_box)).tolist()}
+        occupied.update(plate_occ)
+        try:
+            order = np.argsort(np.abs(model.wrap_angle(table.q_rad - q_up)).sum(axis=1),
+                               kind="stable")
+            out: list[FloatArray] = []
+            for i in order[: s.max_via_candidates]:
+                if table.overlapping[i] or (table.element_boxes[i, :, 2] < 0).any():
+                    continue
+                via = q_up + model.wrap_angle(table.q_rad[i] - q_up)
+                if free_path(np.stack([q_up, via, home]), False):
+                    out.append(via)
+                    if len(out) >= s.max_vias:
+                        break
+            return out
+        finally:
+            occupied.difference_update(plate_occ - {tuple(b) for b in floor.tolist()})
+
     verified = [0]
     best: list[tuple[int, tuple[FloatArray, FloatArray, FloatArray, FloatArray,
                                 tuple[float, float, float], str], tuple[str, ...]]] = []
@@ -581,6 +606,7 @@ def _handover(s: HandoverSettings) -> Handover:
                     vias: list[FloatArray | None] = [None, q_pick_up]
                     if high.reached:
                         vias.insert(1, q_put_up + model.wrap_angle(high.q - q_put_up))
+                    vias.extend(home_vias(q_put_up, put_box))
                     for via in vias:
                         text = make_text(q_pick, q_pick_up, q_put_a, q_put_up, b_root, via)
                         cand = (q_pick, q_pick_up, q_put_a, q_put_up, put_box, text)
