@@ -616,7 +616,8 @@ class _Run:
         if plan.status is ApproachStatus.GOAL_UNREACHABLE:
             return
         if plan.status is ApproachStatus.FALLBACK:
-            self.issue(ins.line, "approach_fallback", f"{text}: {plan.message}; moved direct")
+            self.issue(ins.line, "approach_fallback",
+                       f"{text}: {plan.message}; used {plan.used.value} instead")
         if measured:
             if ins.backward != self.root.backward:
                 self.issue(ins.line, "chain_mismatch", f"{text}: the approach is planned for "
