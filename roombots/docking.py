@@ -278,7 +278,8 @@ class ApproachStatus(enum.StrEnum):
 
     OK = "ok"
     FALLBACK = "fallback"
-    """The method could not be planned (an IK failed); the direct move is used."""
+    """The method could not be planned (an IK failed) or its moves self-collide: the
+    direct move is used (for ``LINE``/``ALIGNED``: the rule of 2.4's choice)."""
     GOAL_UNREACHABLE = "goal_unreachable"
     """The goal itself has no IK solution: nothing to execute."""
 
@@ -505,7 +506,8 @@ def plan_approach(
     """The moves of an approach from ``q_start`` (6,) (rad) to ``goal`` by ``method``.
 
     Never raises for an unreachable frame: the status says what happened (a failed
-    virtual connector or line falls back to the direct move, as the rule of 2.4 would).
+    virtual connector falls back to the direct move; a failed or self-colliding line or
+    aligned approach to the rule of 2.4).
     """
     t0 = time.perf_counter()
     meth = ApproachMethod(method)
