@@ -303,7 +303,8 @@ connector 1 cm straight back along its normal can take large joint motions or be
 impossible near the goal: that is what makes the report's VC worse on some transitions
 (its large spread) and what makes our straight line fall back to the direct move (the IK
 waypoints jump branch). Keeping only the *normal* fixed leaves 4 of the 6 joint
-dimensions free, enough to back off from the goal everywhere we tried.
+dimensions free, enough to back off from the goal on every transition we tried (on 3 of
+the 40 it backs off into the module itself: see the self-collisions note).
 
 {table_markdown(result)}
 
