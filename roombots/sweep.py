@@ -53,6 +53,7 @@ if TYPE_CHECKING:
 
 # Element whose centre joint j's axis passes through (the first element it moves or its own).
 _JOINT_AXIS_ELEMENT = np.array([0, 1, 1, 2, 3, 3])
+_JOINT_AXIS_ELEMENT_NB = _JOINT_AXIS_ELEMENT.copy()
 # First submodule moved by joint j.
 _JOINT_FIRST_SUB = np.array([1, 2, 3, 5, 6, 7])
 GRID_HALF = 8
@@ -478,13 +479,24 @@ def _interp(q: np.ndarray, tau: float, out: np.ndarray) -> None:
 
 
 @nb.njit(cache=True)
-def _delta(cum: np.ndarray, lever: np.ndarray, b: int, ta: float, tb: float,
+def _delta(cum: np.ndarray, lint: np.ndarray, b: int, ta: float, tb: float,
            trav: np.ndarray) -> float:
-    """Bound on the path length of any point of body b between fractional sample indices
-    (cum: cumulative absolute joint travel (T, 6)); fills ``trav`` with the joint travel."""
+    """Bound on the path length of any point of body b between fractional sample indices.
+
+    ``cum`` is the cumulative absolute joint travel (T, 6) and ``lint`` (levels, T-1, 6, B)
+    a sparse table of the maxima over 2^level unit intervals of the bound on the distance
+    of body b from each joint axis. Fills ``trav`` with the joint travel."""
     last = cum.shape[0] - 1
     ia = min(math.floor(ta), last)
     ib = min(math.floor(tb), last)
+    n_int = lint.shape[1]
+    i0 = min(ia, n_int - 1)
+    i1 = max(i0, min(math.ceil(tb) - 1, n_int - 1))
+    span = i1 - i0 + 1
+    level = 0
+    while (2 << level) <= span:
+        level += 1
+    i1b = i1 - (1 << level) + 1
     out = 0.0
     for j in range(6):
         ca = cum[ia, j]
@@ -494,8 +506,101 @@ def _delta(cum: np.ndarray, lever: np.ndarray, b: int, ta: float, tb: float,
         if ib < last:
             cb += (tb - ib) * (cum[ib + 1, j] - cum[ib, j])
         trav[j] = cb - ca
-        out += trav[j] * lever[j, b]
+        if trav[j] > 0.0:
+            out += trav[j] * max(lint[level, i0, j, b], lint[level, i1b, j, b])
     return out
+
+
+@nb.njit(cache=True)
+def _lever_range(lint: np.ndarray, ta: float, tb: float, out: np.ndarray) -> None:
+    """Maxima (6, B) of the interval lever bounds over the unit intervals of [ta, tb]."""
+    n_int = lint.shape[1]
+    i0 = min(math.floor(ta), n_int - 1)
+    i1 = max(i0, min(math.ceil(tb) - 1, n_int - 1))
+    span = i1 - i0 + 1
+    level = 0
+    while (2 << level) <= span:
+        level += 1
+    i1b = i1 - (1 << level) + 1
+    for j in range(out.shape[0]):
+        for b in range(out.shape[1]):
+            out[j, b] = max(lint[level, i0, j, b], lint[level, i1b, j, b])
+
+
+@nb.njit(cache=True)
+def _interval_levers(
+    q: np.ndarray, srot_s: np.ndarray, scen_s: np.ndarray, body_sub: np.ndarray,
+    lever: np.ndarray,
+) -> np.ndarray:
+    """Distance bounds of each body from each joint axis over each unit interval, as a sparse
+    table (levels, T-1, 6, B) of maxima over 2^level intervals (level 0: single intervals).
+
+    At a sample: distance of the body's element centre from the axis line plus the body's
+    radius; over an interval the distance changes by at most the body's motion relative
+    to the joint (joints after it), so the bound is the mean of the two ends plus half of
+    that motion, and never more than the worst case ``lever``."""
+    t_count = q.shape[0]
+    n_bodies = body_sub.shape[0]
+    n_int = max(t_count - 1, 1)
+    lt = np.zeros((t_count, 6, n_bodies))
+    axis = np.empty((6, 3))
+    for t in range(t_count):
+        _joint_axes(srot_s[t], axis)
+        for j in range(6):
+            e = _JOINT_AXIS_ELEMENT_NB[j]
+            ax0 = scen_s[t, 2 * e, 0]
+            ax1 = scen_s[t, 2 * e, 1]
+            ax2 = scen_s[t, 2 * e, 2]
+            for b in range(n_bodies):
+                if lever[j, b] <= 0.0:
+                    continue
+                s = body_sub[b]
+                d0 = scen_s[t, s, 0] - ax0
+                d1 = scen_s[t, s, 1] - ax1
+                d2 = scen_s[t, s, 2] - ax2
+                c0 = d1 * axis[j, 2] - d2 * axis[j, 1]
+                c1 = d2 * axis[j, 0] - d0 * axis[j, 2]
+                c2 = d0 * axis[j, 1] - d1 * axis[j, 0]
+                lt[t, j, b] = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2) + lever[6, b]
+    lint = np.empty((n_int, 6, n_bodies))
+    for i in range(n_int):
+        i2 = min(i + 1, t_count - 1)
+        for b in range(n_bodies):
+            for j in range(6):
+                if lever[j, b] <= 0.0:
+                    lint[i, j, b] = 0.0
+                    continue
+                rel = 0.0
+                for jj in range(j + 1, 6):
+                    if lever[jj, b] > 0.0:
+                        rel += abs(q[i2, jj] - q[i, jj]) * lever[jj, b]
+                lint[i, j, b] = min(lever[j, b], 0.5 * (lt[i, j, b] + lt[i2, j, b] + rel))
+    levels = 1
+    while (1 << levels) <= n_int:
+        levels += 1
+    table = np.zeros((levels, n_int, 6, n_bodies))
+    table[0] = lint
+    for lv in range(1, levels):
+        w = 1 << (lv - 1)
+        for i in range(n_int):
+            i2 = min(i + w, n_int - 1)
+            for j in range(6):
+                for b in range(n_bodies):
+                    table[lv, i, j, b] = max(table[lv - 1, i, j, b], table[lv - 1, i2, j, b])
+    return table
+
+
+@nb.njit(cache=True)
+def _joint_axes(rot: np.ndarray, axis: np.ndarray) -> None:
+    """World unit axes (6, 3) of the joints from the submodule rotations (8, 3, 3)."""
+    inv = 1.0 / math.sqrt(3.0)
+    for a in range(3):
+        axis[0, a] = (rot[0, a, 0] + rot[0, a, 1] + rot[0, a, 2]) * inv
+        axis[1, a] = rot[1, a, 0]
+        axis[2, a] = (rot[2, a, 0] + rot[2, a, 1] + rot[2, a, 2]) * inv
+        axis[3, a] = (rot[4, a, 0] + rot[4, a, 1] + rot[4, a, 2]) * inv
+        axis[4, a] = rot[5, a, 0]
+        axis[5, a] = (rot[6, a, 0] + rot[6, a, 1] + rot[6, a, 2]) * inv
 
 
 @nb.njit(cache=True)
@@ -598,19 +703,76 @@ def _axis_bound(
 
 
 @nb.njit(cache=True)
+def _delta_twist(
+    q: np.ndarray, ta: float, tb: float, srot: np.ndarray, scen: np.ndarray, b: int,
+    sub: int, radius: float, lev: np.ndarray, wk: np.ndarray,
+) -> float:
+    """Bound on the path length of any point of body b over [ta, tb] inside one servo step.
+
+    The joints move linearly, so every point's velocity is the body's twist at ta
+    (exact: centre velocity and angular velocity from the joint axes) plus the change of
+    the twist over the interval, bounded by the turn of the axes (proximal travel times
+    the lever) and the change of the lever arms (travel of the joints in between).
+    ``lev`` (6, B) bounds the distance of the body from each joint axis; ``wk`` (8, 3)
+    is scratch for the axes."""
+    i = min(math.floor(ta), q.shape[0] - 2)
+    if i < 0:
+        return 0.0
+    f = tb - ta
+    _joint_axes(srot, wk)
+    cx = scen[sub, 0]
+    cy = scen[sub, 1]
+    cz = scen[sub, 2]
+    wx = 0.0
+    wy = 0.0
+    wz = 0.0
+    vx = 0.0
+    vy = 0.0
+    vz = 0.0
+    second = 0.0
+    prox = 0.0
+    for j in range(6):
+        dq = (q[i + 1, j] - q[i, j]) * f
+        if lev[j, b] > 0.0 and dq != 0.0:
+            e = _JOINT_AXIS_ELEMENT_NB[j]
+            rx = cx - scen[2 * e, 0]
+            ry = cy - scen[2 * e, 1]
+            rz = cz - scen[2 * e, 2]
+            ux = wk[j, 0]
+            uy = wk[j, 1]
+            uz = wk[j, 2]
+            wx += dq * ux
+            wy += dq * uy
+            wz += dq * uz
+            vx += dq * (uy * rz - uz * ry)
+            vy += dq * (uz * rx - ux * rz)
+            vz += dq * (ux * ry - uy * rx)
+            tail = 0.0
+            for jj in range(j, 6):
+                if lev[jj, b] > 0.0:
+                    tail += abs((q[i + 1, jj] - q[i, jj]) * f) * lev[jj, b]
+            second += abs(dq) * (2.0 * prox * lev[j, b] + tail)
+        prox += abs(dq)
+    first = math.sqrt(vx * vx + vy * vy + vz * vz) + math.sqrt(wx * wx + wy * wy + wz * wz) * radius
+    return first + second
+
+
+@nb.njit(cache=True)
 def _decide_run(
     q: np.ndarray, cum: np.ndarray, roll: float, brot: np.ndarray, bcen: np.ndarray,
     srot_s: np.ndarray, scen_s: np.ndarray,
     b: int, body_type: np.ndarray, body_sub: np.ndarray, body_rot: np.ndarray,
-    body_off: np.ndarray, body_half: np.ndarray, lever: np.ndarray,
+    body_off: np.ndarray, body_half: np.ndarray, lever: np.ndarray, lint: np.ndarray,
     t_start: int, t_end: int, bi: int, bj: int, bk: int, shrink: float, margin: float,
-    sc: tuple,  # scratch arrays
+    trav: np.ndarray, qtmp: np.ndarray, srot: np.ndarray, scen: np.ndarray, ws: np.ndarray,
+    rot_a: np.ndarray, cen_a: np.ndarray, lo: np.ndarray, hi: np.ndarray, lo2: np.ndarray,
+    hi2: np.ndarray, dax: np.ndarray, wk: np.ndarray, keep: np.ndarray, dist: np.ndarray,
+    stack_a: np.ndarray, stack_b: np.ndarray, stack_da: np.ndarray, stack_db: np.ndarray,
+    stack_d: np.ndarray,
 ) -> tuple[bool, int]:
     """Whether body b enters box (bi, bj, bk) (shrunk by ``shrink``) during samples
     [t_start, t_end], by bisection in time; also returns the number of distance
     evaluations. An interval [ta, tb] is cleared when d(ta) + d(tb) > δ(ta, tb)."""
-    (trav, qtmp, srot, scen, ws, rot_a, cen_a, lo, hi, lo2, hi2, dax, wk, keep,
-     _dist, stack_a, stack_b, stack_da, stack_db, stack_d) = sc
     btype = body_type[b]
     sub = body_sub[b]
     radius = lever[6, b]
@@ -622,7 +784,7 @@ def _decide_run(
     hi[0] = bi * BOX + hb
     hi[1] = bj * BOX + hb
     hi[2] = bk * BOX + hb
-    delta = _delta(cum, lever, b, float(t_start), float(t_end), trav)
+    delta = _delta(cum, lint, b, float(t_start), float(t_end), trav)
     da = _box_distance(b, btype, brot[t_start, b], bcen[t_start, b], scen_s[t_start, sub, 0],
                        scen_s[t_start, sub, 1], scen_s[t_start, sub, 2], radius, half, lo,
                        hi, delta, wk, keep)
@@ -649,18 +811,27 @@ def _decide_run(
         db = stack_db[top]
         depth = stack_d[top]
         top -= 1
-        delta = _delta(cum, lever, b, ta, tb, trav)
+        delta = _delta(cum, lint, b, ta, tb, trav)
         if da + db > delta:
             continue
         if tb - ta > 1.0:
             tm = math.floor(0.5 * (ta + tb))
         else:
-            # per-axis certificate at ta (a joint moves nothing along its own axis)
             _pose_body(q, ta, roll, brot, bcen, body_sub, body_rot, body_off, qtmp, srot,
                        scen, ws, rot_a, cen_a)
             if ta == math.floor(ta):
                 srot[:, :, :] = srot_s[int(ta)]
-            _axis_bound(srot, trav, lever, b, dax)
+                scen[:, :] = scen_s[int(ta)]
+            # within one servo step the joints move linearly: bound the motion by the
+            # body's twist at ta plus a second-order term
+            tight = _delta_twist(q, ta, tb, srot, scen, b, sub, radius,
+                                 lint[0, min(math.floor(ta), lint.shape[1] - 1)], wk)
+            if tight < delta:
+                delta = tight
+                if da + db > delta:
+                    continue
+            # per-axis certificate at ta (a joint moves nothing along its own axis)
+            _axis_bound(srot, trav, lint[0, min(math.floor(ta), lint.shape[1] - 1)], b, dax)
             for a in range(3):
                 lo2[a] = lo[a] - dax[a]
                 hi2[a] = hi[a] + dax[a]
@@ -725,13 +896,27 @@ def _sweep_one(
     for t in range(1, t_count):
         for j in range(6):
             cum[t, j] = cum[t - 1, j] + abs(q[t, j] - q[t - 1, j])
-    sc = (np.empty(6), np.empty(6), np.empty((8, 3, 3)), np.empty((8, 3)),
-          np.empty((3, 3, 3)), np.empty((n_bodies, 3, 3)), np.empty((n_bodies, 3)),
-          np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3),
-          np.empty((8, 3)), np.empty(4, dtype=np.int64), np.empty(t_count),
-          np.empty(MAX_DEPTH + 4), np.empty(MAX_DEPTH + 4), np.empty(MAX_DEPTH + 4),
-          np.empty(MAX_DEPTH + 4), np.empty(MAX_DEPTH + 4, dtype=np.int64))
-    trav = sc[0]
+    lint = _interval_levers(q, srot_s, scen_s, body_sub, lever)
+    trav = np.empty(6)
+    qtmp = np.empty(6)
+    srot = np.empty((8, 3, 3))
+    scen = np.empty((8, 3))
+    ws = np.empty((3, 3, 3))
+    rot_a = np.empty((n_bodies, 3, 3))
+    cen_a = np.empty((n_bodies, 3))
+    lo = np.empty(3)
+    hi = np.empty(3)
+    lo2 = np.empty(3)
+    hi2 = np.empty(3)
+    dax = np.empty(3)
+    wk = np.empty((8, 3))
+    keep = np.zeros(4, dtype=np.int64)
+    dist = np.empty(t_count)
+    stack_a = np.empty(MAX_DEPTH + 4)
+    stack_b = np.empty(MAX_DEPTH + 4)
+    stack_da = np.empty(MAX_DEPTH + 4)
+    stack_db = np.empty(MAX_DEPTH + 4)
+    stack_d = np.empty(MAX_DEPTH + 4, dtype=np.int64)
     inside = np.zeros((size, size, size), dtype=np.bool_)
     run_end = np.full((size, size, size), -2, dtype=np.int64)
     run_start = np.zeros((size, size, size), dtype=np.int64)
@@ -748,7 +933,7 @@ def _sweep_one(
         for t in range(intervals):
             ta = t
             tb = min(t + 1, t_count - 1)
-            reach = rad + 0.5 * _delta(cum, lever, b, float(ta), float(tb), trav)
+            reach = rad + 0.5 * _delta(cum, lint, b, float(ta), float(tb), trav)
             for e in range(2):
                 ts = ta if e == 0 else tb
                 i0 = math.floor((scen_s[ts, s, 0] - reach) / BOX + 0.5)
@@ -760,13 +945,21 @@ def _sweep_one(
                 if min(i0, j0, k0) < -g or max(i1, j1, k1) > g:
                     error = 1
                     continue
+                cx = scen_s[ts, s, 0]
+                cy = scen_s[ts, s, 1]
+                cz = scen_s[ts, s, 2]
                 for bi in range(i0, i1 + 1):
+                    ex = max(abs(cx - bi * BOX) - 0.5 * BOX, 0.0)
                     for bj in range(j0, j1 + 1):
+                        ey = max(abs(cy - bj * BOX) - 0.5 * BOX, 0.0)
                         for bk in range(k0, k1 + 1):
                             gi = bi + g
                             gj = bj + g
                             gk = bk + g
                             if inside[gi, gj, gk]:
+                                continue
+                            ez = max(abs(cz - bk * BOX) - 0.5 * BOX, 0.0)
+                            if ex * ex + ey * ey + ez * ez > reach * reach:
                                 continue
                             re = run_end[gi, gj, gk]
                             if re == t or re == t - 1:
@@ -775,9 +968,12 @@ def _sweep_one(
                             if re >= 0:
                                 hit, ne = _decide_run(
                                     q, cum, roll, brot, bcen, srot_s, scen_s, b, body_type,
-                                    body_sub, body_rot, body_off, body_half, lever,
+                                    body_sub, body_rot, body_off, body_half, lever, lint,
                                     run_start[gi, gj, gk], min(re + 1, t_count - 1),
-                                    bi, bj, bk, shrink, margin, sc)
+                                    bi, bj, bk, shrink, margin,
+                                    trav, qtmp, srot, scen, ws, rot_a, cen_a, lo, hi, lo2, hi2,
+                                    dax, wk, keep, dist,
+        stack_a, stack_b, stack_da, stack_db, stack_d)
                                 n_eval += ne
                                 if hit:
                                     inside[gi, gj, gk] = True
@@ -802,8 +998,11 @@ def _sweep_one(
             if re >= 0 and not inside[gi, gj, gk]:
                 hit, ne = _decide_run(
                     q, cum, roll, brot, bcen, srot_s, scen_s, b, body_type, body_sub,
-                    body_rot, body_off, body_half, lever, run_start[gi, gj, gk],
-                    min(re + 1, t_count - 1), gi - g, gj - g, gk - g, shrink, margin, sc)
+                    body_rot, body_off, body_half, lever, lint, run_start[gi, gj, gk],
+                    min(re + 1, t_count - 1), gi - g, gj - g, gk - g, shrink, margin,
+                        trav, qtmp, srot, scen, ws, rot_a, cen_a, lo, hi, lo2, hi2, dax,
+                        wk, keep, dist,
+        stack_a, stack_b, stack_da, stack_db, stack_d)
                 n_eval += ne
                 if hit:
                     inside[gi, gj, gk] = True
@@ -819,22 +1018,31 @@ def _sweep_one(
     if check_self and t_count > 1:
         self_a, self_b, self_t, ne = _self_collision(
             q, cum, roll, brot, bcen, body_type, body_sub, body_rot, body_off, body_half,
-            lever, 0.5 * shrink, margin, pairs, sc)
+            lever, lint, 0.5 * shrink, margin, pairs,
+                trav, qtmp, srot, scen, ws, rot_a, cen_a, lo, hi, lo2, hi2, dax, wk, keep, dist,
+        stack_a, stack_b, stack_da, stack_db, stack_d)
         n_eval += ne
     return out[:n_out].copy(), n_eval, self_a, self_b, self_t, error
 
 
 @nb.njit(cache=True)
-def _pair_delta(cum: np.ndarray, lever: np.ndarray, ka: int, kb: int, ta: float, tb: float,
-                trav: np.ndarray) -> float:
-    """Bound on the relative motion of two bodies: only joints that move exactly one count."""
-    _delta(cum, lever, ka, ta, tb, trav)
+def _pair_delta(cum: np.ndarray, lint: np.ndarray, lever: np.ndarray, ka: int, kb: int,
+                ta: float, tb: float, trav: np.ndarray) -> float:
+    """Bound on the relative motion of two bodies (ka proximal): only the joints that move
+    kb and not ka count."""
+    _delta(cum, lint, kb, ta, tb, trav)
+    n_int = lint.shape[1]
+    i0 = min(math.floor(ta), n_int - 1)
+    i1 = max(i0, min(math.ceil(tb) - 1, n_int - 1))
+    span = i1 - i0 + 1
+    level = 0
+    while (2 << level) <= span:
+        level += 1
+    i1b = i1 - (1 << level) + 1
     out = 0.0
     for j in range(6):
-        la = lever[j, ka]
-        lb = lever[j, kb]
-        if (la > 0.0) != (lb > 0.0):
-            out += trav[j] * max(la, lb)
+        if lever[j, kb] > 0.0 and lever[j, ka] <= 0.0 and trav[j] > 0.0:
+            out += trav[j] * max(lint[level, i0, j, kb], lint[level, i1b, j, kb])
     return out
 
 
@@ -861,13 +1069,16 @@ def _pair_distance(
 def _self_collision(
     q: np.ndarray, cum: np.ndarray, roll: float, brot: np.ndarray, bcen: np.ndarray,
     body_type: np.ndarray, body_sub: np.ndarray, body_rot: np.ndarray, body_off: np.ndarray,
-    body_half: np.ndarray, lever: np.ndarray, ero: float, margin: float, pairs: np.ndarray,
-    sc: tuple,
+    body_half: np.ndarray, lever: np.ndarray, lint: np.ndarray, ero: float, margin: float,
+    pairs: np.ndarray,
+    trav: np.ndarray, qtmp: np.ndarray, srot: np.ndarray, scen: np.ndarray, ws: np.ndarray,
+    rot_a: np.ndarray, cen_a: np.ndarray, lo: np.ndarray, hi: np.ndarray, lo2: np.ndarray,
+    hi2: np.ndarray, dax: np.ndarray, wk: np.ndarray, keep: np.ndarray, dist: np.ndarray,
+    stack_a: np.ndarray, stack_b: np.ndarray, stack_da: np.ndarray, stack_db: np.ndarray,
+    stack_d: np.ndarray,
 ) -> tuple[int, int, float, int]:
     """First pair of submodules whose eroded solids meet during the move, and when
     (in samples); (-1, -1, 0, n) when none."""
-    (trav, qtmp, srot, scen, ws, rot_a, cen_a, _lo, _hi, _lo2, _hi2, _dax, wk, keep,
-     _dist, stack_a, stack_b, stack_da, stack_db, stack_d) = sc
     t_count = q.shape[0]
     half = body_half[0]
     n_eval = 0
@@ -878,7 +1089,7 @@ def _self_collision(
     for p in range(pairs.shape[0]):
         ka = pairs[p, 0]
         kb = pairs[p, 1]
-        delta = _pair_delta(cum, lever, ka, kb, 0.0, float(last), trav)
+        delta = _pair_delta(cum, lint, lever, ka, kb, 0.0, float(last), trav)
         da = _pair_distance(ka, kb, body_type, brot[0], bcen[0], ero, delta, half, wk, keep)
         n_eval += 1
         if da <= 0.0:
@@ -910,7 +1121,7 @@ def _self_collision(
             top -= 1
             if ta >= best_t:
                 continue
-            delta = _pair_delta(cum, lever, ka, kb, ta, tb, trav)
+            delta = _pair_delta(cum, lint, lever, ka, kb, ta, tb, trav)
             if da + db > delta:
                 continue
             if delta < 0.5 * margin or depth >= MAX_DEPTH:

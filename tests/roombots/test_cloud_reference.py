@@ -113,7 +113,6 @@ def test_product_is_conservative(comparison: Comparison) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="interim ball-bound kernel is loose; exact kernel pending")
 def test_product_is_tight(comparison: Comparison) -> None:
     extra = []
     for label, prod, ref in zip(comparison.labels, comparison.product, comparison.reference,
