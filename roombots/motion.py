@@ -155,6 +155,9 @@ def _servo_law(
         v = np.where(arrived, 0.0, v_new)
         cur = cur + v * dt
         now = ~arrived & (np.abs(goal - cur) < settings.arrival_tolerance)
+        if settings.acceleration is not None:
+            # with an acceleration limit a servo only stops where it can stop in one step
+            now &= np.abs(v) <= settings.acceleration * dt + 1e-12
         cur[now] = goal[now]
         arrived |= now
         moving = ~arrived.all(axis=1)
