@@ -1,6 +1,6 @@
 # The Roombots supervisor: HTTP API on 8000, viewer on 8080.
 #   docker build -t roombots . && docker run -p 8000:8000 -p 8080:8080 roombots
-# The commands are the README's and CI's: `pip install .`, `roombots build-db`, `roombots serve`.
+# The commands are the README's and CI's: `pip install -e .`, `roombots build-db`, `roombots serve`.
 FROM python:3.11-slim
 
 ENV PYTHONDONTWRITEBYTECODE=1 \
@@ -21,7 +21,7 @@ COPY db ./db
 COPY server ./server
 COPY viewer ./viewer
 COPY cli ./cli
-RUN pip install . && mkdir -p /app/db /app/.numba-cache /app/.mpl-cache \
+RUN pip install -e . && mkdir -p /app/db /app/.numba-cache /app/.mpl-cache \
     && chown -R roombots:roombots /app
 
 USER roombots

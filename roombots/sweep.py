@@ -758,17 +758,57 @@ def _delta_twist(
 
 
 @nb.njit(cache=True)
+def _delta_fast(dcum: np.ndarray, b: int, ta: float, tb: float) -> float:
+    """Bound on the path length of any point of body b between fractional sample indices,
+    from the cumulative per-step bounds ``dcum`` (T, B) (linear inside a step: the twist
+    bound of a part of a step is at most that fraction of the step's)."""
+    last = dcum.shape[0] - 1
+    ia = min(math.floor(ta), last)
+    ib = min(math.floor(tb), last)
+    va = dcum[ia, b]
+    if ia < last:
+        va += (ta - ia) * (dcum[ia + 1, b] - dcum[ia, b])
+    vb = dcum[ib, b]
+    if ib < last:
+        vb += (tb - ib) * (dcum[ib + 1, b] - dcum[ib, b])
+    return vb - va
+
+
+@nb.njit(cache=True)
+def _step_bounds(
+    q: np.ndarray, cum: np.ndarray, lint: np.ndarray, srot_s: np.ndarray, scen_s: np.ndarray,
+    body_sub: np.ndarray, lever: np.ndarray,
+) -> np.ndarray:
+    """Cumulative bounds (T, B) on the path length of each body: per servo step the smaller
+    of the lever bound and the twist bound at the step's start."""
+    t_count = q.shape[0]
+    n_bodies = body_sub.shape[0]
+    out = np.zeros((t_count, n_bodies))
+    trav = np.empty(6)
+    wk = np.empty((8, 3))
+    for i in range(t_count - 1):
+        for b in range(n_bodies):
+            crude = _delta(cum, lint, b, float(i), float(i + 1), trav)
+            tight = _delta_twist(q, float(i), float(i + 1), srot_s[i], scen_s[i], b,
+                                 body_sub[b], lever[6, b], lint[0, i], wk)
+            out[i + 1, b] = out[i, b] + min(crude, tight)
+    return out
+
+
+@nb.njit(cache=True)
 def _decide_run(
     q: np.ndarray, cum: np.ndarray, roll: float, brot: np.ndarray, bcen: np.ndarray,
     srot_s: np.ndarray, scen_s: np.ndarray,
     b: int, body_type: np.ndarray, body_sub: np.ndarray, body_rot: np.ndarray,
     body_off: np.ndarray, body_half: np.ndarray, lever: np.ndarray, lint: np.ndarray,
-    t_start: int, t_end: int, bi: int, bj: int, bk: int, shrink: float, margin: float,
+    dcum: np.ndarray, t_start: int, t_end: int, bi: int, bj: int, bk: int, shrink: float,
+    margin: float,
     trav: np.ndarray, qtmp: np.ndarray, srot: np.ndarray, scen: np.ndarray, ws: np.ndarray,
     rot_a: np.ndarray, cen_a: np.ndarray, lo: np.ndarray, hi: np.ndarray, lo2: np.ndarray,
     hi2: np.ndarray, dax: np.ndarray, wk: np.ndarray, keep: np.ndarray, dist: np.ndarray,
     stack_a: np.ndarray, stack_b: np.ndarray, stack_da: np.ndarray, stack_db: np.ndarray,
-    stack_d: np.ndarray,
+    stack_d: np.ndarray, st_srot: np.ndarray, st_scen: np.ndarray, st_brot: np.ndarray,
+    st_bcen: np.ndarray,
 ) -> tuple[bool, int]:
     """Whether body b enters box (bi, bj, bk) (shrunk by ``shrink``) during samples
     [t_start, t_end], by bisection in time; also returns the number of distance
@@ -784,7 +824,7 @@ def _decide_run(
     hi[0] = bi * BOX + hb
     hi[1] = bj * BOX + hb
     hi[2] = bk * BOX + hb
-    delta = _delta(cum, lint, b, float(t_start), float(t_end), trav)
+    delta = _delta_fast(dcum, b, float(t_start), float(t_end))
     da = _box_distance(b, btype, brot[t_start, b], bcen[t_start, b], scen_s[t_start, sub, 0],
                        scen_s[t_start, sub, 1], scen_s[t_start, sub, 2], radius, half, lo,
                        hi, delta, wk, keep)
@@ -810,40 +850,57 @@ def _decide_run(
         da = stack_da[top]
         db = stack_db[top]
         depth = stack_d[top]
+        popped = top
         top -= 1
-        delta = _delta(cum, lint, b, ta, tb, trav)
+        delta = _delta_fast(dcum, b, ta, tb)
         if da + db > delta:
             continue
         if tb - ta > 1.0:
             tm = math.floor(0.5 * (ta + tb))
         else:
-            _pose_body(q, ta, roll, brot, bcen, body_sub, body_rot, body_off, qtmp, srot,
-                       scen, ws, rot_a, cen_a)
+            _delta(cum, lint, b, ta, tb, trav)
+            # a pose at one end of the node: cached at samples, else kept on the stack
             if ta == math.floor(ta):
-                srot[:, :, :] = srot_s[int(ta)]
-                scen[:, :] = scen_s[int(ta)]
+                it = int(ta)
+                srot[:, :, :] = srot_s[it]
+                scen[:, :] = scen_s[it]
+                rot_a[:, :, :] = brot[it]
+                cen_a[:, :] = bcen[it]
+            elif tb == math.floor(tb):
+                it = int(tb)
+                srot[:, :, :] = srot_s[it]
+                scen[:, :] = scen_s[it]
+                rot_a[:, :, :] = brot[it]
+                cen_a[:, :] = bcen[it]
+            else:
+                srot[:, :, :] = st_srot[popped]
+                scen[:, :] = st_scen[popped]
+                rot_a[:, :, :] = st_brot[popped]
+                cen_a[:, :] = st_bcen[popped]
             # within one servo step the joints move linearly: bound the motion by the
-            # body's twist at ta plus a second-order term
-            tight = _delta_twist(q, ta, tb, srot, scen, b, sub, radius,
-                                 lint[0, min(math.floor(ta), lint.shape[1] - 1)], wk)
+            # body's twist at that end plus a second-order term
+            row = lint[0, min(math.floor(ta), lint.shape[1] - 1)]
+            tight = _delta_twist(q, ta, tb, srot, scen, b, sub, radius, row, wk)
             if tight < delta:
                 delta = tight
                 if da + db > delta:
                     continue
-            # per-axis certificate at ta (a joint moves nothing along its own axis)
-            _axis_bound(srot, trav, lint[0, min(math.floor(ta), lint.shape[1] - 1)], b, dax)
-            for a in range(3):
-                lo2[a] = lo[a] - dax[a]
-                hi2[a] = hi[a] + dax[a]
-            lx, _ux = _gjk(btype, rot_a[b], cen_a[b], half, 0.0, True, lo2, hi2, 0, rot_a[b],
-                           cen_a[b], half, 0.0, 0.0, wk, keep)
-            n_eval += 1
-            if lx > 0.0:
-                continue
+            # per-axis certificate (a joint moves nothing along its own axis)
+            _axis_bound(srot, trav, row, b, dax)
+            if min(dax[0], dax[1], dax[2]) < 0.5 * delta:
+                for a in range(3):
+                    lo2[a] = lo[a] - dax[a]
+                    hi2[a] = hi[a] + dax[a]
+                lx, _ux = _gjk(btype, rot_a[b], cen_a[b], half, 0.0, True, lo2, hi2, 0,
+                               rot_a[b], cen_a[b], half, 0.0, 0.0, wk, keep)
+                n_eval += 1
+                if lx > 0.0:
+                    continue
             if delta < 0.5 * margin or depth >= MAX_DEPTH:
                 return True, n_eval
             tm = 0.5 * (ta + tb)
-        if tm == math.floor(tm):
+        fractional = tm != math.floor(tm)
+        if not fractional:
             it = int(tm)
             dm = _box_distance(b, btype, brot[it, b], bcen[it, b], scen_s[it, sub, 0],
                                scen_s[it, sub, 1], scen_s[it, sub, 2], radius, half, lo, hi,
@@ -862,12 +919,22 @@ def _decide_run(
         stack_da[top] = dm
         stack_db[top] = db
         stack_d[top] = depth + 1
+        if fractional:
+            st_srot[top] = srot
+            st_scen[top] = scen
+            st_brot[top] = rot_a
+            st_bcen[top] = cen_a
         top += 1
         stack_a[top] = ta
         stack_b[top] = tm
         stack_da[top] = da
         stack_db[top] = dm
         stack_d[top] = depth + 1
+        if fractional:
+            st_srot[top] = srot
+            st_scen[top] = scen
+            st_brot[top] = rot_a
+            st_bcen[top] = cen_a
     return False, n_eval
 
 
@@ -897,6 +964,7 @@ def _sweep_one(
         for j in range(6):
             cum[t, j] = cum[t - 1, j] + abs(q[t, j] - q[t - 1, j])
     lint = _interval_levers(q, srot_s, scen_s, body_sub, lever)
+    dcum = _step_bounds(q, cum, lint, srot_s, scen_s, body_sub, lever)
     trav = np.empty(6)
     qtmp = np.empty(6)
     srot = np.empty((8, 3, 3))
@@ -917,6 +985,10 @@ def _sweep_one(
     stack_da = np.empty(MAX_DEPTH + 4)
     stack_db = np.empty(MAX_DEPTH + 4)
     stack_d = np.empty(MAX_DEPTH + 4, dtype=np.int64)
+    st_srot = np.empty((MAX_DEPTH + 4, 8, 3, 3))
+    st_scen = np.empty((MAX_DEPTH + 4, 8, 3))
+    st_brot = np.empty((MAX_DEPTH + 4, n_bodies, 3, 3))
+    st_bcen = np.empty((MAX_DEPTH + 4, n_bodies, 3))
     inside = np.zeros((size, size, size), dtype=np.bool_)
     run_end = np.full((size, size, size), -2, dtype=np.int64)
     run_start = np.zeros((size, size, size), dtype=np.int64)
@@ -933,7 +1005,7 @@ def _sweep_one(
         for t in range(intervals):
             ta = t
             tb = min(t + 1, t_count - 1)
-            reach = rad + 0.5 * _delta(cum, lint, b, float(ta), float(tb), trav)
+            reach = rad + 0.5 * (dcum[tb, b] - dcum[ta, b])
             for e in range(2):
                 ts = ta if e == 0 else tb
                 i0 = math.floor((scen_s[ts, s, 0] - reach) / BOX + 0.5)
@@ -968,12 +1040,13 @@ def _sweep_one(
                             if re >= 0:
                                 hit, ne = _decide_run(
                                     q, cum, roll, brot, bcen, srot_s, scen_s, b, body_type,
-                                    body_sub, body_rot, body_off, body_half, lever, lint,
+                                    body_sub, body_rot, body_off, body_half, lever, lint, dcum,
                                     run_start[gi, gj, gk], min(re + 1, t_count - 1),
                                     bi, bj, bk, shrink, margin,
                                     trav, qtmp, srot, scen, ws, rot_a, cen_a, lo, hi, lo2, hi2,
                                     dax, wk, keep, dist,
-        stack_a, stack_b, stack_da, stack_db, stack_d)
+        stack_a, stack_b, stack_da, stack_db, stack_d, st_srot, st_scen, st_brot,
+        st_bcen)
                                 n_eval += ne
                                 if hit:
                                     inside[gi, gj, gk] = True
@@ -998,11 +1071,12 @@ def _sweep_one(
             if re >= 0 and not inside[gi, gj, gk]:
                 hit, ne = _decide_run(
                     q, cum, roll, brot, bcen, srot_s, scen_s, b, body_type, body_sub,
-                    body_rot, body_off, body_half, lever, lint, run_start[gi, gj, gk],
+                    body_rot, body_off, body_half, lever, lint, dcum, run_start[gi, gj, gk],
                     min(re + 1, t_count - 1), gi - g, gj - g, gk - g, shrink, margin,
                         trav, qtmp, srot, scen, ws, rot_a, cen_a, lo, hi, lo2, hi2, dax,
                         wk, keep, dist,
-        stack_a, stack_b, stack_da, stack_db, stack_d)
+        stack_a, stack_b, stack_da, stack_db, stack_d, st_srot, st_scen, st_brot,
+        st_bcen)
                 n_eval += ne
                 if hit:
                     inside[gi, gj, gk] = True
@@ -1228,12 +1302,17 @@ def sweep_clouds(
     shrink = settings.tolerance + settings.contact_margin
     pairs = self_collision_pairs()
     out: list[Cloud] = []
+    # poses of every sample of every move in one batched FK call
+    counts = traj.n_samples
+    flat = np.concatenate([traj.q[i, : counts[i]] for i in range(len(counts))]) if len(
+        counts) else np.zeros((0, 6))
+    rot_all, cen_all = submodule_poses(np.ascontiguousarray(flat), conn)
+    starts = np.concatenate([[0], np.cumsum(counts)])
     for i in range(len(q_from)):
-        _, q = traj.single(i)
-        q = np.ascontiguousarray(q)
-        rot_s, cen_s = submodule_poses(q, conn)
+        a, b = int(starts[i]), int(starts[i + 1])
+        q = flat[a:b]
         boxes, _n_eval, sa, sb, st, err = _sweep_one(
-            q, np.ascontiguousarray(rot_s), np.ascontiguousarray(cen_s), conn.roll,
+            q, rot_all[a:b], cen_all[a:b], conn.roll,
             btype, bsub, brot, boff, bhalf, lever, shrink, settings.contact_margin,
             settings.self_collision, pairs,
         )
