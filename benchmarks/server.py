@@ -4,8 +4,9 @@
     sets (10-60 occupied boxes around the metamodule); p50/p99 of A* (masked edges, the
     server's default, and lazy edge tests) and of the report's greedy search on the same
     queries. Targets: A* p50 <= 1 ms, p99 <= 5 ms.
-(b) Over HTTP: a real uvicorn process on 127.0.0.1, 32 concurrent clients (httpx async),
-    a bounded number of requests: /v1/check (a database edge in an occupancy) and /v1/path.
+(b) Over HTTP: a real ``roombots serve`` (uvicorn) process on 127.0.0.1, 32 concurrent
+    keep-alive clients (raw HTTP/1.1 asyncio protocols), a bounded number of requests:
+    /v1/check (a database edge in an occupancy) and /v1/path.
     Targets: check >= 1500 req/s, path >= 300 req/s, p99 <= 50 ms, 0 errors.
 
 Writes ``benchmarks/out/server.json`` and ``docs/results/server.md``. Run (quiet machine):
@@ -27,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic_core import from_json
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -66,7 +68,9 @@ def random_queries(rm: Roadmap, n: int, seed: int) -> list[tuple[int, int, np.nd
 
 
 def bench_in_process(rm: Roadmap, n: int, seed: int, db: Path) -> dict[str, Any]:
-    from server.routes.path import plan
+    from pydantic_core import to_json
+
+    from server.routes.path import plan_json
     from server.schemas import PathIn
     from server.settings import ServerSettings
     from server.state import Supervisor
@@ -84,9 +88,9 @@ def bench_in_process(rm: Roadmap, n: int, seed: int, db: Path) -> dict[str, Any]
             "start": model.move_from_rad(rm.q_rad[s]).tolist(),
             "goal": model.move_from_rad(rm.q_rad[g]).tolist(),
             "occupancy": {"bits": grid.hex_from_words(o)}})
-        out = plan(sup, body)
-        out.model_dump_json()
-        return out.status, out.edges_checked
+        out = plan_json(sup, body)
+        to_json(out)
+        return str(out["status"]), int(out["edges_checked"])
 
     def planned(res: planner.PathResult) -> tuple[str, int]:
         return res.status.value, res.edges_checked
@@ -143,62 +147,160 @@ def start_uvicorn(db: Path, port: int, workers: int) -> subprocess.Popen[bytes]:
     raise RuntimeError("uvicorn did not become healthy in 120 s")
 
 
-async def _request(reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
-                   raw: bytes) -> int:
-    """One keep-alive HTTP/1.1 exchange; returns the status code."""
-    writer.write(raw)
-    head = await reader.readuntil(b"\r\n\r\n")
-    status = int(head[9:12])
-    length = 0
-    for line in head.split(b"\r\n"):
-        if line[:15].lower() == b"content-length:":
-            length = int(line[15:])
-    await reader.readexactly(length)
-    return status
+class _Client(asyncio.Protocol):
+    """One keep-alive HTTP/1.1 connection of :func:`load`: sends a request, parses the
+    response (status line, ``Content-Length``, body) as it arrives, and hands it back."""
+
+    def __init__(self, run: _Load, k: int) -> None:
+        self.run = run
+        self.i = k
+        self.buf = bytearray()
+        self.body_at = -1
+        self.end = -1
+        self.status = 0
+        self.t0 = 0.0
+        self.pending = False
+        self.transport: Any = None  # uvloop's transports do not subclass asyncio's
+        self.closed = run.loop.create_future()
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport
+
+    def send_next(self) -> None:
+        run = self.run
+        if run.sent >= run.total or time.perf_counter() >= run.t_end:
+            self.transport.close()
+            return
+        run.sent += 1
+        raw = run.raws[self.i % len(run.raws)]
+        self.i += run.clients
+        self.t0 = time.perf_counter()
+        self.pending = True
+        self.transport.write(raw)
+
+    def data_received(self, data: bytes) -> None:
+        self.buf += data
+        if self.end < 0:
+            head_end = self.buf.find(b"\r\n\r\n")
+            if head_end < 0:
+                return
+            head = bytes(self.buf[:head_end])
+            length = -1
+            try:
+                self.status = int(head[9:12])
+                for line in head.split(b"\r\n")[1:]:
+                    if line[:15].lower() == b"content-length:":
+                        length = int(line[15:])
+            except ValueError:
+                length = -1
+            if length < 0:  # no length: not a response this benchmark accepts
+                self.pending = False
+                self.run.finish(self.t0, False)
+                self.transport.close()
+                return
+            self.body_at = head_end + 4
+            self.end = self.body_at + length
+        if len(self.buf) < self.end:
+            return
+        body = bytes(self.buf[self.body_at:self.end])
+        del self.buf[:self.end]
+        self.end = -1
+        self.pending = False
+        ok = self.status == 200
+        if ok:
+            try:
+                from_json(body)  # every response must be valid JSON
+            except ValueError:
+                ok = False
+        self.run.finish(self.t0, ok)
+        self.send_next()
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        if self.pending:  # closed before the whole response arrived
+            self.pending = False
+            self.run.finish(self.t0, False)
+        if not self.closed.done():
+            self.closed.set_result(None)
+
+
+class _Load:
+    """Shared state of one :func:`load` run."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, raws: list[bytes], clients: int,
+                 total: int, max_s: float) -> None:
+        self.loop = loop
+        self.raws = raws
+        self.clients = clients
+        self.total = total
+        self.sent = 0
+        self.t_end = time.perf_counter() + max_s
+        self.latencies: list[float] = []
+        self.errors = 0
+
+    def finish(self, t0: float, ok: bool) -> None:
+        self.latencies.append((time.perf_counter() - t0) * 1e3)
+        self.errors += 0 if ok else 1
+
+
+def server_cpu_s(pid: int) -> float | None:
+    """CPU seconds (user + system) used so far by process ``pid`` and its children that are
+    alive (the uvicorn workers), from /proc; ``None`` where there is no /proc."""
+    tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+    total = 0.0
+    try:
+        entries = [e for e in os.listdir("/proc") if e.isdigit()]
+    except OSError:
+        return None
+    for e in entries:
+        try:
+            fields = Path(f"/proc/{e}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        # fields[0] is the state (field 3 of stat): ppid is field 4, utime 14, stime 15
+        if int(e) == pid or int(fields[1]) == pid:
+            total += (int(fields[11]) + int(fields[12])) / tick
+    return total
 
 
 async def load(host: str, port: int, path: str, bodies: list[dict[str, Any]], clients: int,
                total: int, max_s: float) -> dict[str, Any]:
     """``clients`` concurrent keep-alive connections posting ``bodies`` in turn until
-    ``total`` requests or ``max_s`` seconds. A minimal raw HTTP/1.1 client (asyncio streams)
-    so that the load generator costs little CPU next to the server on the same machine."""
+    ``total`` requests or ``max_s`` seconds; every response must be a 200 with a JSON body
+    (else it counts as an error). A minimal raw HTTP/1.1 client (an asyncio protocol per
+    connection, no coroutine per request) so that the load generator costs little CPU next
+    to the server on the same machine."""
     raws = []
     for body in bodies:
         data = json.dumps(body).encode()
         raws.append(f"POST {path} HTTP/1.1\r\nHost: {host}:{port}\r\n"
                     f"Content-Type: application/json\r\nContent-Length: {len(data)}\r\n"
                     f"\r\n".encode() + data)
-    latencies: list[float] = []
-    errors = 0
-    sent = 0
-    t_end = time.perf_counter() + max_s
-
-    async def worker(k: int) -> None:
-        nonlocal errors, sent
-        reader, writer = await asyncio.open_connection(host, port)
-        i = k
-        try:
-            while sent < total and time.perf_counter() < t_end:
-                sent += 1
-                raw = raws[i % len(raws)]
-                i += clients
-                t0 = time.perf_counter()
-                try:
-                    ok = await _request(reader, writer, raw) == 200
-                except (OSError, asyncio.IncompleteReadError, ValueError):
-                    ok = False
-                    writer.close()
-                    reader, writer = await asyncio.open_connection(host, port)
-                latencies.append((time.perf_counter() - t0) * 1e3)
-                errors += 0 if ok else 1
-        finally:
-            writer.close()
-
+    loop = asyncio.get_running_loop()
+    run = _Load(loop, raws, clients, total, max_s)
+    conns: list[_Client] = []
+    for k in range(clients):
+        _, proto = await loop.create_connection(lambda k=k: _Client(run, k), host, port)
+        conns.append(proto)
     t0 = time.perf_counter()
-    await asyncio.gather(*(worker(k) for k in range(clients)))
+    run.t_end = t0 + max_s
+    for c in conns:
+        c.send_next()
+    await asyncio.gather(*(c.closed for c in conns))
     wall = time.perf_counter() - t0
-    return {"requests": len(latencies), "errors": errors, "wall_s": wall,
-            "req_per_s": len(latencies) / wall if wall > 0 else 0.0, **percentiles(latencies)}
+    lat = run.latencies
+    return {"requests": len(lat), "errors": run.errors, "wall_s": wall,
+            "req_per_s": len(lat) / wall if wall > 0 else 0.0, **percentiles(lat)}
+
+
+def run_load(*args: Any) -> dict[str, Any]:
+    """:func:`load` on uvloop's event loop when it is installed (cheaper per request)."""
+    try:
+        import uvloop
+        factory: Any = uvloop.new_event_loop
+    except ImportError:  # pragma: no cover
+        factory = None
+    with asyncio.Runner(loop_factory=factory) as runner:
+        return runner.run(load(*args))  # type: ignore[no-any-return]
 
 
 def http_bodies(rm: Roadmap, n: int, seed: int) -> tuple[list[dict[str, Any]],
@@ -226,17 +328,23 @@ def bench_http(db: Path, rm: Roadmap, workers: int, clients: int, total: int,
     proc = start_uvicorn(db, port, workers)
     try:
         host = "127.0.0.1"
-        asyncio.run(load(host, port, "/v1/check", checks[:20], 4, 200, 10))  # warm up
-        asyncio.run(load(host, port, "/v1/path", paths[:20], 4, 200, 10))
-        check = asyncio.run(load(host, port, "/v1/check", checks, clients, total, max_s))
-        path = asyncio.run(load(host, port, "/v1/path", paths, clients, total, max_s))
+        run_load(host, port, "/v1/check", checks[:20], 4, 200, 10)  # warm up
+        run_load(host, port, "/v1/path", paths[:20], 4, 200, 10)
+        out: dict[str, Any] = {}
+        for name, bodies in (("check", checks), ("path", paths)):
+            cpu0 = server_cpu_s(proc.pid)
+            r = run_load(host, port, f"/v1/{name}", bodies, clients, total, max_s)
+            cpu1 = server_cpu_s(proc.pid)
+            if cpu0 is not None and cpu1 is not None and r["requests"]:
+                r["server_cpu_ms_per_request"] = (cpu1 - cpu0) * 1e3 / r["requests"]
+            out[name] = r
     finally:
         proc.terminate()
         try:
             proc.wait(15)
         except subprocess.TimeoutExpired:
             proc.kill()
-    return {"workers": workers, "clients": clients, "check": check, "path": path}
+    return {"workers": workers, "clients": clients, **out}
 
 
 def markdown(res: dict[str, Any]) -> str:
@@ -262,15 +370,22 @@ def markdown(res: dict[str, Any]) -> str:
         lines += ["", "## (b) Over HTTP", "",
                   f"`roombots serve --workers {h['workers']}` (uvicorn, uvloop, httptools) on "
                   "127.0.0.1, "
-                  f"{h['clients']} concurrent keep-alive clients (raw HTTP/1.1 on asyncio, one "
-                  "process). Targets: "
-                  "check >= 1500 req/s, path >= 300 req/s, p99 <= 50 ms, 0 errors.", "",
-                  "| route | requests | req/s | p50 (ms) | p99 (ms) | errors |",
-                  "|---|---|---|---|---|---|"]
+                  f"{h['clients']} concurrent keep-alive clients (raw HTTP/1.1, one asyncio "
+                  "protocol per connection on uvloop, in the benchmark's process; every "
+                  "response must be a 200 with a JSON body, else it is an error), closed loop: "
+                  "each client sends its next request when the previous answer arrives. "
+                  "Targets: check >= 1500 req/s, path >= 300 req/s, p99 <= 50 ms, 0 errors. "
+                  "Server CPU is the user + system time of the uvicorn processes during the "
+                  "run divided by the requests (independent of the load generator).", "",
+                  "| route | requests | req/s | p50 (ms) | p99 (ms) | errors | "
+                  "server CPU (ms/request) |",
+                  "|---|---|---|---|---|---|---|"]
         for name in ("check", "path"):
             r = h[name]
+            cpu = r.get("server_cpu_ms_per_request")
             lines.append(f"| /v1/{name} | {r['requests']} | {r['req_per_s']:.0f} | "
-                         f"{r['p50_ms']:.2f} | {r['p99_ms']:.2f} | {r['errors']} |")
+                         f"{r['p50_ms']:.2f} | {r['p99_ms']:.2f} | {r['errors']} | "
+                         f"{'-' if cpu is None else f'{cpu:.3f}'} |")
     lines += ["", "The load generator runs on the same cores as the server, so the HTTP "
               "figures are a lower bound on what the server alone sustains.", ""]
     return "\n".join(lines)
@@ -315,7 +430,8 @@ def main(argv: list[str] | None = None) -> int:
         for name in ("check", "path"):
             r = res["http"][name]
             print(f"/v1/{name:6s} {r['req_per_s']:.0f} req/s  p50 {r['p50_ms']:.2f} ms  "
-                  f"p99 {r['p99_ms']:.2f} ms  errors {r['errors']}")
+                  f"p99 {r['p99_ms']:.2f} ms  errors {r['errors']}  server CPU "
+                  f"{r.get('server_cpu_ms_per_request', float('nan')):.3f} ms/request")
     OUT_JSON.parent.mkdir(parents=True, exist_ok=True)
     OUT_JSON.write_text(json.dumps(res, indent=2))
     OUT_MD.parent.mkdir(parents=True, exist_ok=True)

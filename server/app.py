@@ -8,6 +8,7 @@ there stops the start-up with the store's message. Run it with
 
 from __future__ import annotations
 
+import gc
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
@@ -32,9 +33,14 @@ def create_app(settings: ServerSettings | None = None,
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         owned = supervisor is None
         app.state.supervisor = Supervisor.open(s) if owned else supervisor
+        # What start-up allocated lives as long as the process: keep it out of the cyclic
+        # garbage collector's full passes (shorter pauses under load).
+        gc.collect()
+        gc.freeze()
         try:
             yield
         finally:
+            gc.unfreeze()
             if owned:
                 app.state.supervisor.close()
             app.state.supervisor = None

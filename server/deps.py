@@ -11,15 +11,16 @@ from server.settings import ServerSettings
 from server.state import Supervisor
 
 
-def get_supervisor(request: Request) -> Supervisor:
-    """The app's :class:`Supervisor` (opened by the lifespan)."""
+async def get_supervisor(request: Request) -> Supervisor:
+    """The app's :class:`Supervisor` (opened by the lifespan). ``async`` so that FastAPI
+    calls it inline instead of in its thread pool (a thread hop per request)."""
     sup = getattr(request.app.state, "supervisor", None)
     if sup is None:
         raise ServiceUnavailable("database: the supervisor is not ready (no database open)")
     return sup  # type: ignore[no-any-return]
 
 
-def get_settings(request: Request) -> ServerSettings:
+async def get_settings(request: Request) -> ServerSettings:
     """The app's settings."""
     return request.app.state.settings  # type: ignore[no-any-return]
 

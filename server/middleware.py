@@ -45,9 +45,12 @@ class GuardMiddleware:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        headers = dict(scope.get("headers") or [])
         if self.token is not None and scope.get("path") not in OPEN_PATHS:
-            given = headers.get(b"authorization", b"")
+            given = b""
+            for key, value in scope.get("headers") or ():
+                if key == b"authorization":
+                    given = value
+                    break
             if not hmac.compare_digest(given, self.token):
                 await _send_json(send, 401, {"detail": "authorization: expected the header "
                                              "'Authorization: Bearer <ROOMBOTS_TOKEN>'"},
@@ -68,6 +71,19 @@ class Metrics:
             buckets=(0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 10),
             registry=self.registry,
         )
+        self._children: dict[tuple[str, str, int], tuple[Any, Any]] = {}
+
+    def record(self, method: str, route: str, status: int, seconds: float) -> None:
+        """Count one request and observe its latency (the labelled children are looked up
+        once per (method, route, status), not per request)."""
+        key = (method, route, status)
+        pair = self._children.get(key)
+        if pair is None:
+            pair = (self.requests.labels(method, route, str(status)),
+                    self.latency.labels(method, route))
+            self._children[key] = pair
+        pair[0].inc()
+        pair[1].observe(seconds)
 
 
 class MetricsMiddleware:
@@ -95,6 +111,5 @@ class MetricsMiddleware:
         finally:
             route = scope.get("route")
             name = getattr(route, "path", None) or "unmatched"
-            method = str(scope.get("method", ""))
-            self.metrics.requests.labels(method, name, str(status)).inc()
-            self.metrics.latency.labels(method, name).observe(time.perf_counter() - t0)
+            self.metrics.record(str(scope.get("method", "")), name, status,
+                                time.perf_counter() - t0)

@@ -14,6 +14,8 @@ from server.routes.path import router as path_router
 from server.routes.programs import router as programs_router
 
 ROUTERS: list[APIRouter] = [
-    health_router, info_router, milestones_router, cloud_router, check_router, path_router,
+    check_router, path_router, health_router, info_router, milestones_router, cloud_router,
     kinematics_router, programs_router,
 ]
+"""What ``create_app`` mounts. The hot routes come first: the router tries the routes in
+this order, so /v1/check and /v1/path match without testing the others."""

@@ -7,14 +7,17 @@ with the occupancy, and the colliding boxes are returned.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
-from fastapi import APIRouter
+from fastapi import APIRouter, Response
 from starlette.concurrency import run_in_threadpool
 
 from server.deps import SupervisorDep
 from server.occupancy import occupied_boxes_of, words_from_occupancy
-from server.routes.cloud import self_collision_out
-from server.schemas import ERROR_RESPONSES, CheckIn, CheckOut, SegmentOut
+from server.responses import json_response
+from server.routes.cloud import self_collision_json
+from server.schemas import ERROR_RESPONSES, CheckIn, CheckOut
 from server.state import ServedCloud
 from server.units import rad_from_units, units_from_rad
 
@@ -22,7 +25,7 @@ router = APIRouter(prefix="/v1", tags=["clouds"], responses=ERROR_RESPONSES)
 
 
 @router.post("/check", response_model=CheckOut)
-async def check(body: CheckIn, sup: SupervisorDep) -> CheckOut:
+async def check(body: CheckIn, sup: SupervisorDep) -> Response:
     """``free`` when no segment's cloud meets the occupancy and no segment self-collides."""
     conn = body.connection
     name = "path" if body.path is not None else "to"
@@ -49,21 +52,24 @@ async def check(body: CheckIn, sup: SupervisorDep) -> CheckOut:
 
         await run_in_threadpool(compute_missing)
 
-    segments: list[SegmentOut] = []
+    segments: list[dict[str, Any]] = []
     all_free = True
+    units = body.units
     for k, c in enumerate(clouds):
         assert c is not None
         if c.words is not None:
             meets = bool(np.bitwise_and(c.words, occ).any())
-            hits = occupied_boxes_of(c.boxes, occ, sup.grid) if meets else np.zeros((0, 3))
+            hits: list[list[int]] = (occupied_boxes_of(c.boxes, occ, sup.grid).tolist()
+                                     if meets else [])
         else:
-            hits = occupied_boxes_of(c.boxes, occ, sup.grid)
-        free = len(hits) == 0 and c.self_collision is None
+            hits = occupied_boxes_of(c.boxes, occ, sup.grid).tolist()
+        free = not hits and c.self_collision is None
         all_free &= free
-        segments.append(SegmentOut.model_validate({
-            "from": units_from_rad(q[k], body.units), "to": units_from_rad(q[k + 1], body.units),
-            "free": free, "colliding_boxes": hits.astype(int).tolist(), "size": c.size,
-            "duration_s": c.duration_s, "self_collision": self_collision_out(c),
+        segments.append({
+            "from": units_from_rad(q[k], units), "to": units_from_rad(q[k + 1], units),
+            "free": free, "colliding_boxes": hits, "size": c.size,
+            "duration_s": c.duration_s, "self_collision": self_collision_json(c),
             "source": c.source,
-        }))
-    return CheckOut(free=all_free, segments=segments)
+        })
+    # The body of CheckOut, serialised once (see server.responses).
+    return json_response({"free": all_free, "segments": segments})

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from fastapi import APIRouter, Query
@@ -22,6 +22,14 @@ def self_collision_out(c: ServedCloud) -> SelfCollisionOut | Literal[False]:
         return False
     a, b, t = c.self_collision
     return SelfCollisionOut(submodules=[a, b], time_s=t)
+
+
+def self_collision_json(c: ServedCloud) -> dict[str, Any] | Literal[False]:
+    """:func:`self_collision_out` as plain JSON (for pre-serialised responses)."""
+    if c.self_collision is None:
+        return False
+    a, b, t = c.self_collision
+    return {"submodules": [a, b], "time_s": t}
 
 
 async def served_cloud(sup: Supervisor, conn: model.Connection, q_from: np.ndarray,

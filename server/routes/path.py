@@ -10,16 +10,18 @@ the start's boxes free) before it is sent.
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
-from fastapi import APIRouter
+from fastapi import APIRouter, Response
 from starlette.concurrency import run_in_threadpool
 
 from roombots import model, planner
 from server.deps import SupervisorDep
 from server.occupancy import words_from_occupancy
-from server.schemas import ERROR_RESPONSES, PathIn, PathOut, StepOut
-from server.state import Supervisor, sorted_boxes
+from server.responses import json_response
+from server.schemas import ERROR_RESPONSES, PathIn, PathOut
+from server.state import Supervisor
 from server.units import rad_from_units, units_from_rad
 
 router = APIRouter(prefix="/v1", tags=["planning"], responses=ERROR_RESPONSES)
@@ -29,8 +31,9 @@ class UnsafePath(RuntimeError):
     """A planner returned a path that is not free: a bug, never sent to a client."""
 
 
-def plan(sup: Supervisor, body: PathIn) -> PathOut:
-    """Run the query (sync: the greedy search may take a while)."""
+def plan_json(sup: Supervisor, body: PathIn) -> dict[str, Any]:
+    """Run the query (sync: the greedy search may take a while); the body of
+    :class:`PathOut` as plain JSON (built once, see :mod:`server.responses`)."""
     t0 = time.perf_counter()
     conn = body.connection
     q_start = rad_from_units(body.start, body.units, "start")
@@ -50,7 +53,7 @@ def plan(sup: Supervisor, body: PathIn) -> PathOut:
         res = planner.astar(rm, s, g, occ, body.cost, sup.planner_settings)
     else:
         res = planner.greedy_report(rm, s, g, occ, body.cost, sup.planner_settings)
-    steps: list[StepOut] = []
+    steps: list[dict[str, Any]] = []
     path_out: list[list[float]] = []
     ids: list[int] = []
     duration = 0.0
@@ -59,32 +62,40 @@ def plan(sup: Supervisor, body: PathIn) -> PathOut:
         if len(edges) > sup.settings.max_path_steps:
             raise ValueError(f"path: the path found has {len(edges)} steps, more than the "
                              f"limit {sup.settings.max_path_steps}")
-        verify(sup, conn, np.asarray(res.path, dtype=np.int64), edges, occ)
+        rows = np.asarray(res.path, dtype=np.int64)
+        verify(sup, conn, rows, edges, occ)
         # The path starts at the start as given; each step turns by its edge's wrapped
         # difference, so consecutive absolute moves sweep exactly the edge clouds.
+        edge_list = edges.tolist()
+        turns = model.wrap_angle(rm.q_rad[rm.dst[edges]] - rm.q_rad[rm.src[edges]])
         qs = [q_start]
-        for e in edges.tolist():
-            qs.append(qs[-1] + model.wrap_angle(rm.q_rad[rm.dst[e]] - rm.q_rad[rm.src[e]]))
+        for t in turns:
+            qs.append(qs[-1] + t)
         q_arr = np.asarray(qs)
         path_out = units_from_rad(q_arr, body.units)  # type: ignore[assignment]
-        ext = data.external_ids
-        ids = [int(ext[r]) for r in np.asarray(res.path).tolist()]
-        for k, e in enumerate(edges.tolist()):
-            boxes = sorted_boxes(sup.grid.boxes_from_words(rm.words[e]))
-            d = float(rm.duration[e])
-            duration += d
-            steps.append(StepOut.model_validate({
+        row_list = rows.tolist()
+        ids = data.external_ids[rows].tolist()
+        for k, e in enumerate(edge_list):
+            # The edge's stored cloud, decoded and sorted once per edge (Supervisor cache).
+            c = sup.edge_cloud(conn, e, row_list[k], row_list[k + 1])
+            duration += c.duration_s
+            steps.append({
                 "from": path_out[k], "to": path_out[k + 1], "from_id": ids[k],
-                "to_id": ids[k + 1], "cloud": boxes.tolist(),
-                "duration_s": d,
-            }))
-    return PathOut(
-        status=res.status.value, algorithm=body.algorithm, cost_kind=body.cost,
-        path=path_out, milestone_ids=ids, steps=steps,
-        cost=float(res.cost) if np.isfinite(res.cost) else None, duration_s=duration,
-        edges_checked=int(res.edges_checked), elapsed_ms=(time.perf_counter() - t0) * 1e3,
-        verified=res.found,
-    )
+                "to_id": ids[k + 1], "cloud": c.boxes.tolist(),
+                "duration_s": c.duration_s,
+            })
+    return {
+        "status": res.status.value, "algorithm": body.algorithm, "cost_kind": body.cost,
+        "path": path_out, "milestone_ids": ids, "steps": steps,
+        "cost": float(res.cost) if np.isfinite(res.cost) else None, "duration_s": duration,
+        "edges_checked": int(res.edges_checked), "elapsed_ms": (time.perf_counter() - t0) * 1e3,
+        "verified": res.found,
+    }
+
+
+def plan(sup: Supervisor, body: PathIn) -> PathOut:
+    """:func:`plan_json` as a :class:`PathOut` model (for callers in Python)."""
+    return PathOut.model_validate(plan_json(sup, body))
 
 
 def verify(sup: Supervisor, conn: model.Connection, path: np.ndarray, edges: np.ndarray,
@@ -108,8 +119,8 @@ def verify(sup: Supervisor, conn: model.Connection, path: np.ndarray, edges: np.
 
 
 @router.post("/path", response_model=PathOut)
-async def path(body: PathIn, sup: SupervisorDep) -> PathOut:
+async def path(body: PathIn, sup: SupervisorDep) -> Response:
     """A collision-free path of milestones from ``start`` to ``goal`` in ``occupancy``."""
     if body.algorithm == "astar":
-        return plan(sup, body)
-    return await run_in_threadpool(plan, sup, body)
+        return json_response(plan_json(sup, body))
+    return json_response(await run_in_threadpool(plan_json, sup, body))
