@@ -64,8 +64,10 @@ class CloudSettings:
 
     def key(self) -> dict[str, object]:
         """Parameters as a JSON-able dict (for the database hash)."""
-        return {"tolerance": self.tolerance, "accuracy": self.accuracy,
-                "contact_margin": self.contact_margin,
+        from roombots.sweep import KERNEL_VERSION
+
+        return {"kernel": KERNEL_VERSION, "tolerance": self.tolerance,
+                "accuracy": self.accuracy, "contact_margin": self.contact_margin,
                 "motion": self.motion.key(), "self_collision": self.self_collision}
 
 

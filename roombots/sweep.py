@@ -60,7 +60,11 @@ GRID_HALF = 8
 """Half size of the scratch grid of the kernel (boxes); a cloud beyond it is an error."""
 GJK_EPS = 1e-5
 """Distance accuracy of GJK (m)."""
+GJK_REL = 0.05
+"""Relative accuracy of GJK: a lower bound within 5 % of the distance is enough to prune."""
 MAX_DEPTH = 40
+KERNEL_VERSION = 2
+"""Bumped whenever the kernel's results may change: part of the database hash."""
 
 
 def lever_arms(body_sub: np.ndarray, body_radius: np.ndarray) -> FloatArray:
@@ -411,14 +415,20 @@ def _gjk(
     or body b; stops once the lower bound exceeds ``far``. (0, 0): they intersect.
 
     ``wk`` is a (8, 3) and ``keep`` a (4,) integer workspace."""
-    if box_b:
-        dx = 0.5 * (lo[0] + hi[0]) - cen_a[0]
-        dy = 0.5 * (lo[1] + hi[1]) - cen_a[1]
-        dz = 0.5 * (lo[2] + hi[2]) - cen_a[2]
-    else:
-        dx = cen_b[0] - cen_a[0]
-        dy = cen_b[1] - cen_a[1]
-        dz = cen_b[2] - cen_a[2]
+    # warm start: wk[7] holds the separating direction of the previous call on the same
+    # pair (a neighbouring time), zero for none
+    dx = wk[7, 0]
+    dy = wk[7, 1]
+    dz = wk[7, 2]
+    if dx * dx + dy * dy + dz * dz < 1e-24:
+        if box_b:
+            dx = 0.5 * (lo[0] + hi[0]) - cen_a[0]
+            dy = 0.5 * (lo[1] + hi[1]) - cen_a[1]
+            dz = 0.5 * (lo[2] + hi[2]) - cen_a[2]
+        else:
+            dx = cen_b[0] - cen_a[0]
+            dy = cen_b[1] - cen_a[1]
+            dz = cen_b[2] - cen_a[2]
     if dx * dx + dy * dy + dz * dz < 1e-24:
         dx = 1.0
     ax, ay, az = _support(type_a, rot_a, cen_a, half_a, ero_a, dx, dy, dz)
@@ -451,10 +461,16 @@ def _gjk(
         lb = (vx * wx + vy * wy + vz * wz) / vn
         if lb > lower:
             lower = lb
-        if lower > far or vn - lower <= GJK_EPS:
+        if lower > far or vn - lower <= max(GJK_EPS, GJK_REL * vn):
+            wk[7, 0] = -vx
+            wk[7, 1] = -vy
+            wk[7, 2] = -vz
             return lower, vn
         for i in range(n):
             if abs(wk[i, 0] - wx) + abs(wk[i, 1] - wy) + abs(wk[i, 2] - wz) < 1e-15:
+                wk[7, 0] = -vx
+                wk[7, 1] = -vy
+                wk[7, 2] = -vz
                 return lower, vn
         wk[n, 0] = wx
         wk[n, 1] = wy
@@ -462,6 +478,9 @@ def _gjk(
         n, vx, vy, vz = _reduce(wk, n + 1, keep)
         if n == 0:
             return 0.0, 0.0
+    wk[7, 0] = -vx
+    wk[7, 1] = -vy
+    wk[7, 2] = -vz
     return lower, math.sqrt(vx * vx + vy * vy + vz * vz)
 
 
@@ -662,8 +681,34 @@ def _box_distance(
                     + min(n2 * lo[2], n2 * hi[2]))
             if near - off > best:
                 best = near - off
-        if best > far:
+        if best > 0.5 * far:
+            # enough to clear an interval whose other end is as far (the caller's test is
+            # d(start) + d(end) > δ, and ``far`` is about δ)
             return best
+        # exact shortcuts through the point q of the box nearest the element centre: if q
+        # is in the solid, the solid meets the box; if the ball's point nearest the box
+        # lies in the solid, the solid's distance is the ball's
+        dxq = min(max(cen[0], lo[0]), hi[0]) - cen[0]
+        dyq = min(max(cen[1], lo[1]), hi[1]) - cen[1]
+        dzq = min(max(cen[2], lo[2]), hi[2]) - cen[2]
+        dq = math.sqrt(dxq * dxq + dyq * dyq + dzq * dzq)
+        f = BALL_RADIUS / dq if dq > BALL_RADIUS else 1.0
+        px = f * dxq
+        py = f * dyq
+        pz = f * dzq
+        in_solid = True
+        for i in range(4):
+            m0 = _PLANES[btype, i, 0]
+            m1 = _PLANES[btype, i, 1]
+            m2 = _PLANES[btype, i, 2]
+            n0 = rot[0, 0] * m0 + rot[0, 1] * m1 + rot[0, 2] * m2
+            n1 = rot[1, 0] * m0 + rot[1, 1] * m1 + rot[1, 2] * m2
+            n2 = rot[2, 0] * m0 + rot[2, 1] * m1 + rot[2, 2] * m2
+            if n0 * px + n1 * py + n2 * pz > _PLANES[btype, i, 3] - 1e-12:
+                in_solid = False
+                break
+        if in_solid:
+            return dq - BALL_RADIUS if dq > BALL_RADIUS else 0.0
     lower, upper = _gjk(btype, rot, cen, half, 0.0, True, lo, hi, 0, rot, cen, half, 0.0,
                         far, wk, keep)
     if upper <= 0.0:
@@ -824,6 +869,9 @@ def _decide_run(
     hi[0] = bi * BOX + hb
     hi[1] = bj * BOX + hb
     hi[2] = bk * BOX + hb
+    wk[7, 0] = 0.0
+    wk[7, 1] = 0.0
+    wk[7, 2] = 0.0
     delta = _delta_fast(dcum, b, float(t_start), float(t_end))
     da = _box_distance(b, btype, brot[t_start, b], bcen[t_start, b], scen_s[t_start, sub, 0],
                        scen_s[t_start, sub, 1], scen_s[t_start, sub, 2], radius, half, lo,
@@ -1164,6 +1212,9 @@ def _self_collision(
         ka = pairs[p, 0]
         kb = pairs[p, 1]
         delta = _pair_delta(cum, lint, lever, ka, kb, 0.0, float(last), trav)
+        wk[7, 0] = 0.0
+        wk[7, 1] = 0.0
+        wk[7, 2] = 0.0
         da = _pair_distance(ka, kb, body_type, brot[0], bcen[0], ero, delta, half, wk, keep)
         n_eval += 1
         if da <= 0.0:
