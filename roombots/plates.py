@@ -22,8 +22,10 @@ y and z along the plate's edges; the slab is ``-t <= x <= 0``, ``|y|, |z| <= a/2
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -34,6 +36,9 @@ from roombots.ik import IKResult, IKSettings
 from roombots.kinematics import Kinematics, as_joint_batch, forward_kinematics
 from roombots.model import BOX, HALF_CUBE, Connection, FloatArray, IntArray
 from roombots.motion import DEFAULT_MOTION, MotionSettings, simulate_moves
+
+if TYPE_CHECKING:
+    from roombots.program import ProgramResult
 
 PLATE_SIDE: float = model.PLATE_SIZE[0]
 """Side of the square plate (m)."""
@@ -296,7 +301,8 @@ class HandoverSettings:
     A (root in box (0, 0, 0)) picks the plate up under box ``pick_box`` (2, 0, 0), lifts
     it one box, carries it and puts it down under the first feasible ``put_boxes`` spot,
     where B, whose root frame is A's moved by ``put - pick`` boxes (same orientation),
-    finds it exactly where A found its own: B runs the same program. While A works, B waits
+    finds it exactly where A found its own: B runs the same program (its pick-up part,
+    ``Handover.pickup_program``, takes the plate over). While A works, B waits
     in the shape position nearest the I shape that A's clouds never enter (``joints
     ["b_wait"]``, an obstacle for A); while B works, A stands at home in the I shape.
     """
@@ -323,6 +329,11 @@ class HandoverSettings:
     """... and how many of the free ones are offered to the runner."""
     lift_boxes: float = 1.0
     """Height of the carry (boxes above the floor contact)."""
+    put_up_extra: tuple[float, ...] = (0.0, 0.02, 0.05, 0.1, 0.25)
+    """Above the put-down spot, the carry pose may be this much higher (boxes, tried in
+    order): A comes back to it straight up after ``release``, so its body must be out of
+    the boxes of the plate it has just put down (at ``lift_boxes`` the middle element of
+    a stretched metamodule dips into them)."""
     floor_half_extent: int = 5
     """The floor in the check: boxes (i, j, -1) with |i|, |j| up to this."""
     connection: Connection = Connection.SRS
@@ -361,6 +372,14 @@ class Handover:
     issues: tuple[str, ...] = ()
     """What the runner still finds wrong with A's program when no candidate was clean
     (the candidate with the fewest issues is returned); empty when it is clean."""
+    pickup_program: str = ""
+    """The pick-up part of ``program`` (the plate line, the ``movePlate`` onto it, ``grab``
+    and the lift): what B runs to take the plate over with A's movement; B ends holding
+    the plate, lifted."""
+
+
+_CARRY_LINE = "# carry\n"
+"""The comment line of the hand-over program that ends its pick-up part."""
 
 
 def _floor_boxes(h: int) -> IntArray:
@@ -397,7 +416,9 @@ def handover_program(settings: HandoverSettings | None = None) -> Handover:
     are ``movePlate`` instructions (a virtual connector above the plate connector, resp.
     above the floor, both offset by the plate thickness), the lift-off after each is the
     aligned retreat of :mod:`roombots.docking` run backwards (the plate leaves parallel
-    to the floor).
+    to the floor), then one move up to the carry pose. The carry pose above the put-down
+    spot is out of the boxes of the plate lying there (``put_up_extra``), so A's way home
+    after ``release`` misses the plate; ``Handover.issues`` is empty with the defaults.
     """
     return _handover(settings or HandoverSettings())
 
@@ -483,6 +504,9 @@ def _handover(s: HandoverSettings) -> Handover:
         tr[2, 3] += t
         return tr
 
+    def above_floor(q: FloatArray) -> bool:
+        return not (forward_kinematics(q, conn).element_centres_world[0, :, 2] < -1e-3).any()
+
     def floor_solutions(box: tuple[float, float, float], roll: int = 0) -> list[FloatArray]:
         out: list[FloatArray] = []
         for seed in seeds:
@@ -490,7 +514,7 @@ def _handover(s: HandoverSettings) -> Handover:
             if not res.reached:
                 continue
             q = model.wrap_angle(res.q)
-            if (forward_kinematics(q, conn).element_centres_world[0, :, 2] < -1e-3).any():
+            if not above_floor(q):
                 continue
             if all(np.abs(model.wrap_angle(q - o)).max() > 0.05 for o in out):
                 out.append(q)
@@ -513,12 +537,12 @@ def _handover(s: HandoverSettings) -> Handover:
             "# lift parallel to the floor, then one box up",
             *[f"move {_fmt(q)}" for q in retreat(q_pick)],
             f"move {_fmt(q_pick_up)}",
-            "# carry",
+            _CARRY_LINE.rstrip("\n"),
             f"move {_fmt(q_put_up)}",
             "# put down: a virtual connector above the floor, so the plate arrives parallel",
             f"movePlate {_fmt(floor_move(q_put))}",
             "release",
-            "# back off and go home",
+            "# back off along the normal, up to the carry pose (out of the plate's boxes), home",
             *[f"move {_fmt(q)}" for q in retreat(q_put)],
             f"move {_fmt(q_put_up)}",
             *([f"move {_fmt(via)}"] if via is not None else []),
@@ -547,7 +571,40 @@ def _handover(s: HandoverSettings) -> Handover:
         finally:
             occupied.difference_update(plate_occ - {tuple(b) for b in floor.tolist()})
 
+    def put_up_pose(put_box: tuple[float, float, float], roll: int, q_down: FloatArray
+                    ) -> FloatArray | None:
+        """The carry pose above the put-down spot: the end connector straight above the
+        plate's spot, facing down, at ``lift`` or a little higher (``put_up_extra``, by IK
+        continuation from ``q_down``: the same branch), the lowest whose body is out of the
+        floor and of the boxes of the plate once it lies there. A comes back to it after
+        ``release`` and goes home from it, so it must not touch those boxes."""
+        plate_occ = {tuple(b) for b in plate_boxes(plate_on_floor(put_box)).tolist()}
+        seed = q_down
+        for k, extra in enumerate(s.put_up_extra):
+            res = solve_ik(target(put_box, lift + extra, roll), conn, seed)
+            step = model.wrap_angle(res.q - seed)
+            if not res.reached or (k > 0 and np.abs(step).max() > 0.5):
+                return None  # out of reach, or IK jumped to another branch
+            seed = seed + step
+            (pose,) = compute_clouds(seed[None], seed[None], conn)
+            if pose.self_collision is None and not any(
+                    tuple(b) in plate_occ or tuple(b) in occupied for b in pose.boxes.tolist()):
+                return seed
+        return None
+
+    def vias_home(q_up: FloatArray, q_pick_up: FloatArray, put_box: tuple[float, float, float],
+                  roll: int) -> Iterator[FloatArray | None]:
+        """Ways home from ``q_up``, tried in order (lazily): direct, one box higher, the
+        pick-up lift, then shape positions (:func:`home_vias`)."""
+        yield None
+        high = solve_ik(target(put_box, lift + 1, roll), conn, q_up)
+        if high.reached:
+            yield q_up + model.wrap_angle(high.q - q_up)
+        yield q_pick_up
+        yield from home_vias(q_up, put_box)
+
     verified = [0]
+    runs: dict[str, ProgramResult] = {}
     best: list[tuple[int, tuple[FloatArray, FloatArray, FloatArray, FloatArray,
                                 tuple[float, float, float], str], tuple[str, ...]]] = []
 
@@ -564,6 +621,7 @@ def _handover(s: HandoverSettings) -> Handover:
         if _DEBUG:
             print([(i.line, i.kind, i.message[:90]) for i in run.issues])
         verified[0] += 1
+        runs[text] = run
         notes = tuple(f"line {i.line}: {i.kind}: {i.message}" for i in run.issues)
         if not best or len(notes) < best[0][0]:
             best[:] = [(len(notes), cand, notes)]
@@ -592,22 +650,17 @@ def _handover(s: HandoverSettings) -> Handover:
             q_pick_up = res.q
             for roll in range(4):
                 for q_put0 in floor_solutions(put_box, roll):
-                    res = solve_ik(target(put_box, lift, roll), conn, q_put0)
-                    if not res.reached:
+                    q_up = put_up_pose(put_box, roll, q_put0)
+                    if q_up is None:
                         continue
-                    q_put_up = q_pick_up + model.wrap_angle(res.q - q_pick_up)
+                    q_put_up = q_pick_up + model.wrap_angle(q_up - q_pick_up)
                     q_near: FloatArray = q_put_up + model.wrap_angle(q_put0 - q_put_up)
                     if not free(q_pick_up, q_put_up, True):
                         continue
                     q_put_a = approach(q_put_up, q_near, True)
                     if q_put_a is None:
                         continue
-                    high = solve_ik(target(put_box, lift + 1, roll), conn, q_put_up)
-                    vias: list[FloatArray | None] = [None, q_pick_up]
-                    if high.reached:
-                        vias.insert(1, q_put_up + model.wrap_angle(high.q - q_put_up))
-                    vias.extend(home_vias(q_put_up, put_box))
-                    for via in vias:
+                    for via in vias_home(q_put_up, q_pick_up, put_box, roll):
                         text = make_text(q_pick, q_pick_up, q_put_a, q_put_up, b_root, via)
                         cand = (q_pick, q_pick_up, q_put_a, q_put_up, put_box, text)
                         if accepted(text, cand):
@@ -637,8 +690,9 @@ def _handover(s: HandoverSettings) -> Handover:
     from roombots.instructions import parse_program
     from roombots.program import ProgramSettings, run_program
 
-    run_a = run_program(parse_program(text), conn, ProgramSettings(plate_method=s.method),  # type: ignore[arg-type]
-                        occupancy=floor)
+    run_a = runs.get(text) or run_program(
+        parse_program(text), conn, ProgramSettings(plate_method=s.method),  # type: ignore[arg-type]
+        occupancy=floor)
     swept = {tuple(b) for m in run_a.moves if m.cloud is not None for b in m.cloud.boxes.tolist()}
     wait_ok = [
         i for i in np.argsort(np.abs(model.wrap_angle(table.q_rad)).sum(axis=1), kind="stable")
@@ -655,4 +709,5 @@ def _handover(s: HandoverSettings) -> Handover:
     occ_b = np.concatenate([floor, _i_shape_boxes((-b_root[0], -b_root[1], -b_root[2]))])
     joints = {"pick": q_pick, "pick_up": q_pick_up, "put_up": q_put_up, "put": q_put,
               "b_wait": b_wait}
-    return Handover(text, b2w, occ_a, occ_b, joints, put_box, notes)
+    pickup = text[: text.index(_CARRY_LINE)]
+    return Handover(text, b2w, occ_a, occ_b, joints, put_box, notes, pickup)
