@@ -9,6 +9,7 @@ bounded LRU cache.
 
 from __future__ import annotations
 
+import math
 import threading
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -72,6 +73,7 @@ class ConnectionData:
 KEY_STEP = 1e-4
 """Quantum (rad) of :func:`angle_key`."""
 _KEY_PERIOD = round(2 * np.pi / KEY_STEP)
+_TWO_PI = 2 * math.pi
 
 
 def angle_key(q_rad: FloatArray) -> tuple[int, ...]:
@@ -198,9 +200,15 @@ class Supervisor:
             return None
         data = self.connection(connection)
         rm = data.roadmap
-        row = data.row_of_key.get(angle_key(q_rad))
+        # Fast path on Python floats (six values: cheaper than numpy's per-call overhead);
+        # the same key as angle_key (float % and round are numpy's mod and rint).
+        q = q_rad.tolist()
+        row = data.row_of_key.get(
+            tuple(round((v % _TWO_PI) / KEY_STEP) % _KEY_PERIOD for v in q))
         if row is not None:
-            d0 = np.abs(np.mod(rm.q_rad[row] - q_rad + np.pi, 2 * np.pi) - np.pi).max()
+            ref = rm.q_rad[row].tolist()
+            d0 = max(abs((a - b + math.pi) % _TWO_PI - math.pi)
+                     for a, b in zip(ref, q, strict=True))
             if d0 <= MATCH_TOLERANCE:
                 return row
         d = np.abs(wrap_angle(rm.q_rad - q_rad[None, :])).max(axis=1)
