@@ -908,14 +908,8 @@ def _decide_run(
         else:
             _delta(cum, lint, b, ta, tb, trav)
             # a pose at one end of the node: cached at samples, else kept on the stack
-            if ta == math.floor(ta):
-                it = int(ta)
-                srot[:, :, :] = srot_s[it]
-                scen[:, :] = scen_s[it]
-                rot_a[:, :, :] = brot[it]
-                cen_a[:, :] = bcen[it]
-            elif tb == math.floor(tb):
-                it = int(tb)
+            if ta == math.floor(ta) or tb == math.floor(tb):
+                it = int(ta) if ta == math.floor(ta) else int(tb)
                 srot[:, :, :] = srot_s[it]
                 scen[:, :] = scen_s[it]
                 rot_a[:, :, :] = brot[it]
@@ -961,28 +955,19 @@ def _decide_run(
         n_eval += 1
         if dm <= 0.0:
             return True, n_eval
-        top += 1
-        stack_a[top] = tm
-        stack_b[top] = tb
-        stack_da[top] = dm
-        stack_db[top] = db
-        stack_d[top] = depth + 1
-        if fractional:
-            st_srot[top] = srot
-            st_scen[top] = scen
-            st_brot[top] = rot_a
-            st_bcen[top] = cen_a
-        top += 1
-        stack_a[top] = ta
-        stack_b[top] = tm
-        stack_da[top] = da
-        stack_db[top] = dm
-        stack_d[top] = depth + 1
-        if fractional:
-            st_srot[top] = srot
-            st_scen[top] = scen
-            st_brot[top] = rot_a
-            st_bcen[top] = cen_a
+        # push [tm, tb] then [ta, tm] (processed first); both keep the pose at tm
+        for child in range(2):
+            top += 1
+            stack_a[top] = tm if child == 0 else ta
+            stack_b[top] = tb if child == 0 else tm
+            stack_da[top] = dm if child == 0 else da
+            stack_db[top] = db if child == 0 else dm
+            stack_d[top] = depth + 1
+            if fractional:
+                st_srot[top] = srot
+                st_scen[top] = scen
+                st_brot[top] = rot_a
+                st_bcen[top] = cen_a
     return False, n_eval
 
 
