@@ -171,12 +171,24 @@ class _Client(asyncio.Protocol):
         if run.sent >= run.total or time.perf_counter() >= run.t_end:
             self.transport.close()
             return
-        run.sent += 1
         raw = run.raws[self.i % len(run.raws)]
         self.i += run.clients
-        self.t0 = time.perf_counter()
         self.pending = True
-        self.transport.write(raw)
+        if run.rate is None:  # closed loop: the next request as soon as the answer is in
+            run.sent += 1
+            self.t0 = time.perf_counter()
+            self.transport.write(raw)
+            return
+        # Paced: request n is due at start + n / rate (over all clients); its latency
+        # counts from that due time, so a late send (every client busy) is not hidden.
+        due = run.t_start + run.sent / run.rate
+        run.sent += 1
+        self.t0 = due
+        delay = due - time.perf_counter()
+        if delay > 0:
+            run.loop.call_later(delay, self.transport.write, raw)
+        else:
+            self.transport.write(raw)
 
     def data_received(self, data: bytes) -> None:
         self.buf += data
@@ -227,8 +239,10 @@ class _Load:
     """Shared state of one :func:`load` run."""
 
     def __init__(self, loop: asyncio.AbstractEventLoop, raws: list[bytes], clients: int,
-                 total: int, max_s: float) -> None:
+                 total: int, max_s: float, rate: float | None = None) -> None:
         self.loop = loop
+        self.rate = rate
+        self.t_start = time.perf_counter()
         self.raws = raws
         self.clients = clients
         self.total = total
@@ -263,10 +277,13 @@ def server_cpu_s(pid: int) -> float | None:
 
 
 async def load(host: str, port: int, path: str, bodies: list[dict[str, Any]], clients: int,
-               total: int, max_s: float) -> dict[str, Any]:
+               total: int, max_s: float, rate: float | None = None) -> dict[str, Any]:
     """``clients`` concurrent keep-alive connections posting ``bodies`` in turn until
     ``total`` requests or ``max_s`` seconds; every response must be a 200 with a JSON body
-    (else it counts as an error). A minimal raw HTTP/1.1 client (an asyncio protocol per
+    (else it counts as an error). ``rate=None``: closed loop, each client sends its next
+    request when its answer arrives (the server saturated); ``rate``: the requests are due
+    at ``rate`` per second over all clients and each latency counts from its due time.
+    A minimal raw HTTP/1.1 client (an asyncio protocol per
     connection, no coroutine per request) so that the load generator costs little CPU next
     to the server on the same machine."""
     raws = []
@@ -276,12 +293,13 @@ async def load(host: str, port: int, path: str, bodies: list[dict[str, Any]], cl
                     f"Content-Type: application/json\r\nContent-Length: {len(data)}\r\n"
                     f"\r\n".encode() + data)
     loop = asyncio.get_running_loop()
-    run = _Load(loop, raws, clients, total, max_s)
+    run = _Load(loop, raws, clients, total, max_s, rate)
     conns: list[_Client] = []
     for k in range(clients):
         _, proto = await loop.create_connection(lambda k=k: _Client(run, k), host, port)
         conns.append(proto)
     t0 = time.perf_counter()
+    run.t_start = t0
     run.t_end = t0 + max_s
     for c in conns:
         c.send_next()
@@ -338,6 +356,15 @@ def bench_http(db: Path, rm: Roadmap, workers: int, clients: int, total: int,
             if cpu0 is not None and cpu1 is not None and r["requests"]:
                 r["server_cpu_ms_per_request"] = (cpu1 - cpu0) * 1e3 / r["requests"]
             out[name] = r
+        # The same clients paced at the target rates (below saturation).
+        for name, bodies, rate in (("check", checks, 1500.0), ("path", paths, 300.0)):
+            n = min(total, int(rate * 10))
+            cpu0 = server_cpu_s(proc.pid)
+            r = run_load(host, port, f"/v1/{name}", bodies, clients, n, max_s, rate)
+            cpu1 = server_cpu_s(proc.pid)
+            if cpu0 is not None and cpu1 is not None and r["requests"]:
+                r["server_cpu_ms_per_request"] = (cpu1 - cpu0) * 1e3 / r["requests"]
+            out[f"{name}_paced"] = {"rate": rate, **r}
     finally:
         proc.terminate()
         try:
@@ -345,6 +372,14 @@ def bench_http(db: Path, rm: Roadmap, workers: int, clients: int, total: int,
         except subprocess.TimeoutExpired:
             proc.kill()
     return {"workers": workers, "clients": clients, **out}
+
+
+def load_average() -> list[float] | None:
+    """The machine's 1, 5 and 15 min load averages (other jobs on the same cores)."""
+    try:
+        return [round(v, 2) for v in os.getloadavg()]
+    except OSError:  # pragma: no cover
+        return None
 
 
 def markdown(res: dict[str, Any]) -> str:
@@ -386,8 +421,27 @@ def markdown(res: dict[str, Any]) -> str:
             lines.append(f"| /v1/{name} | {r['requests']} | {r['req_per_s']:.0f} | "
                          f"{r['p50_ms']:.2f} | {r['p99_ms']:.2f} | {r['errors']} | "
                          f"{'-' if cpu is None else f'{cpu:.3f}'} |")
+        if "check_paced" in h:
+            lines += ["", "The same 32 clients paced at the target rates (requests due at the "
+                      "rate over all clients, each latency counted from its due time, so a "
+                      "late send is not hidden):", "",
+                      "| route | rate (req/s) | requests | achieved req/s | p50 (ms) | "
+                      "p99 (ms) | errors | server CPU (ms/request) |",
+                      "|---|---|---|---|---|---|---|---|"]
+            for name in ("check", "path"):
+                r = h[f"{name}_paced"]
+                cpu = r.get("server_cpu_ms_per_request")
+                lines.append(f"| /v1/{name} | {r['rate']:.0f} | {r['requests']} | "
+                             f"{r['req_per_s']:.0f} | {r['p50_ms']:.2f} | {r['p99_ms']:.2f} | "
+                             f"{r['errors']} | {'-' if cpu is None else f'{cpu:.3f}'} |")
     lines += ["", "The load generator runs on the same cores as the server, so the HTTP "
-              "figures are a lower bound on what the server alone sustains.", ""]
+              "figures are a lower bound on what the server alone sustains."]
+    if h and h.get("load_average_before") is not None:
+        lines.append(f"Load average of the machine (1, 5, 15 min) before the HTTP runs: "
+                     f"{h['load_average_before']}, after: {h.get('load_average_after')} "
+                     "(the benchmark's own processes count in the second figure; anything "
+                     "in the first is other work on the same 2 cores).")
+    lines.append("")
     return "\n".join(lines)
 
 
@@ -425,11 +479,14 @@ def main(argv: list[str] | None = None) -> int:
         r = a[name]
         print(f"{name:14s} p50 {r['p50_ms']:.3f} ms  p99 {r['p99_ms']:.3f} ms  {r['statuses']}")
     if not args.no_http:
+        load_before = load_average()
         res["http"] = bench_http(db, rm, args.workers, args.clients, args.requests,
                                  args.max_seconds, args.seed)
-        for name in ("check", "path"):
+        res["http"]["load_average_before"] = load_before
+        res["http"]["load_average_after"] = load_average()
+        for name in ("check", "path", "check_paced", "path_paced"):
             r = res["http"][name]
-            print(f"/v1/{name:6s} {r['req_per_s']:.0f} req/s  p50 {r['p50_ms']:.2f} ms  "
+            print(f"/v1/{name:12s} {r['req_per_s']:.0f} req/s  p50 {r['p50_ms']:.2f} ms  "
                   f"p99 {r['p99_ms']:.2f} ms  errors {r['errors']}  server CPU "
                   f"{r.get('server_cpu_ms_per_request', float('nan')):.3f} ms/request")
     OUT_JSON.parent.mkdir(parents=True, exist_ok=True)
