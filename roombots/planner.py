@@ -300,11 +300,27 @@ def _prepare(rm: Roadmap) -> _Prepared:
 
 
 def _free_in_order(prep: _Prepared, occ: U64) -> BoolArray:
-    """Free edges in CSR order, shape (E,): the vectorised AND over the occupied words."""
-    blocked = prep.base_state == 2
-    for w in np.flatnonzero(occ):
-        blocked |= (prep.words_t[w] & occ[w]) != 0
-    return ~blocked
+    """Free edges in CSR order, shape (E,): the AND of every edge's cloud with the occupancy,
+    over the occupied words only, in one fused pass (no temporaries)."""
+    idx = np.flatnonzero(occ)
+    out = np.empty(prep.words_t.shape[1], dtype=np.bool_)
+    _free_kernel(prep.words_t, idx, occ[idx], prep.base_state, out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _free_kernel(words_t: np.ndarray, occ_idx: np.ndarray, occ_vals: np.ndarray,
+                 base_state: np.ndarray, out: np.ndarray) -> None:
+    """out[e] = edge e is not self-colliding and its cloud (words_t[:, e]) misses the
+    occupancy (words occ_idx with values occ_vals); one contiguous pass per occupied word."""
+    n_edges = words_t.shape[1]
+    for e in range(n_edges):
+        out[e] = base_state[e] != 2
+    for k in range(occ_idx.shape[0]):
+        row = words_t[occ_idx[k]]
+        v = occ_vals[k]
+        for e in range(n_edges):
+            out[e] = out[e] & ((row[e] & v) == 0)
 
 
 def heuristic(roadmap: Roadmap, goal: int, cost: Cost) -> FloatArray:
