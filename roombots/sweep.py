@@ -63,7 +63,7 @@ GJK_EPS = 1e-5
 GJK_REL = 0.05
 """Relative accuracy of GJK: a lower bound within 5 % of the distance is enough to prune."""
 MAX_DEPTH = 40
-KERNEL_VERSION = 2
+KERNEL_VERSION = 3
 """Bumped whenever the kernel's results may change: part of the database hash."""
 
 
@@ -748,21 +748,20 @@ def _axis_bound(
 
 
 @nb.njit(cache=True)
-def _delta_twist(
+def _twist_parts(
     q: np.ndarray, ta: float, tb: float, srot: np.ndarray, scen: np.ndarray, b: int,
-    sub: int, radius: float, lev: np.ndarray, wk: np.ndarray,
-) -> float:
-    """Bound on the path length of any point of body b over [ta, tb] inside one servo step.
-
-    The joints move linearly, so every point's velocity is the body's twist at ta
-    (exact: centre velocity and angular velocity from the joint axes) plus the change of
-    the twist over the interval, bounded by the turn of the axes (proximal travel times
-    the lever) and the change of the lever arms (travel of the joints in between).
-    ``lev`` (6, B) bounds the distance of the body from each joint axis; ``wk`` (8, 3)
-    is scratch for the axes."""
+    sub: int, lev: np.ndarray, wk: np.ndarray,
+) -> tuple[float, float, float, float, float, float, float]:
+    """Body b's motion over [ta, tb] inside one servo step, to first order at the pose
+    (srot, scen) of one end: displacement of its element centre V (3) and rotation
+    vector W (3) over the whole interval, and a bound ``second`` on how far any point's
+    displacement departs from V + W × ρ (the twist changes as the axes turn — proximal
+    travel times the lever — and as the lever arms change — travel of the joints in
+    between). ``lev`` (6, B) bounds the distance of the body from each joint axis; ``wk``
+    (8, 3) is scratch for the axes."""
     i = min(math.floor(ta), q.shape[0] - 2)
     if i < 0:
-        return 0.0
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     f = tb - ta
     _joint_axes(srot, wk)
     cx = scen[sub, 0]
@@ -798,8 +797,19 @@ def _delta_twist(
                     tail += abs((q[i + 1, jj] - q[i, jj]) * f) * lev[jj, b]
             second += abs(dq) * (2.0 * prox * lev[j, b] + tail)
         prox += abs(dq)
-    first = math.sqrt(vx * vx + vy * vy + vz * vz) + math.sqrt(wx * wx + wy * wy + wz * wz) * radius
-    return first + second
+    return vx, vy, vz, wx, wy, wz, second
+
+
+@nb.njit(cache=True)
+def _delta_twist(
+    q: np.ndarray, ta: float, tb: float, srot: np.ndarray, scen: np.ndarray, b: int,
+    sub: int, radius: float, lev: np.ndarray, wk: np.ndarray,
+) -> float:
+    """Bound on the path length of any point of body b over [ta, tb] inside one servo step:
+    |V| + |W|·radius + second (see :func:`_twist_parts`)."""
+    vx, vy, vz, wx, wy, wz, second = _twist_parts(q, ta, tb, srot, scen, b, sub, lev, wk)
+    return (math.sqrt(vx * vx + vy * vy + vz * vz)
+            + math.sqrt(wx * wx + wy * wy + wz * wz) * radius + second)
 
 
 @nb.njit(cache=True)
@@ -897,7 +907,8 @@ def _decide_run(
         tb = stack_b[top]
         da = stack_da[top]
         db = stack_db[top]
-        depth = stack_d[top]
+        depth = stack_d[top] >> 1
+        side = stack_d[top] & 1
         popped = top
         top -= 1
         delta = _delta_fast(dcum, b, ta, tb)
@@ -908,6 +919,7 @@ def _decide_run(
         else:
             _delta(cum, lint, b, ta, tb, trav)
             # a pose at one end of the node: cached at samples, else kept on the stack
+            ref_end = not (ta == math.floor(ta)) and (tb == math.floor(tb) or side == 1)
             if ta == math.floor(ta) or tb == math.floor(tb):
                 it = int(ta) if ta == math.floor(ta) else int(tb)
                 srot[:, :, :] = srot_s[it]
@@ -922,10 +934,39 @@ def _decide_run(
             # within one servo step the joints move linearly: bound the motion by the
             # body's twist at that end plus a second-order term
             row = lint[0, min(math.floor(ta), lint.shape[1] - 1)]
-            tight = _delta_twist(q, ta, tb, srot, scen, b, sub, radius, row, wk)
+            vx, vy, vz, wx, wy, wz, second = _twist_parts(q, ta, tb, srot, scen, b, sub,
+                                                          row, wk)
+            tight = (math.sqrt(vx * vx + vy * vy + vz * vz)
+                     + math.sqrt(wx * wx + wy * wy + wz * wz) * radius + second)
             if tight < delta:
                 delta = tight
                 if da + db > delta:
+                    continue
+            # directional certificate: along any unit direction u the body can close its
+            # gap to the box by at most max_p Δp·u <= V·u + r|u×W| (+ second order); the
+            # exact separation along u at this end must exceed it. u: the last separating
+            # direction GJK found for this box (a nearby time), kept in wk[7]
+            ux = wk[7, 0]
+            uy = wk[7, 1]
+            uz = wk[7, 2]
+            un = math.sqrt(ux * ux + uy * uy + uz * uz)
+            if un > 0.0:
+                ux /= un
+                uy /= un
+                uz /= un
+                sx, sy, sz = _support(btype, rot_a[b], cen_a[b], half, 0.0, ux, uy, uz)
+                box_near = ((lo[0] if ux > 0.0 else hi[0]) * ux
+                            + (lo[1] if uy > 0.0 else hi[1]) * uy
+                            + (lo[2] if uz > 0.0 else hi[2]) * uz)
+                sep = box_near - (sx * ux + sy * uy + sz * uz)
+                lin = vx * ux + vy * uy + vz * uz
+                if ref_end:
+                    lin = -lin
+                cx_ = uy * wz - uz * wy
+                cy_ = uz * wx - ux * wz
+                cz_ = ux * wy - uy * wx
+                close = max(0.0, lin + radius * math.sqrt(cx_ * cx_ + cy_ * cy_ + cz_ * cz_))
+                if sep > close + second:
                     continue
             # per-axis certificate (a joint moves nothing along its own axis)
             _axis_bound(srot, trav, row, b, dax)
@@ -962,7 +1003,7 @@ def _decide_run(
             stack_b[top] = tb if child == 0 else tm
             stack_da[top] = dm if child == 0 else da
             stack_db[top] = db if child == 0 else dm
-            stack_d[top] = depth + 1
+            stack_d[top] = ((depth + 1) << 1) | child
             if fractional:
                 st_srot[top] = srot
                 st_scen[top] = scen
