@@ -78,27 +78,30 @@ def run_serve(args: argparse.Namespace) -> int:
     config = uvicorn.Config(create_app(settings), host=settings.host, port=settings.port,
                             log_level="info", access_log=args.access_log)
     server = uvicorn.Server(config)
-    thread = threading.Thread(target=server.run, name="uvicorn")
-    thread.start()
-    viewer = None
-    try:
+    viewers: list[Any] = []
+
+    def announce_and_start_viewer() -> None:
+        """Once the API is up: print its address and start the viewer beside it."""
         while not server.started:
-            if not thread.is_alive():
-                return 1
+            if server.should_exit:
+                return
             time.sleep(0.05)
         print(f"roombots serve: API at {api_url} (docs {api_url}/docs)", file=sys.stderr)
         if not args.no_viewer:
-            viewer = _start_viewer(api_url, settings)
-        while thread.is_alive():
-            thread.join(0.5)
+            viewers.append(_start_viewer(api_url, settings))
+
+    threading.Thread(target=announce_and_start_viewer, name="announce", daemon=True).start()
+    try:
+        # uvicorn in the main thread: it handles SIGINT/SIGTERM, shuts down cleanly, then
+        # re-raises the signal (KeyboardInterrupt for SIGINT): a requested stop, not an error
+        server.run()
     except KeyboardInterrupt:
         pass
     finally:
-        server.should_exit = True
-        thread.join(15)
-        if viewer is not None:
-            viewer.stop()
-    return 0
+        for viewer in viewers:
+            if viewer is not None:
+                viewer.stop()
+    return 0 if server.started else 1
 
 
 def _start_viewer(api_url: str, settings: object) -> Any:
