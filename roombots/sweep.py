@@ -29,16 +29,21 @@ entering, well inside the 2 mm accuracy.
 
 Self-collision uses the same bisection on pairs of submodules of non-adjacent
 elements, the solids eroded by ``(tolerance + contact_margin)/2``. Pairs of
-submodules of one element or of two adjacent elements are never checked: they
-are separated by the joint plane between the elements with at least
-``HALF_CUBE - BALL_RADIUS·sqrt(2/3)`` = 2.7 mm of clearance whatever the joint
-angles (tests/roombots/test_sweep.py checks this).
+submodules of one element or of two adjacent elements are never checked: whatever
+the joint angles a plane separates them (the cut plane inside an element, the
+shared face plane between elements), so they touch at most; the adjacent pairs
+that do not share that face keep ``HALF_CUBE - BALL_RADIUS·sqrt(2/3)`` = 2.7 mm
+apart (tests/roombots/test_self_collision.py checks both, and the self-collision
+result against a volume-sampling reference).
+
+The kernels that allocate nothing are compiled without numba's reference counting
+(``_NO_NRT``); only :func:`_sweep_one` and the table builders allocate.
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numba as nb
 import numpy as np
@@ -65,6 +70,10 @@ GJK_REL = 0.05
 MAX_DEPTH = 40
 KERNEL_VERSION = 3
 """Bumped whenever the kernel's results may change: part of the database hash."""
+_NO_NRT: dict[str, Any] = {"_nrt": False}
+"""numba option for the kernels that allocate nothing: no reference counting. With it on,
+every array argument and every view (``brot[t, b]``) costs an atomic increment and
+decrement, which was 45 % of the time of a cloud."""
 
 
 def lever_arms(body_sub: np.ndarray, body_radius: np.ndarray) -> FloatArray:
@@ -106,13 +115,31 @@ _N = model.DIAGONAL.copy()
 _KN = np.array([[0.0, -_N[2], _N[1]], [_N[2], 0.0, -_N[0]], [-_N[1], _N[0], 0.0]])
 _KN2 = _KN @ _KN
 _ROOT = model.ROOT2WORLD.copy()
+_ZERO3 = np.zeros((3, 3))
 # Half-element planes for body types 0 (lower) and 1 (upper): (2, 4, 4), rows (m, a).
 _PLANES = np.stack([model.LOWER_HALF_PLANES, model.UPPER_HALF_PLANES])
 _INNER = 0.03
 """Distance along ∓n of a point surely inside a half element (m)."""
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **_NO_NRT, inline="always")
+def _copy_rows(src: np.ndarray, dst: np.ndarray) -> None:
+    """dst[:, :] = src[:, :] for arrays of shape (n, 3), without a temporary."""
+    for i in range(src.shape[0]):
+        for c in range(3):
+            dst[i, c] = src[i, c]
+
+
+@nb.njit(cache=True, **_NO_NRT, inline="always")
+def _copy_mats(src: np.ndarray, dst: np.ndarray) -> None:
+    """dst[:, :, :] = src[:, :, :] for arrays of shape (n, 3, 3), without a temporary."""
+    for i in range(src.shape[0]):
+        for r in range(3):
+            for c in range(3):
+                dst[i, r, c] = src[i, r, c]
+
+
+@nb.njit(cache=True, **_NO_NRT)
 def _rot_diag(theta: float, out: np.ndarray) -> None:
     s = math.sin(theta)
     c = 1.0 - math.cos(theta)
@@ -121,11 +148,11 @@ def _rot_diag(theta: float, out: np.ndarray) -> None:
             out[i, j] = (1.0 if i == j else 0.0) + s * _KN[i, j] + c * _KN2[i, j]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **_NO_NRT)
 def _rot_x(theta: float, out: np.ndarray) -> None:
     c = math.cos(theta)
     s = math.sin(theta)
-    out[:, :] = 0.0
+    _copy_rows(_ZERO3, out)
     out[0, 0] = 1.0
     out[1, 1] = c
     out[1, 2] = -s
@@ -133,14 +160,14 @@ def _rot_x(theta: float, out: np.ndarray) -> None:
     out[2, 2] = c
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **_NO_NRT)
 def _matmul(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     for i in range(3):
         for j in range(3):
             out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **_NO_NRT)
 def _fk(q: np.ndarray, roll: float, rot: np.ndarray, cen: np.ndarray, ws: np.ndarray) -> None:
     """Submodule rotations (8,3,3) and centres (8,3) of one joint vector (the model chain).
 
@@ -148,20 +175,20 @@ def _fk(q: np.ndarray, roll: float, rot: np.ndarray, cen: np.ndarray, ws: np.nda
     r = ws[0]
     tmp = ws[1]
     step = ws[2]
-    r[:, :] = _ROOT
+    _copy_rows(_ROOT, r)
     c0 = 0.0
     c1 = 0.0
     c2 = 0.0
     for m in range(2):
         k = 4 * m
-        rot[k] = r
+        _copy_rows(r, rot[k])
         cen[k, 0] = c0
         cen[k, 1] = c1
         cen[k, 2] = c2
         _rot_diag(q[3 * m], step)
         _matmul(r, step, tmp)
-        r[:, :] = tmp
-        rot[k + 1] = r
+        _copy_rows(tmp, r)
+        _copy_rows(r, rot[k + 1])
         cen[k + 1, 0] = c0
         cen[k + 1, 1] = c1
         cen[k + 1, 2] = c2
@@ -170,15 +197,15 @@ def _fk(q: np.ndarray, roll: float, rot: np.ndarray, cen: np.ndarray, ws: np.nda
         c2 += BOX * r[2, 0]
         _rot_x(q[3 * m + 1], step)
         _matmul(r, step, tmp)
-        r[:, :] = tmp
-        rot[k + 2] = r
+        _copy_rows(tmp, r)
+        _copy_rows(r, rot[k + 2])
         cen[k + 2, 0] = c0
         cen[k + 2, 1] = c1
         cen[k + 2, 2] = c2
         _rot_diag(q[3 * m + 2], step)
         _matmul(r, step, tmp)
-        r[:, :] = tmp
-        rot[k + 3] = r
+        _copy_rows(tmp, r)
+        _copy_rows(r, rot[k + 3])
         cen[k + 3, 0] = c0
         cen[k + 3, 1] = c1
         cen[k + 3, 2] = c2
@@ -188,10 +215,10 @@ def _fk(q: np.ndarray, roll: float, rot: np.ndarray, cen: np.ndarray, ws: np.nda
             c2 += BOX * r[2, 0]
             _rot_x(roll, step)
             _matmul(r, step, tmp)
-            r[:, :] = tmp
+            _copy_rows(tmp, r)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **_NO_NRT)
 def _body_pose(
     sub_rot: np.ndarray, sub_cen: np.ndarray, body_sub: np.ndarray, body_rot: np.ndarray,
     body_off: np.ndarray, rot_out: np.ndarray, cen_out: np.ndarray,
@@ -319,7 +346,7 @@ def _outside(wk: np.ndarray, i0: int, i1: int, i2: int, i3: int) -> bool:
     return sp * sd < 0.0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **_NO_NRT)
 def _reduce(wk: np.ndarray, n: int, keep: np.ndarray) -> tuple[int, float, float, float]:
     """Closest point of conv(wk[:n]) to the origin; compacts wk to the vertices needed.
 
@@ -404,7 +431,7 @@ def _reduce(wk: np.ndarray, n: int, keep: np.ndarray) -> tuple[int, float, float
     return k, bx, by, bz
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **_NO_NRT)
 def _gjk(
     type_a: int, rot_a: np.ndarray, cen_a: np.ndarray, half_a: np.ndarray, ero_a: float,
     box_b: bool, lo: np.ndarray, hi: np.ndarray,
@@ -484,20 +511,21 @@ def _gjk(
     return lower, math.sqrt(vx * vx + vy * vy + vz * vz)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **_NO_NRT)
 def _interp(q: np.ndarray, tau: float, out: np.ndarray) -> None:
     """Joint vector at fractional sample index tau (linear between samples)."""
     i = math.floor(tau)
     last = q.shape[0] - 1
     if i >= last:
-        out[:] = q[last]
+        for j in range(6):
+            out[j] = q[last, j]
         return
     f = tau - i
     for j in range(6):
         out[j] = q[i, j] + f * (q[i + 1, j] - q[i, j])
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **_NO_NRT)
 def _delta(cum: np.ndarray, lint: np.ndarray, b: int, ta: float, tb: float,
            trav: np.ndarray) -> float:
     """Bound on the path length of any point of body b between fractional sample indices.
@@ -530,7 +558,7 @@ def _delta(cum: np.ndarray, lint: np.ndarray, b: int, ta: float, tb: float,
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **_NO_NRT)
 def _lever_range(lint: np.ndarray, ta: float, tb: float, out: np.ndarray) -> None:
     """Maxima (6, B) of the interval lever bounds over the unit intervals of [ta, tb]."""
     n_int = lint.shape[1]
@@ -609,7 +637,7 @@ def _interval_levers(
     return table
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **_NO_NRT)
 def _joint_axes(rot: np.ndarray, axis: np.ndarray) -> None:
     """World unit axes (6, 3) of the joints from the submodule rotations (8, 3, 3)."""
     inv = 1.0 / math.sqrt(3.0)
@@ -622,7 +650,7 @@ def _joint_axes(rot: np.ndarray, axis: np.ndarray) -> None:
         axis[5, a] = (rot[6, a, 0] + rot[6, a, 1] + rot[6, a, 2]) * inv
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **_NO_NRT)
 def _pose_body(
     q: np.ndarray, tau: float, roll: float, brot: np.ndarray, bcen: np.ndarray,
     body_sub: np.ndarray, body_rot: np.ndarray, body_off: np.ndarray,
@@ -632,15 +660,15 @@ def _pose_body(
     """Poses of all bodies at fractional sample index tau (cached at integer samples)."""
     i = math.floor(tau)
     if tau == i:
-        rot_out[:, :, :] = brot[i]
-        cen_out[:, :] = bcen[i]
+        _copy_mats(brot[i], rot_out)
+        _copy_rows(bcen[i], cen_out)
         return
     _interp(q, tau, qtmp)
     _fk(qtmp, roll, srot, scen, ws)
     _body_pose(srot, scen, body_sub, body_rot, body_off, rot_out, cen_out)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **_NO_NRT)
 def _box_distance(
     b: int, btype: int, rot: np.ndarray, cen: np.ndarray, sub_centre_x: float,
     sub_centre_y: float, sub_centre_z: float, radius: float, half: np.ndarray,
@@ -716,7 +744,7 @@ def _box_distance(
     return max(lower, ball, 0.0) if lower > 0.0 else max(ball, 1e-300)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **_NO_NRT)
 def _axis_bound(
     rot_sub: np.ndarray, trav: np.ndarray, lever: np.ndarray, b: int, dax: np.ndarray,
 ) -> None:
@@ -747,7 +775,7 @@ def _axis_bound(
         prox += trav[j]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **_NO_NRT)
 def _twist_parts(
     q: np.ndarray, ta: float, tb: float, srot: np.ndarray, scen: np.ndarray, b: int,
     sub: int, lev: np.ndarray, wk: np.ndarray,
@@ -800,7 +828,7 @@ def _twist_parts(
     return vx, vy, vz, wx, wy, wz, second
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **_NO_NRT)
 def _delta_twist(
     q: np.ndarray, ta: float, tb: float, srot: np.ndarray, scen: np.ndarray, b: int,
     sub: int, radius: float, lev: np.ndarray, wk: np.ndarray,
@@ -812,7 +840,7 @@ def _delta_twist(
             + math.sqrt(wx * wx + wy * wy + wz * wz) * radius + second)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **_NO_NRT)
 def _delta_fast(dcum: np.ndarray, b: int, ta: float, tb: float) -> float:
     """Bound on the path length of any point of body b between fractional sample indices,
     from the cumulative per-step bounds ``dcum`` (T, B) (linear inside a step: the twist
@@ -850,7 +878,7 @@ def _step_bounds(
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **_NO_NRT)
 def _decide_run(
     q: np.ndarray, cum: np.ndarray, roll: float, brot: np.ndarray, bcen: np.ndarray,
     srot_s: np.ndarray, scen_s: np.ndarray,
@@ -922,15 +950,15 @@ def _decide_run(
             ref_end = not (ta == math.floor(ta)) and (tb == math.floor(tb) or side == 1)
             if ta == math.floor(ta) or tb == math.floor(tb):
                 it = int(ta) if ta == math.floor(ta) else int(tb)
-                srot[:, :, :] = srot_s[it]
-                scen[:, :] = scen_s[it]
-                rot_a[:, :, :] = brot[it]
-                cen_a[:, :] = bcen[it]
+                _copy_mats(srot_s[it], srot)
+                _copy_rows(scen_s[it], scen)
+                _copy_mats(brot[it], rot_a)
+                _copy_rows(bcen[it], cen_a)
             else:
-                srot[:, :, :] = st_srot[popped]
-                scen[:, :] = st_scen[popped]
-                rot_a[:, :, :] = st_brot[popped]
-                cen_a[:, :] = st_bcen[popped]
+                _copy_mats(st_srot[popped], srot)
+                _copy_rows(st_scen[popped], scen)
+                _copy_mats(st_brot[popped], rot_a)
+                _copy_rows(st_bcen[popped], cen_a)
             # within one servo step the joints move linearly: bound the motion by the
             # body's twist at that end plus a second-order term
             row = lint[0, min(math.floor(ta), lint.shape[1] - 1)]
@@ -1005,10 +1033,10 @@ def _decide_run(
             stack_db[top] = db if child == 0 else dm
             stack_d[top] = ((depth + 1) << 1) | child
             if fractional:
-                st_srot[top] = srot
-                st_scen[top] = scen
-                st_brot[top] = rot_a
-                st_bcen[top] = cen_a
+                _copy_mats(srot, st_srot[top])
+                _copy_rows(scen, st_scen[top])
+                _copy_mats(rot_a, st_brot[top])
+                _copy_rows(cen_a, st_bcen[top])
     return False, n_eval
 
 
@@ -1173,7 +1201,7 @@ def _sweep_one(
     return out[:n_out].copy(), n_eval, self_a, self_b, self_t, error
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **_NO_NRT)
 def _pair_delta(cum: np.ndarray, lint: np.ndarray, lever: np.ndarray, ka: int, kb: int,
                 ta: float, tb: float, trav: np.ndarray) -> float:
     """Bound on the relative motion of two bodies (ka proximal): only the joints that move
@@ -1194,7 +1222,7 @@ def _pair_delta(cum: np.ndarray, lint: np.ndarray, lever: np.ndarray, ka: int, k
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **_NO_NRT)
 def _pair_distance(
     ka: int, kb: int, body_type: np.ndarray, rot: np.ndarray, cen: np.ndarray,
     ero: float, far: float, half: np.ndarray, wk: np.ndarray, keep: np.ndarray,
@@ -1213,7 +1241,7 @@ def _pair_distance(
     return max(lower, ball, 1e-300)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **_NO_NRT)
 def _self_collision(
     q: np.ndarray, cum: np.ndarray, roll: float, brot: np.ndarray, bcen: np.ndarray,
     body_type: np.ndarray, body_sub: np.ndarray, body_rot: np.ndarray, body_off: np.ndarray,
