@@ -294,7 +294,10 @@ def markdown(res: dict[str, Any]) -> str:
                 f"`benchmarks/clouds.py`, connection {s['connection']}, accuracy 2 mm, batches "
                 f"of {s['batch']}" + (" (quick run)" if s.get("quick") else "") + ":", "",
                 bench.markdown(s), "",
-                "Targets: product ≤ 2 ms per cloud, EETL ≤ 0.05 ms per move.", ""]
+                "Targets: product ≤ 2 ms per cloud, EETL ≤ 0.05 ms per move. In the same "
+                f"run the product is {s['speedup_vs_sphere_cube']:.1f}× faster than our "
+                "{sphere + cube} re-implementation and "
+                f"{s['speedup_vs_mesh']:.0f}× faster than the mesh method.", ""]
     if REFERENCE_JSON.exists():
         f = json.loads(REFERENCE_JSON.read_text())
         out += ["## Product against the independent reference", "",

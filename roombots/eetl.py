@@ -30,6 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from roombots import model
+from roombots._jit import NO_NRT
 from roombots.kinematics import as_joint_batch
 from roombots.model import BOX, FACE_DISC_RADIUS, HALF_CUBE, Connection, FloatArray, IntArray
 from roombots.motion import DEFAULT_MOTION, MotionSettings, Trajectories, simulate_moves
@@ -71,7 +72,7 @@ class EETLResult:
     elapsed_s: float
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, **NO_NRT)
 def _rim_point(q: FloatArray, roll: float, out: FloatArray) -> None:  # pragma: no cover
     """Rim point of the end connector for one joint vector (6,), written to ``out`` (3,).
 

@@ -41,6 +41,7 @@ import numpy as np
 import numpy.typing as npt
 
 from roombots import model
+from roombots._jit import NO_NRT
 from roombots.grid import U64
 from roombots.model import BoolArray, FloatArray, IntArray
 from roombots.roadmap import Roadmap
@@ -308,7 +309,7 @@ def _free_in_order(prep: _Prepared, occ: U64) -> BoolArray:
     return out
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, **NO_NRT)
 def _free_kernel(words_t: np.ndarray, occ_idx: np.ndarray, occ_vals: np.ndarray,
                  base_state: np.ndarray, out: np.ndarray) -> None:
     """out[e] = edge e is not self-colliding and its cloud (words_t[:, e]) misses the
@@ -382,7 +383,7 @@ def _heuristic_kernel(q: FloatArray, end: FloatArray, goal: int, max_joint_step:
 # --- A* ---------------------------------------------------------------------------------
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, **NO_NRT)
 def _heap_push(keys: FloatArray, nodes: IntArray, size: int, key: float, node: int) -> int:
     i = size
     keys[i] = key
@@ -397,7 +398,7 @@ def _heap_push(keys: FloatArray, nodes: IntArray, size: int, key: float, node: i
     return size + 1
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, **NO_NRT)
 def _heap_pop(keys: FloatArray, nodes: IntArray, size: int) -> int:
     """Move the last item to the root and sift it down; returns the new size (the popped
     item must be read from index 0 before the call)."""

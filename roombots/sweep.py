@@ -37,18 +37,19 @@ apart (tests/roombots/test_self_collision.py checks both, and the self-collision
 result against a volume-sampling reference).
 
 The kernels that allocate nothing are compiled without numba's reference counting
-(``_NO_NRT``); only :func:`_sweep_one` and the table builders allocate.
+(``roombots._jit.NO_NRT``); only :func:`_sweep_one` and the table builders allocate.
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numba as nb
 import numpy as np
 
 from roombots import model
+from roombots._jit import NO_NRT
 from roombots.kinematics import CONNECTOR2SUB, CONNECTOR_SUBMODULE, submodule_poses
 from roombots.model import BALL_RADIUS, BOX, HALF_CUBE, Connection, FloatArray
 from roombots.motion import simulate_moves
@@ -70,10 +71,6 @@ GJK_REL = 0.05
 MAX_DEPTH = 40
 KERNEL_VERSION = 3
 """Bumped whenever the kernel's results may change: part of the database hash."""
-_NO_NRT: dict[str, Any] = {"_nrt": False}
-"""numba option for the kernels that allocate nothing: no reference counting. With it on,
-every array argument and every view (``brot[t, b]``) costs an atomic increment and
-decrement, which was 45 % of the time of a cloud."""
 
 
 def lever_arms(body_sub: np.ndarray, body_radius: np.ndarray) -> FloatArray:
@@ -122,7 +119,7 @@ _INNER = 0.03
 """Distance along ∓n of a point surely inside a half element (m)."""
 
 
-@nb.njit(cache=True, **_NO_NRT, inline="always")
+@nb.njit(cache=True, **NO_NRT, inline="always")
 def _copy_rows(src: np.ndarray, dst: np.ndarray) -> None:
     """dst[:, :] = src[:, :] for arrays of shape (n, 3), without a temporary."""
     for i in range(src.shape[0]):
@@ -130,7 +127,7 @@ def _copy_rows(src: np.ndarray, dst: np.ndarray) -> None:
             dst[i, c] = src[i, c]
 
 
-@nb.njit(cache=True, **_NO_NRT, inline="always")
+@nb.njit(cache=True, **NO_NRT, inline="always")
 def _copy_mats(src: np.ndarray, dst: np.ndarray) -> None:
     """dst[:, :, :] = src[:, :, :] for arrays of shape (n, 3, 3), without a temporary."""
     for i in range(src.shape[0]):
@@ -139,7 +136,7 @@ def _copy_mats(src: np.ndarray, dst: np.ndarray) -> None:
                 dst[i, r, c] = src[i, r, c]
 
 
-@nb.njit(cache=True, **_NO_NRT)
+@nb.njit(cache=True, **NO_NRT)
 def _rot_diag(theta: float, out: np.ndarray) -> None:
     s = math.sin(theta)
     c = 1.0 - math.cos(theta)
@@ -148,7 +145,7 @@ def _rot_diag(theta: float, out: np.ndarray) -> None:
             out[i, j] = (1.0 if i == j else 0.0) + s * _KN[i, j] + c * _KN2[i, j]
 
 
-@nb.njit(cache=True, **_NO_NRT)
+@nb.njit(cache=True, **NO_NRT)
 def _rot_x(theta: float, out: np.ndarray) -> None:
     c = math.cos(theta)
     s = math.sin(theta)
@@ -160,14 +157,14 @@ def _rot_x(theta: float, out: np.ndarray) -> None:
     out[2, 2] = c
 
 
-@nb.njit(cache=True, **_NO_NRT)
+@nb.njit(cache=True, **NO_NRT)
 def _matmul(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     for i in range(3):
         for j in range(3):
             out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
 
 
-@nb.njit(cache=True, **_NO_NRT)
+@nb.njit(cache=True, **NO_NRT)
 def _fk(q: np.ndarray, roll: float, rot: np.ndarray, cen: np.ndarray, ws: np.ndarray) -> None:
     """Submodule rotations (8,3,3) and centres (8,3) of one joint vector (the model chain).
 
@@ -218,7 +215,7 @@ def _fk(q: np.ndarray, roll: float, rot: np.ndarray, cen: np.ndarray, ws: np.nda
             _copy_rows(tmp, r)
 
 
-@nb.njit(cache=True, **_NO_NRT)
+@nb.njit(cache=True, **NO_NRT)
 def _body_pose(
     sub_rot: np.ndarray, sub_cen: np.ndarray, body_sub: np.ndarray, body_rot: np.ndarray,
     body_off: np.ndarray, rot_out: np.ndarray, cen_out: np.ndarray,
@@ -346,7 +343,7 @@ def _outside(wk: np.ndarray, i0: int, i1: int, i2: int, i3: int) -> bool:
     return sp * sd < 0.0
 
 
-@nb.njit(cache=True, **_NO_NRT)
+@nb.njit(cache=True, **NO_NRT)
 def _reduce(wk: np.ndarray, n: int, keep: np.ndarray) -> tuple[int, float, float, float]:
     """Closest point of conv(wk[:n]) to the origin; compacts wk to the vertices needed.
 
@@ -431,7 +428,7 @@ def _reduce(wk: np.ndarray, n: int, keep: np.ndarray) -> tuple[int, float, float
     return k, bx, by, bz
 
 
-@nb.njit(cache=True, **_NO_NRT)
+@nb.njit(cache=True, **NO_NRT)
 def _gjk(
     type_a: int, rot_a: np.ndarray, cen_a: np.ndarray, half_a: np.ndarray, ero_a: float,
     box_b: bool, lo: np.ndarray, hi: np.ndarray,
@@ -511,7 +508,7 @@ def _gjk(
     return lower, math.sqrt(vx * vx + vy * vy + vz * vz)
 
 
-@nb.njit(cache=True, **_NO_NRT)
+@nb.njit(cache=True, **NO_NRT)
 def _interp(q: np.ndarray, tau: float, out: np.ndarray) -> None:
     """Joint vector at fractional sample index tau (linear between samples)."""
     i = math.floor(tau)
@@ -525,7 +522,7 @@ def _interp(q: np.ndarray, tau: float, out: np.ndarray) -> None:
         out[j] = q[i, j] + f * (q[i + 1, j] - q[i, j])
 
 
-@nb.njit(cache=True, **_NO_NRT)
+@nb.njit(cache=True, **NO_NRT)
 def _delta(cum: np.ndarray, lint: np.ndarray, b: int, ta: float, tb: float,
            trav: np.ndarray) -> float:
     """Bound on the path length of any point of body b between fractional sample indices.
@@ -558,7 +555,7 @@ def _delta(cum: np.ndarray, lint: np.ndarray, b: int, ta: float, tb: float,
     return out
 
 
-@nb.njit(cache=True, **_NO_NRT)
+@nb.njit(cache=True, **NO_NRT)
 def _lever_range(lint: np.ndarray, ta: float, tb: float, out: np.ndarray) -> None:
     """Maxima (6, B) of the interval lever bounds over the unit intervals of [ta, tb]."""
     n_int = lint.shape[1]
@@ -637,7 +634,7 @@ def _interval_levers(
     return table
 
 
-@nb.njit(cache=True, **_NO_NRT)
+@nb.njit(cache=True, **NO_NRT)
 def _joint_axes(rot: np.ndarray, axis: np.ndarray) -> None:
     """World unit axes (6, 3) of the joints from the submodule rotations (8, 3, 3)."""
     inv = 1.0 / math.sqrt(3.0)
@@ -650,7 +647,7 @@ def _joint_axes(rot: np.ndarray, axis: np.ndarray) -> None:
         axis[5, a] = (rot[6, a, 0] + rot[6, a, 1] + rot[6, a, 2]) * inv
 
 
-@nb.njit(cache=True, **_NO_NRT)
+@nb.njit(cache=True, **NO_NRT)
 def _pose_body(
     q: np.ndarray, tau: float, roll: float, brot: np.ndarray, bcen: np.ndarray,
     body_sub: np.ndarray, body_rot: np.ndarray, body_off: np.ndarray,
@@ -668,7 +665,7 @@ def _pose_body(
     _body_pose(srot, scen, body_sub, body_rot, body_off, rot_out, cen_out)
 
 
-@nb.njit(cache=True, **_NO_NRT)
+@nb.njit(cache=True, **NO_NRT)
 def _box_distance(
     b: int, btype: int, rot: np.ndarray, cen: np.ndarray, sub_centre_x: float,
     sub_centre_y: float, sub_centre_z: float, radius: float, half: np.ndarray,
@@ -744,7 +741,7 @@ def _box_distance(
     return max(lower, ball, 0.0) if lower > 0.0 else max(ball, 1e-300)
 
 
-@nb.njit(cache=True, **_NO_NRT)
+@nb.njit(cache=True, **NO_NRT)
 def _axis_bound(
     rot_sub: np.ndarray, trav: np.ndarray, lever: np.ndarray, b: int, dax: np.ndarray,
 ) -> None:
@@ -775,7 +772,7 @@ def _axis_bound(
         prox += trav[j]
 
 
-@nb.njit(cache=True, **_NO_NRT)
+@nb.njit(cache=True, **NO_NRT)
 def _twist_parts(
     q: np.ndarray, ta: float, tb: float, srot: np.ndarray, scen: np.ndarray, b: int,
     sub: int, lev: np.ndarray, wk: np.ndarray,
@@ -828,7 +825,7 @@ def _twist_parts(
     return vx, vy, vz, wx, wy, wz, second
 
 
-@nb.njit(cache=True, **_NO_NRT)
+@nb.njit(cache=True, **NO_NRT)
 def _delta_twist(
     q: np.ndarray, ta: float, tb: float, srot: np.ndarray, scen: np.ndarray, b: int,
     sub: int, radius: float, lev: np.ndarray, wk: np.ndarray,
@@ -840,7 +837,7 @@ def _delta_twist(
             + math.sqrt(wx * wx + wy * wy + wz * wz) * radius + second)
 
 
-@nb.njit(cache=True, **_NO_NRT)
+@nb.njit(cache=True, **NO_NRT)
 def _delta_fast(dcum: np.ndarray, b: int, ta: float, tb: float) -> float:
     """Bound on the path length of any point of body b between fractional sample indices,
     from the cumulative per-step bounds ``dcum`` (T, B) (linear inside a step: the twist
@@ -878,7 +875,7 @@ def _step_bounds(
     return out
 
 
-@nb.njit(cache=True, **_NO_NRT)
+@nb.njit(cache=True, **NO_NRT)
 def _decide_run(
     q: np.ndarray, cum: np.ndarray, roll: float, brot: np.ndarray, bcen: np.ndarray,
     srot_s: np.ndarray, scen_s: np.ndarray,
@@ -1201,7 +1198,7 @@ def _sweep_one(
     return out[:n_out].copy(), n_eval, self_a, self_b, self_t, error
 
 
-@nb.njit(cache=True, **_NO_NRT)
+@nb.njit(cache=True, **NO_NRT)
 def _pair_delta(cum: np.ndarray, lint: np.ndarray, lever: np.ndarray, ka: int, kb: int,
                 ta: float, tb: float, trav: np.ndarray) -> float:
     """Bound on the relative motion of two bodies (ka proximal): only the joints that move
@@ -1222,7 +1219,7 @@ def _pair_delta(cum: np.ndarray, lint: np.ndarray, lever: np.ndarray, ka: int, k
     return out
 
 
-@nb.njit(cache=True, **_NO_NRT)
+@nb.njit(cache=True, **NO_NRT)
 def _pair_distance(
     ka: int, kb: int, body_type: np.ndarray, rot: np.ndarray, cen: np.ndarray,
     ero: float, far: float, half: np.ndarray, wk: np.ndarray, keep: np.ndarray,
@@ -1241,7 +1238,7 @@ def _pair_distance(
     return max(lower, ball, 1e-300)
 
 
-@nb.njit(cache=True, **_NO_NRT)
+@nb.njit(cache=True, **NO_NRT)
 def _self_collision(
     q: np.ndarray, cum: np.ndarray, roll: float, brot: np.ndarray, bcen: np.ndarray,
     body_type: np.ndarray, body_sub: np.ndarray, body_rot: np.ndarray, body_off: np.ndarray,
