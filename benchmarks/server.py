@@ -249,11 +249,82 @@ class _Load:
         self.sent = 0
         self.t_end = time.perf_counter() + max_s
         self.latencies: list[float] = []
+        self.spans: list[tuple[float, float]] = []
         self.errors = 0
 
     def finish(self, t0: float, ok: bool) -> None:
-        self.latencies.append((time.perf_counter() - t0) * 1e3)
+        now = time.perf_counter()
+        self.latencies.append((now - t0) * 1e3)
+        self.spans.append((t0, now))
         self.errors += 0 if ok else 1
+
+
+FREEZE_MS = 10.0
+"""A gap of at least this much in the freeze meter's 1 ms sleeps is a machine freeze."""
+
+
+def _freeze_meter(conn: Any, threshold_ms: float) -> None:  # pragma: no cover (subprocess)
+    """Sleeps 1 ms at a time until told to stop and sends back every gap longer than
+    ``threshold_ms`` as (start, end) on the ``perf_counter`` clock (CLOCK_MONOTONIC: the
+    same in every process). It asks for real-time priority, so that on a machine with a
+    free core a gap means the whole machine stopped (the hypervisor), not our scheduling."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        policy = "SCHED_FIFO"
+    except (AttributeError, OSError):
+        policy = "normal"
+    gaps: list[tuple[float, float]] = []
+    prev = time.perf_counter()
+    while not conn.poll():
+        time.sleep(0.001)
+        now = time.perf_counter()
+        if (now - prev) * 1e3 >= threshold_ms:
+            gaps.append((prev, now))
+        prev = now
+    conn.send({"policy": policy, "gaps": gaps})
+
+
+class FreezeMeter:
+    """Context manager running :func:`_freeze_meter` in a separate process: the machine's
+    own stalls (a virtual machine's vCPUs descheduled by the host), the baseline a latency
+    tail has to be read against. ``result`` after exit: policy and gaps."""
+
+    def __enter__(self) -> FreezeMeter:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
+        self.conn, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_freeze_meter, args=(child, FREEZE_MS), daemon=True)
+        self.proc.start()
+        time.sleep(0.05)
+        self.result: dict[str, Any] = {"policy": "none", "gaps": []}
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.conn.send("stop")
+        if self.conn.poll(5):
+            self.result = self.conn.recv()
+        self.proc.join(5)
+
+
+def freeze_summary(gaps: list[tuple[float, float]], spans: list[tuple[float, float]],
+                   latencies: list[float], wall_s: float) -> dict[str, Any]:
+    """Machine freezes during a run, and the latency percentiles of the requests whose
+    span (due or sent -> answered) overlaps no freeze."""
+    g = np.asarray(gaps, dtype=np.float64).reshape(-1, 2)
+    sp = np.asarray(spans, dtype=np.float64).reshape(-1, 2)
+    hit = np.zeros(len(sp), dtype=np.bool_)
+    for a, b in g:
+        hit |= (sp[:, 0] < b) & (sp[:, 1] > a)
+    lat = np.asarray(latencies, dtype=np.float64)
+    clear = percentiles(lat[~hit].tolist()) if len(lat) else {}
+    dur = (g[:, 1] - g[:, 0]) * 1e3
+    return {"freezes": len(g), "freeze_max_ms": float(dur.max()) if len(dur) else 0.0,
+            "freeze_total_ms": float(dur.sum()),
+            "freezes_per_s": len(g) / wall_s if wall_s else 0.0,
+            "requests_overlapping_a_freeze": int(hit.sum()),
+            "p99_ms_outside_freezes": clear.get("p99_ms", float("nan")),
+            "p50_ms_outside_freezes": clear.get("p50_ms", float("nan"))}
 
 
 def server_cpu_s(pid: int) -> float | None:
@@ -294,6 +365,7 @@ async def load(host: str, port: int, path: str, bodies: list[dict[str, Any]], cl
                     f"\r\n".encode() + data)
     loop = asyncio.get_running_loop()
     run = _Load(loop, raws, clients, total, max_s, rate)
+    meter = FreezeMeter().__enter__()
     conns: list[_Client] = []
     for k in range(clients):
         _, proto = await loop.create_connection(lambda k=k: _Client(run, k), host, port)
@@ -305,9 +377,12 @@ async def load(host: str, port: int, path: str, bodies: list[dict[str, Any]], cl
         c.send_next()
     await asyncio.gather(*(c.closed for c in conns))
     wall = time.perf_counter() - t0
+    meter.__exit__(None, None, None)
     lat = run.latencies
     return {"requests": len(lat), "errors": run.errors, "wall_s": wall,
-            "req_per_s": len(lat) / wall if wall > 0 else 0.0, **percentiles(lat)}
+            "req_per_s": len(lat) / wall if wall > 0 else 0.0, **percentiles(lat),
+            "freeze_meter": meter.result["policy"],
+            **freeze_summary(meter.result["gaps"], run.spans, lat, wall)}
 
 
 def run_load(*args: Any) -> dict[str, Any]:
@@ -382,6 +457,17 @@ def load_average() -> list[float] | None:
         return None
 
 
+def _freezes(r: dict[str, Any]) -> str:
+    if "freezes" not in r:
+        return "- | -"
+    return (f"{r['freezes']}, {r['freeze_max_ms']:.0f} | "
+            f"{r['p99_ms_outside_freezes']:.2f}")
+
+
+def _policy(h: dict[str, Any] | None) -> str:
+    return str((h or {}).get("check", {}).get("freeze_meter", "-"))
+
+
 def markdown(res: dict[str, Any]) -> str:
     a = res["in_process"]
     lines = [
@@ -413,29 +499,39 @@ def markdown(res: dict[str, Any]) -> str:
                   "Server CPU is the user + system time of the uvicorn processes during the "
                   "run divided by the requests (independent of the load generator).", "",
                   "| route | requests | req/s | p50 (ms) | p99 (ms) | errors | "
-                  "server CPU (ms/request) |",
-                  "|---|---|---|---|---|---|---|"]
+                  "server CPU (ms/request) | machine freezes (n, max ms) | "
+                  "p99 outside freezes (ms) |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         for name in ("check", "path"):
             r = h[name]
             cpu = r.get("server_cpu_ms_per_request")
             lines.append(f"| /v1/{name} | {r['requests']} | {r['req_per_s']:.0f} | "
                          f"{r['p50_ms']:.2f} | {r['p99_ms']:.2f} | {r['errors']} | "
-                         f"{'-' if cpu is None else f'{cpu:.3f}'} |")
+                         f"{'-' if cpu is None else f'{cpu:.3f}'} | {_freezes(r)} |")
         if "check_paced" in h:
             lines += ["", "The same 32 clients paced at the target rates (requests due at the "
                       "rate over all clients, each latency counted from its due time, so a "
                       "late send is not hidden):", "",
                       "| route | rate (req/s) | requests | achieved req/s | p50 (ms) | "
-                      "p99 (ms) | errors | server CPU (ms/request) |",
-                      "|---|---|---|---|---|---|---|---|"]
+                      "p99 (ms) | errors | server CPU (ms/request) | "
+                      "machine freezes (n, max ms) | p99 outside freezes (ms) |",
+                      "|---|---|---|---|---|---|---|---|---|---|"]
             for name in ("check", "path"):
                 r = h[f"{name}_paced"]
                 cpu = r.get("server_cpu_ms_per_request")
                 lines.append(f"| /v1/{name} | {r['rate']:.0f} | {r['requests']} | "
                              f"{r['req_per_s']:.0f} | {r['p50_ms']:.2f} | {r['p99_ms']:.2f} | "
-                             f"{r['errors']} | {'-' if cpu is None else f'{cpu:.3f}'} |")
+                             f"{r['errors']} | {'-' if cpu is None else f'{cpu:.3f}'} | "
+                             f"{_freezes(r)} |")
     lines += ["", "The load generator runs on the same cores as the server, so the HTTP "
-              "figures are a lower bound on what the server alone sustains."]
+              "figures are a lower bound on what the server alone sustains.", "",
+              f"Machine freezes: a separate process (real-time priority where allowed: "
+              f"{_policy(h)}) sleeps 1 ms at a time during each run and records every gap of "
+              f"{FREEZE_MS:.0f} ms or more. On this machine (a 2-vCPU virtual machine) such gaps "
+              "happen whatever runs, on both vCPUs at once: the host deschedules the VM. A "
+              "request whose span (due or sent -> answered) overlaps one waits for it, "
+              "whatever the server does; 'p99 outside freezes' is over the other requests. "
+              "The targets are judged on the raw p99."]
     if h and h.get("load_average_before") is not None:
         lines.append(f"Load average of the machine (1, 5, 15 min) before the HTTP runs: "
                      f"{h['load_average_before']}, after: {h.get('load_average_after')} "
@@ -488,7 +584,9 @@ def main(argv: list[str] | None = None) -> int:
             r = res["http"][name]
             print(f"/v1/{name:12s} {r['req_per_s']:.0f} req/s  p50 {r['p50_ms']:.2f} ms  "
                   f"p99 {r['p99_ms']:.2f} ms  errors {r['errors']}  server CPU "
-                  f"{r.get('server_cpu_ms_per_request', float('nan')):.3f} ms/request")
+                  f"{r.get('server_cpu_ms_per_request', float('nan')):.3f} ms/request  "
+                  f"freezes {r['freezes']} (max {r['freeze_max_ms']:.0f} ms)  p99 outside "
+                  f"{r['p99_ms_outside_freezes']:.2f} ms")
     OUT_JSON.parent.mkdir(parents=True, exist_ok=True)
     OUT_JSON.write_text(json.dumps(res, indent=2))
     OUT_MD.parent.mkdir(parents=True, exist_ok=True)
