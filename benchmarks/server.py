@@ -259,6 +259,8 @@ class _Load:
         self.errors += 0 if ok else 1
 
 
+IDLE_S = 10.0
+"""Seconds the freeze meter runs alone before the server starts (the idle baseline)."""
 FREEZE_MS = 10.0
 """A gap of at least this much in the freeze meter's 1 ms sleeps is a machine freeze."""
 
@@ -417,6 +419,11 @@ def http_bodies(rm: Roadmap, n: int, seed: int) -> tuple[list[dict[str, Any]],
 def bench_http(db: Path, rm: Roadmap, workers: int, clients: int, total: int,
                max_s: float, seed: int) -> dict[str, Any]:
     checks, paths = http_bodies(rm, 200, seed)
+    # the baseline: the machine's freezes with nothing of ours running
+    with FreezeMeter() as meter:
+        time.sleep(IDLE_S)
+    idle = freeze_summary(meter.result["gaps"], [], [], IDLE_S)
+    idle = {k: idle[k] for k in ("freezes", "freeze_max_ms", "freeze_total_ms", "freezes_per_s")}
     port = free_port()
     proc = start_uvicorn(db, port, workers)
     try:
@@ -446,7 +453,8 @@ def bench_http(db: Path, rm: Roadmap, workers: int, clients: int, total: int,
             proc.wait(15)
         except subprocess.TimeoutExpired:
             proc.kill()
-    return {"workers": workers, "clients": clients, **out}
+    return {"workers": workers, "clients": clients, "idle_freezes": {"seconds": IDLE_S, **idle},
+            **out}
 
 
 def load_average() -> list[float] | None:
@@ -530,8 +538,15 @@ def markdown(res: dict[str, Any]) -> str:
               f"{FREEZE_MS:.0f} ms or more. On this machine (a 2-vCPU virtual machine) such gaps "
               "happen whatever runs, on both vCPUs at once: the host deschedules the VM. A "
               "request whose span (due or sent -> answered) overlaps one waits for it, "
-              "whatever the server does; 'p99 outside freezes' is over the other requests. "
-              "The targets are judged on the raw p99."]
+              "whatever the server does; 'p99 outside freezes' is over the other requests "
+              "(requests due just after a freeze still wait for its backlog, so part of the "
+              "freezes' effect remains in it). The targets are judged on the raw p99."]
+    if h and "idle_freezes" in h:
+        i = h["idle_freezes"]
+        lines.append(f"Baseline, the machine idle (the meter alone for {i['seconds']:.0f} s "
+                     f"before the server starts): {i['freezes']} freezes, "
+                     f"{i['freezes_per_s']:.1f} per second, the longest "
+                     f"{i['freeze_max_ms']:.0f} ms.")
     if h and h.get("load_average_before") is not None:
         lines.append(f"Load average of the machine (1, 5, 15 min) before the HTTP runs: "
                      f"{h['load_average_before']}, after: {h.get('load_average_after')} "

@@ -172,7 +172,8 @@ def milestone_index(roadmap: Roadmap, q_rad: npt.ArrayLike, atol: float = 1e-6) 
 def valid_milestones(roadmap: Roadmap, occupancy_words: npt.ArrayLike) -> BoolArray:
     """Whether each milestone's element boxes are clear of the occupancy, shape (M,)."""
     occ = check_occupancy(roadmap, occupancy_words)
-    return ~((roadmap.element_words & occ) != 0).any(axis=1)
+    idx = np.flatnonzero(occ)
+    return ~((roadmap.element_words[:, idx] & occ[idx]) != 0).any(axis=1)
 
 
 def milestone_valid(roadmap: Roadmap, milestone: int, occupancy_words: npt.ArrayLike) -> bool:
@@ -307,6 +308,29 @@ def _free_in_order(prep: _Prepared, occ: U64) -> BoolArray:
     out = np.empty(prep.words_t.shape[1], dtype=np.bool_)
     _free_kernel(prep.words_t, idx, occ[idx], prep.base_state, out)
     return out
+
+
+def _state_in_order(prep: _Prepared, occ: U64) -> npt.NDArray[np.int8]:
+    """:func:`_free_in_order` as the A* kernel's edge states: 1 free, 2 blocked, shape (E,)."""
+    idx = np.flatnonzero(occ)
+    out = np.empty(prep.words_t.shape[1], dtype=np.int8)
+    _state_kernel(prep.words_t, idx, occ[idx], prep.base_state, out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True, **NO_NRT)
+def _state_kernel(words_t: np.ndarray, occ_idx: np.ndarray, occ_vals: np.ndarray,
+                  base_state: np.ndarray, out: np.ndarray) -> None:
+    """out[e] = 1 when edge e is free (see :func:`_free_kernel`), else 2."""
+    n_edges = words_t.shape[1]
+    for e in range(n_edges):
+        out[e] = 2 if base_state[e] == 2 else 1
+    for k in range(occ_idx.shape[0]):
+        row = words_t[occ_idx[k]]
+        v = occ_vals[k]
+        for e in range(n_edges):
+            if (row[e] & v) != 0:
+                out[e] = 2
 
 
 @numba.njit(cache=True, nogil=True, **NO_NRT)
@@ -570,7 +594,7 @@ def astar(
     h = heuristic(roadmap, g, cost)
     occ_idx = np.flatnonzero(occ).astype(np.int64)
     if settings.edge_check == "mask":
-        state = np.where(_free_in_order(prep, occ), 1, 2).astype(np.int8)
+        state = _state_in_order(prep, occ)
         checked = roadmap.n_edges
     else:
         state = prep.base_state.copy()
