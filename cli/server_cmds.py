@@ -71,6 +71,13 @@ def run_serve(args: argparse.Namespace) -> int:
         if not args.no_viewer:
             threading.Thread(target=_viewer_when_up, args=(api_url, settings), daemon=True
                              ).start()
+        from server.workers import WorkerPool, reuse_port_available
+
+        if reuse_port_available():  # a socket per worker: the kernel shares the connections
+            print(f"roombots serve: API at {api_url} (docs {api_url}/docs), "
+                  f"{settings.workers} workers", file=sys.stderr)
+            return WorkerPool(settings.host, settings.port, settings.workers,
+                              access_log=args.access_log).run()
         uvicorn.run("server.app:app_from_env", factory=True, host=settings.host,
                     port=settings.port, workers=settings.workers, log_level="info",
                     access_log=args.access_log)
