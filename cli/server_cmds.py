@@ -74,10 +74,12 @@ def run_serve(args: argparse.Namespace) -> int:
         from server.workers import WorkerPool, reuse_port_available
 
         if reuse_port_available():  # a socket per worker: the kernel shares the connections
-            print(f"roombots serve: API at {api_url} (docs {api_url}/docs), "
-                  f"{settings.workers} workers", file=sys.stderr)
+            def announce() -> None:
+                print(f"roombots serve: API at {api_url} (docs {api_url}/docs), "
+                      f"{settings.workers} workers", file=sys.stderr)
+
             return WorkerPool(settings.host, settings.port, settings.workers,
-                              access_log=args.access_log).run()
+                              access_log=args.access_log, on_ready=announce).run()
         uvicorn.run("server.app:app_from_env", factory=True, host=settings.host,
                     port=settings.port, workers=settings.workers, log_level="info",
                     access_log=args.access_log)

@@ -20,6 +20,7 @@ import signal
 import socket
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from types import FrameType
 from typing import Any
@@ -74,11 +75,14 @@ class WorkerPool:
     """``n`` workers serving ``server.app:app_from_env`` on (host, port)."""
 
     def __init__(self, host: str, port: int, n: int, access_log: bool = False,
-                 settings: PoolSettings = PoolSettings()) -> None:
+                 settings: PoolSettings = PoolSettings(),
+                 on_ready: Callable[[], None] | None = None) -> None:
+        """``on_ready`` is called once, when the port first accepts a connection."""
         if n < 1:
             raise ValueError(f"workers: expected >= 1, got {n}")
         self.host, self.port, self.n = host, port, n
         self.access_log = access_log
+        self.on_ready = on_ready
         self.settings = settings
         self._ctx = mp.get_context("spawn")
         self._procs: list[Any] = []
@@ -103,8 +107,13 @@ class WorkerPool:
         code = 0
         try:
             self._procs = [self._spawn() for _ in range(self.n)]
+            ready = self.on_ready is None
             while not self._stopping:
-                time.sleep(self.settings.poll_s)
+                time.sleep(0.05 if not ready else self.settings.poll_s)
+                if not ready and self._accepts():
+                    ready = True
+                    assert self.on_ready is not None
+                    self.on_ready()
                 for i, p in enumerate(self._procs):
                     if p.is_alive() or self._stopping:
                         continue
@@ -125,6 +134,15 @@ class WorkerPool:
             for s, handler in old.items():
                 signal.signal(s, handler)
         return code
+
+    def _accepts(self) -> bool:
+        host = "127.0.0.1" if self.host in ("0.0.0.0", "") else (
+            "::1" if self.host == "::" else self.host)
+        try:
+            with socket.create_connection((host, self.port), timeout=0.2):
+                return True
+        except OSError:
+            return False
 
     def _shutdown(self) -> None:
         for p in self._procs:
