@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import threading
 import time
@@ -100,13 +101,20 @@ def run_serve(args: argparse.Namespace) -> int:
             viewers.append(_start_viewer(api_url, settings))
 
     threading.Thread(target=announce_and_start_viewer, name="announce", daemon=True).start()
+    # uvicorn in the main thread: it handles SIGINT/SIGTERM, shuts down cleanly, then
+    # re-raises the signal it caught. With Python's default SIGINT handler in place, asyncio
+    # turns that into a KeyboardInterrupt inside the closing loop (a lifespan traceback in
+    # the log, for a requested stop); with this handler the re-raised signal is just noted.
+    stops: list[int] = []
+    previous = {sig: signal.signal(sig, lambda signum, frame: stops.append(signum))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        # uvicorn in the main thread: it handles SIGINT/SIGTERM, shuts down cleanly, then
-        # re-raises the signal (KeyboardInterrupt for SIGINT): a requested stop, not an error
         server.run()
     except KeyboardInterrupt:
         pass
     finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         for viewer in viewers:
             if viewer is not None:
                 viewer.stop()

@@ -54,6 +54,7 @@ def test_serve_serves_and_stops(db_path: Path) -> None:
             _, err = proc.communicate()
     assert proc.returncode == 0, err
     assert f"API at http://127.0.0.1:{port}" in err
+    assert "Traceback" not in err and "ERROR" not in err, err
 
 
 def test_serve_without_database_and_no_build_fails(tmp_path: Path) -> None:
