@@ -56,6 +56,10 @@ def _worker_main(host: str, port: int, access_log: bool) -> None:  # pragma: no 
     sock = reuse_port_socket(host, port)
     config = uvicorn.Config("server.app:app_from_env", factory=True, log_level="info",
                             access_log=access_log)
+    # uvicorn re-raises the stop signal after its clean shutdown: note it (a KeyboardInterrupt
+    # in the closing loop would print a traceback for a requested stop)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, frame: None)
     uvicorn.Server(config).run(sockets=[sock])
 
 

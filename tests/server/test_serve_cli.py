@@ -140,6 +140,7 @@ def test_serve_workers_share_the_connections_and_stop(db_path: Path) -> None:
             _, err = proc.communicate()
     assert proc.returncode == 0, err
     assert "2 workers" in err
+    assert "Traceback" not in err, err
     for p in workers:
         try:
             state = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()[0]
