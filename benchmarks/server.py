@@ -367,19 +367,18 @@ async def load(host: str, port: int, path: str, bodies: list[dict[str, Any]], cl
                     f"\r\n".encode() + data)
     loop = asyncio.get_running_loop()
     run = _Load(loop, raws, clients, total, max_s, rate)
-    meter = FreezeMeter().__enter__()
-    conns: list[_Client] = []
-    for k in range(clients):
-        _, proto = await loop.create_connection(lambda k=k: _Client(run, k), host, port)
-        conns.append(proto)
-    t0 = time.perf_counter()
-    run.t_start = t0
-    run.t_end = t0 + max_s
-    for c in conns:
-        c.send_next()
-    await asyncio.gather(*(c.closed for c in conns))
-    wall = time.perf_counter() - t0
-    meter.__exit__(None, None, None)
+    with FreezeMeter() as meter:
+        conns: list[_Client] = []
+        for k in range(clients):
+            _, proto = await loop.create_connection(lambda k=k: _Client(run, k), host, port)
+            conns.append(proto)
+        t0 = time.perf_counter()
+        run.t_start = t0
+        run.t_end = t0 + max_s
+        for c in conns:
+            c.send_next()
+        await asyncio.gather(*(c.closed for c in conns))
+        wall = time.perf_counter() - t0
     lat = run.latencies
     return {"requests": len(lat), "errors": run.errors, "wall_s": wall,
             "req_per_s": len(lat) / wall if wall > 0 else 0.0, **percentiles(lat),

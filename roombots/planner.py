@@ -302,16 +302,14 @@ def _prepare(rm: Roadmap) -> _Prepared:
 
 
 def _free_in_order(prep: _Prepared, occ: U64) -> BoolArray:
-    """Free edges in CSR order, shape (E,): the AND of every edge's cloud with the occupancy,
-    over the occupied words only, in one fused pass (no temporaries)."""
-    idx = np.flatnonzero(occ)
-    out = np.empty(prep.words_t.shape[1], dtype=np.bool_)
-    _free_kernel(prep.words_t, idx, occ[idx], prep.base_state, out)
-    return out
+    """Free edges in CSR order, shape (E,): see :func:`_state_in_order`."""
+    return _state_in_order(prep, occ) == 1
 
 
 def _state_in_order(prep: _Prepared, occ: U64) -> npt.NDArray[np.int8]:
-    """:func:`_free_in_order` as the A* kernel's edge states: 1 free, 2 blocked, shape (E,)."""
+    """Edge states in CSR order as the A* kernel takes them, shape (E,): 1 free, 2 blocked
+    (self-colliding, or the cloud meets the occupancy). The AND of every edge's cloud with
+    the occupancy, over the occupied words only, written in place (no temporaries)."""
     idx = np.flatnonzero(occ)
     out = np.empty(prep.words_t.shape[1], dtype=np.int8)
     _state_kernel(prep.words_t, idx, occ[idx], prep.base_state, out)
@@ -321,7 +319,9 @@ def _state_in_order(prep: _Prepared, occ: U64) -> npt.NDArray[np.int8]:
 @numba.njit(cache=True, nogil=True, **NO_NRT)
 def _state_kernel(words_t: np.ndarray, occ_idx: np.ndarray, occ_vals: np.ndarray,
                   base_state: np.ndarray, out: np.ndarray) -> None:
-    """out[e] = 1 when edge e is free (see :func:`_free_kernel`), else 2."""
+    """out[e] = 1 when edge e is not self-colliding and its cloud (words_t[:, e]) misses the
+    occupancy (words occ_idx with values occ_vals), else 2; one contiguous pass per
+    occupied word."""
     n_edges = words_t.shape[1]
     for e in range(n_edges):
         out[e] = 2 if base_state[e] == 2 else 1
@@ -331,21 +331,6 @@ def _state_kernel(words_t: np.ndarray, occ_idx: np.ndarray, occ_vals: np.ndarray
         for e in range(n_edges):
             if (row[e] & v) != 0:
                 out[e] = 2
-
-
-@numba.njit(cache=True, nogil=True, **NO_NRT)
-def _free_kernel(words_t: np.ndarray, occ_idx: np.ndarray, occ_vals: np.ndarray,
-                 base_state: np.ndarray, out: np.ndarray) -> None:
-    """out[e] = edge e is not self-colliding and its cloud (words_t[:, e]) misses the
-    occupancy (words occ_idx with values occ_vals); one contiguous pass per occupied word."""
-    n_edges = words_t.shape[1]
-    for e in range(n_edges):
-        out[e] = base_state[e] != 2
-    for k in range(occ_idx.shape[0]):
-        row = words_t[occ_idx[k]]
-        v = occ_vals[k]
-        for e in range(n_edges):
-            out[e] = out[e] & ((row[e] & v) == 0)
 
 
 def heuristic(roadmap: Roadmap, goal: int, cost: Cost) -> FloatArray:

@@ -25,33 +25,48 @@ def _env() -> dict[str, str]:
     return env
 
 
+def _serve(db_path: Path, port: int, *extra: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "cli", "serve", "--db", str(db_path), "--host", "127.0.0.1",
+         "--port", str(port), "--no-viewer", "--no-build", *extra],
+        env=_env(), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for(proc: subprocess.Popen[str], url: str, timeout_s: float) -> httpx.Response | None:
+    """The first 200 answer of ``url`` while the server runs, or None."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            r = httpx.get(url, timeout=2)
+            if r.status_code == 200:
+                return r
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.2)
+    return None
+
+
+def _stop(proc: subprocess.Popen[str], sig: int, timeout_s: float) -> str:
+    """Send ``sig``, wait for the exit; the server's stderr."""
+    proc.send_signal(sig)
+    try:
+        _, err = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        _, err = proc.communicate()
+    return str(err)
+
+
 def test_serve_serves_and_stops(db_path: Path) -> None:
     port = free_port()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "cli", "serve", "--db", str(db_path), "--host", "127.0.0.1",
-         "--port", str(port), "--no-viewer", "--no-build"],
-        env=_env(), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = _serve(db_path, port)
+    err = ""
     try:
-        deadline = time.monotonic() + 90
-        info = None
-        while time.monotonic() < deadline and proc.poll() is None:
-            try:
-                r = httpx.get(f"http://127.0.0.1:{port}/v1/info", timeout=2)
-                if r.status_code == 200:
-                    info = r.json()
-                    break
-            except httpx.HTTPError:
-                pass
-            time.sleep(0.2)
-        assert info is not None, proc.stderr.read() if proc.poll() is not None else "no answer"
-        assert info["connections"] == ["SRS"]
+        r = _wait_for(proc, f"http://127.0.0.1:{port}/v1/info", 90)
+        assert r is not None, proc.stderr.read() if proc.poll() is not None else "no answer"
+        assert r.json()["connections"] == ["SRS"]
     finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            _, err = proc.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            _, err = proc.communicate()
+        err = _stop(proc, signal.SIGINT, 30)
     assert proc.returncode == 0, err
     assert f"API at http://127.0.0.1:{port}" in err
     assert "Traceback" not in err and "ERROR" not in err, err
@@ -105,21 +120,12 @@ def test_serve_workers_share_the_connections_and_stop(db_path: Path) -> None:
     land on both (uvicorn's shared socket can give one worker all of them); SIGTERM stops
     every worker."""
     port = free_port()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "cli", "serve", "--db", str(db_path), "--host", "127.0.0.1",
-         "--port", str(port), "--no-viewer", "--no-build", "--workers", "2"],
-        env=_env(), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = _serve(db_path, port, "--workers", "2")
     clients: list[httpx.Client] = []
     workers: list[int] = []
+    err = ""
     try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and proc.poll() is None:
-            try:
-                if httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=2).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            time.sleep(0.2)
+        assert _wait_for(proc, f"http://127.0.0.1:{port}/healthz", 120) is not None
         workers = _children(proc.pid)
         for _ in range(24):
             c = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10)
@@ -132,12 +138,7 @@ def test_serve_workers_share_the_connections_and_stop(db_path: Path) -> None:
     finally:
         for c in clients:
             c.close()
-        proc.send_signal(signal.SIGTERM)
-        try:
-            _, err = proc.communicate(timeout=40)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            _, err = proc.communicate()
+        err = _stop(proc, signal.SIGTERM, 40)
     assert proc.returncode == 0, err
     assert "2 workers" in err
     assert "Traceback" not in err, err
