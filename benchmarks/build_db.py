@@ -34,15 +34,15 @@ from scipy.sparse.csgraph import connected_components
 
 from db.build import build_database, partial_path
 from db.store import open_store
-from roombots.cloud import compute_clouds
-from roombots.milestones import (
+from roombots.clouds.api import compute_clouds
+from roombots.model.constants import Connection
+from roombots.model.shapes import shape_table
+from roombots.planning.milestones import (
     DEFAULT_NEIGHBOURS,
     neighbour_counts,
     neighbour_pairs,
     wrapped_increments,
 )
-from roombots.model import Connection
-from roombots.shapes import shape_table
 
 ROOT = Path(__file__).resolve().parents[1]
 

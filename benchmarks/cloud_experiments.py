@@ -41,10 +41,10 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from roombots import model
-from roombots.baselines import sphere_cube_clouds
-from roombots.cloud import Cloud, CloudSettings
-from roombots.cloud_algebra import size as cloud_size
-from roombots.optimisers import (
+from roombots.clouds.algebra import size as cloud_size
+from roombots.clouds.api import Cloud, CloudSettings
+from roombots.clouds.baselines import sphere_cube_clouds
+from roombots.clouds.optimisers import (
     BruteForceSettings,
     IncrementalSettings,
     LegCache,
@@ -55,7 +55,7 @@ from roombots.optimisers import (
     incremental,
     unwrapped_path,
 )
-from roombots.shapes import SHAPE_KINDS, shape_table
+from roombots.model.shapes import SHAPE_KINDS, shape_table
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT_JSON = ROOT / "benchmarks" / "out" / "cloud_experiments.json"
@@ -128,7 +128,7 @@ def sphere_cube_fn(a: np.ndarray, b: np.ndarray, conn: model.Connection) -> list
 
 def correlation(connection: str, n: int, seed: int, positions: list[int]) -> dict[str, Any]:
     """Pearson correlation of EETL and cloud size on random moves and candidate paths."""
-    from roombots.eetl import eetl
+    from roombots.clouds.eetl import eetl
 
     t = shape_table(connection)
     rng = np.random.default_rng(seed)
@@ -276,7 +276,7 @@ def markdown(res: dict[str, Any]) -> str:
            "Produced by `python benchmarks/cloud_experiments.py"
            + (" --quick" if res["quick"] else "") + "` (re-runnable; "
            "speed figures by `python benchmarks/clouds.py`, reference comparison by "
-           "`pytest tests/roombots/test_cloud_reference.py`).", ""]
+           "`pytest tests/roombots/clouds/test_cloud_reference.py`).", ""]
     if res["quick"]:
         out += ["**Quick run**: fewer positions, iterations scaled by "
                 f"{res['iter_scale']}, n_angle 4 → 3 and 6 → 4 in table 2: not the report's "

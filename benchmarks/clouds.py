@@ -3,7 +3,7 @@
 Measures, in one run on the same moves (seeded random pairs of shape positions, each
 joint turning by the wrapped difference, default accuracy 2 mm):
 
-- the product, :func:`roombots.cloud.compute_clouds`, batched: ms per cloud (median over
+- the product, :func:`roombots.clouds.api.compute_clouds`, batched: ms per cloud (median over
   batches), against
 - our re-implementation of the report's {sphere + cube} method (report: 20 ms a cloud),
 - our re-implementation of its mesh method (report: 0.48 s a cloud),
@@ -30,10 +30,10 @@ from typing import Any
 import numpy as np
 
 from roombots import model
-from roombots.baselines import mesh_clouds_timed, sphere_cube_clouds_timed
-from roombots.cloud import compute_clouds
-from roombots.eetl import eetl_timed
-from roombots.shapes import shape_table
+from roombots.clouds.api import compute_clouds
+from roombots.clouds.baselines import mesh_clouds_timed, sphere_cube_clouds_timed
+from roombots.clouds.eetl import eetl_timed
+from roombots.model.shapes import shape_table
 
 OUT = Path(__file__).resolve().parent / "out" / "clouds.json"
 

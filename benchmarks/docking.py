@@ -11,7 +11,7 @@ of shape positions such that
 3. the move is one shape-to-shape transition: each joint turns by at most one shape step
    (wrapped difference: S by 0 or ±2π/3, M by 0 or ±π/2), 1 to 3 joints turn, and the end
    connector's frame changes (its position by more than 1 cm or its normal);
-4. the direct move is feasible: its collision cloud (``roombots.cloud``, default settings)
+4. the direct move is feasible: its collision cloud (``roombots.clouds.api``, default settings)
    contains no box below the floor, not the dock box, and no self-collision.
 
 Candidates are drawn in a random order (``numpy.random.default_rng(seed)``), half with a
@@ -48,8 +48,11 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from roombots import model  # noqa: E402
-from roombots.cloud import compute_clouds  # noqa: E402
-from roombots.docking import (  # noqa: E402
+from roombots.clouds.api import compute_clouds  # noqa: E402
+from roombots.model.constants import Connection  # noqa: E402
+from roombots.model.kinematics import forward_kinematics  # noqa: E402
+from roombots.model.shapes import shape_table  # noqa: E402
+from roombots.programs.docking import (  # noqa: E402
     DEFAULT_DOCKING,
     ApproachMethod,
     ApproachStatus,
@@ -57,9 +60,6 @@ from roombots.docking import (  # noqa: E402
     chain_of,
     plan_approach,
 )
-from roombots.kinematics import forward_kinematics  # noqa: E402
-from roombots.model import Connection  # noqa: E402
-from roombots.shapes import shape_table  # noqa: E402
 
 ROOT = Path(__file__).parents[1]
 METHODS = (ApproachMethod.DIRECT, ApproachMethod.VC, ApproachMethod.VC_RULE,
@@ -83,7 +83,7 @@ def candidate_pairs(conn: Connection) -> tuple[np.ndarray, np.ndarray, np.ndarra
     table = shape_table(conn)
     fk = forward_kinematics(table.q_rad, conn)
     boxes = table.element_boxes
-    normal = np.rint(fk.end_normal_world).astype(np.int64)
+    normal = np.rint(fk.end_normal_root).astype(np.int64)
     dock = boxes[:, 3] + normal
     above = (boxes[..., 2] >= 0).all(axis=1) & ~table.overlapping
     good_goal = above & (dock[:, 2] >= -1)
@@ -95,9 +95,9 @@ def candidate_pairs(conn: Connection) -> tuple[np.ndarray, np.ndarray, np.ndarra
     steps = np.rint(np.abs(dq) / model.MOVE_UNIT).astype(np.int64)
     one_step = (steps <= 1).all(axis=1) & np.allclose(np.abs(dq), steps * model.MOVE_UNIT)
     n_turn = (steps > 0).sum(axis=1)
-    pos_change = np.linalg.norm(fk.end_position_world[g_idx] - fk.end_position_world[s_idx],
+    pos_change = np.linalg.norm(fk.end_position_root[g_idx] - fk.end_position_root[s_idx],
                                 axis=1)
-    nrm_change = np.abs(fk.end_normal_world[g_idx] - fk.end_normal_world[s_idx]).max(axis=1)
+    nrm_change = np.abs(fk.end_normal_root[g_idx] - fk.end_normal_root[s_idx]).max(axis=1)
     moved = (pos_change > 0.01) | (nrm_change > 1e-6)
     occupied = (boxes[s_idx] == dock[g_idx][:, None, :]).all(axis=2).any(axis=1)
     keep = one_step & (n_turn >= 1) & (n_turn <= 3) & moved & ~occupied
@@ -294,7 +294,7 @@ from the goal outwards seeded from the previous one (so they stay on the final j
 vector's branch), executed as consecutive moves; *improved: normal kept aligned*, the
 report's approach step, then the last 12 mm on a path that keeps the end normal on the
 goal's (integrated from the goal outwards in the null space of the normal's Jacobian,
-`roombots.docking.aligned_retreat`), through waypoints about 3 mm apart; *improved: best*,
+`roombots.programs.docking.aligned_retreat`), through waypoints about 3 mm apart; *improved: best*,
 the supervisor simulates all of these and keeps the smallest docking angle.
 
 Why the straight line is not enough: shape positions are singular configurations of the

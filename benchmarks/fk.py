@@ -1,6 +1,6 @@
 """Forward kinematics benchmark: configurations per second on one core.
 
-Times :func:`roombots.kinematics.forward_kinematics` (the full result: 8
+Times :func:`roombots.model.kinematics.forward_kinematics` (the full result: 8
 submodule frames, 4 element centres, 20 connector frames, the end connector) on
 batches of random joint vectors, against a naive baseline in the same run: one
 configuration at a time through the same chain with 3×3 numpy products. Prints a
@@ -26,8 +26,8 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from roombots import model  # noqa: E402
-from roombots.kinematics import CONNECTOR2SUB, CONNECTOR_SUBMODULE, forward_kinematics  # noqa: E402
-from roombots.model import BOX, HALF_CUBE, Connection  # noqa: E402
+from roombots.model.constants import BOX, HALF_CUBE, Connection  # noqa: E402
+from roombots.model.kinematics import CONNECTOR2SUB, CONNECTOR_SUBMODULE, forward_kinematics  # noqa: E402
 
 ROOT = Path(__file__).parents[1]
 
@@ -41,7 +41,7 @@ def naive_fk(q: np.ndarray, connection: Connection) -> tuple[np.ndarray, ...]:
     """The same result for one joint vector (6,), the straightforward way."""
     x = model.LONG_AXIS
     n = model.DIAGONAL
-    r = model.ROOT2WORLD.copy()
+    r = model.ROOT_ELEMENT2ROOT.copy()
     c = np.zeros(3)
     rots, centres = [], []
     for m in range(2):
@@ -99,8 +99,8 @@ def main() -> None:
     naive = [naive_fk(qi, conn) for qi in qn]
     t_naive = time.perf_counter() - t0
     fk = forward_kinematics(qn, conn)
-    agree = float(max(np.abs(fk.connector_positions_world - np.array([r[3] for r in naive])).max(),
-                      np.abs(fk.sub2world - np.array([r[0] for r in naive])).max()))
+    agree = float(max(np.abs(fk.connector_positions_root - np.array([r[3] for r in naive])).max(),
+                      np.abs(fk.sub2root - np.array([r[0] for r in naive])).max()))
 
     best = max(r["configs_per_s"] for r in rows)
     report = {

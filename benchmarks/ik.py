@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from roombots.ik import IKSettings, IKStatus, solve_ik
-from roombots.kinematics import forward_kinematics
-from roombots.shapes import shape_table
+from roombots.model.ik import IKSettings, IKStatus, solve_ik
+from roombots.model.kinematics import forward_kinematics
+from roombots.model.shapes import shape_table
 
 
 def random_targets(n: int, radius: float, connection: str, seed: int) -> tuple[np.ndarray, ...]:

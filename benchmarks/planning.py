@@ -12,7 +12,7 @@ wraps like our moves) with a validity checker on our geometry (the metamodule's 
 cloud at the pose, from the same cloud code as the edges, against the occupancy, and
 self-collision at the pose) and its usual discrete motion check (the space's
 default resolution). Each OMPL path is then swept under the servo law with
-:func:`roombots.cloud.compute_cloud` (the exact cloud of what the robot would do,
+:func:`roombots.clouds.api.compute_cloud` (the exact cloud of what the robot would do,
 waypoint to waypoint) and checked against the occupancy.
 
 Prints the tables and writes benchmarks/out/planning.json and docs/results/planning.md.
@@ -51,11 +51,11 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from roombots import model  # noqa: E402
-from roombots.cloud import compute_cloud, compute_clouds  # noqa: E402
-from roombots.grid import Grid  # noqa: E402
-from roombots.kinematics import submodule_poses  # noqa: E402
-from roombots.model import BOX, Connection  # noqa: E402
-from roombots.planner import (  # noqa: E402
+from roombots.clouds.api import compute_cloud, compute_clouds  # noqa: E402
+from roombots.model.constants import BOX, Connection  # noqa: E402
+from roombots.model.grid import Grid  # noqa: E402
+from roombots.model.kinematics import submodule_poses  # noqa: E402
+from roombots.planning.planner import (  # noqa: E402
     PathResult,
     PlannerSettings,
     astar,
@@ -63,7 +63,7 @@ from roombots.planner import (  # noqa: E402
     greedy_report,
     prepare,
 )
-from roombots.roadmap import Roadmap  # noqa: E402
+from roombots.planning.roadmap import Roadmap  # noqa: E402
 
 # --- the roadmap ---------------------------------------------------------------------
 
@@ -82,9 +82,9 @@ def proxy_roadmap(connection: str, samples: int = 8) -> Roadmap:
     """Milestones and neighbour edges of the database, with cheap stand-in clouds: the
     element boxes at ``samples`` poses along each move (joint-linear), and the servo
     law's durations. Only for trying the benchmark without a database."""
-    from roombots.milestones import milestone_ids, neighbour_pairs
-    from roombots.motion import simulate_moves
-    from roombots.shapes import shape_table
+    from roombots.model.motion import simulate_moves
+    from roombots.model.shapes import shape_table
+    from roombots.planning.milestones import milestone_ids, neighbour_pairs
 
     table = shape_table(connection)
     rows = milestone_ids(table)

@@ -35,8 +35,9 @@ sys.path.insert(0, str(ROOT))
 
 from db import DEFAULT_DB_PATH  # noqa: E402
 from db.store import open_store  # noqa: E402
-from roombots import model, planner  # noqa: E402
-from roombots.roadmap import Roadmap  # noqa: E402
+from roombots import model  # noqa: E402
+from roombots.planning import planner  # noqa: E402
+from roombots.planning.roadmap import Roadmap  # noqa: E402
 
 OUT_JSON = ROOT / "benchmarks" / "out" / "server.json"
 OUT_MD = ROOT / "docs" / "results" / "server.md"

@@ -39,8 +39,8 @@ def cloud_report(args: argparse.Namespace) -> dict[str, Any]:
     import numpy as np
 
     from roombots import model
-    from roombots.cloud import CloudSettings, compute_cloud
-    from roombots.motion import MotionLaw, MotionSettings
+    from roombots.clouds.api import CloudSettings, compute_cloud
+    from roombots.model.motion import MotionLaw, MotionSettings
 
     points = [args.q_from, *args.via, args.q_to]
     names = ["--from", *[f"--via {i + 1}" for i in range(len(args.via))], "--to"]

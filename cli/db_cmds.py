@@ -13,7 +13,7 @@ from cli.common import print_json
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Add the database subcommands."""
     from db import DEFAULT_DB_PATH
-    from roombots.model import Connection
+    from roombots.model.constants import Connection
 
     names = [c.value for c in Connection]
     p = sub.add_parser(
@@ -55,7 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 def run_build(args: argparse.Namespace) -> int:
     """``roombots build-db``."""
     from db.build import build_database
-    from roombots.milestones import DEFAULT_NEIGHBOURS, NeighbourSettings
+    from roombots.planning.milestones import DEFAULT_NEIGHBOURS, NeighbourSettings
 
     neighbours = NeighbourSettings(
         max_joint_change=(DEFAULT_NEIGHBOURS.max_joint_change if args.max_joint_change is None

@@ -66,29 +66,29 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 def fk_report(q_rad: Any, connection: str) -> dict[str, Any]:
     """Forward kinematics of one joint vector as a JSON-able dict."""
     from roombots import model
-    from roombots.kinematics import forward_kinematics
+    from roombots.model.kinematics import forward_kinematics
 
     fk = forward_kinematics(q_rad, connection)
     connectors = {}
     for i in range(20):
         name = f"{i // 10}:{model.CONNECTOR_NAMES[i % 10]}"
         connectors[name] = {
-            "position": rounded(fk.connector_positions_world[0, i]),
-            "rotation": rounded(fk.connector2world[0, i]),
+            "position": rounded(fk.connector_positions_root[0, i]),
+            "rotation": rounded(fk.connector2root[0, i]),
         }
     return {
         "connection": fk.connection.value,
         "q_rad": rounded(fk.q[0]),
         "q_move": rounded(model.move_from_rad(fk.q[0])),
         "element_boxes": fk.element_boxes[0].tolist(),
-        "element_centres": rounded(fk.element_centres_world[0]),
+        "element_centres": rounded(fk.element_centres_root[0]),
         "end_connector": {
-            "position": rounded(fk.end_position_world[0]),
-            "normal": rounded(fk.end_normal_world[0]),
-            "rotation": rounded(fk.end2world[0]),
+            "position": rounded(fk.end_position_root[0]),
+            "normal": rounded(fk.end_normal_root[0]),
+            "rotation": rounded(fk.end2root[0]),
         },
         "submodules": [
-            {"centre": rounded(fk.sub_centres_world[0, k]), "rotation": rounded(fk.sub2world[0, k])}
+            {"centre": rounded(fk.sub_centres_root[0, k]), "rotation": rounded(fk.sub2root[0, k])}
             for k in range(8)
         ],
         "connectors": connectors,
@@ -112,7 +112,7 @@ def run_fk(args: argparse.Namespace) -> int:
 
 def run_shapes(args: argparse.Namespace) -> int:
     """``roombots shapes``."""
-    from roombots.shapes import shape_table
+    from roombots.model.shapes import shape_table
 
     t = shape_table(args.connection)
     rows = [
@@ -142,7 +142,7 @@ def ik_target(args: argparse.Namespace) -> Any:
     """Target frame (4, 4) from ``--reach`` or ``--position``/``--rotation``."""
     import numpy as np
 
-    from roombots.ik import check_target, target_from_reach
+    from roombots.model.ik import check_target, target_from_reach
 
     if args.reach is not None:
         if args.rotation is not None:
@@ -157,7 +157,7 @@ def ik_target(args: argparse.Namespace) -> Any:
 
 
 def ik_report(result: Any, target: Any) -> dict[str, Any]:
-    """An :class:`roombots.ik.IKResult` as a JSON-able dict."""
+    """An :class:`roombots.model.ik.IKResult` as a JSON-able dict."""
     from roombots import model
 
     return {
@@ -179,8 +179,8 @@ def run_ik(args: argparse.Namespace) -> int:
     """``roombots ik``."""
     from dataclasses import replace
 
-    from roombots.backward import solve_ik_backward
-    from roombots.ik import DEFAULT_IK, solve_ik
+    from roombots.model.backward import solve_ik_backward
+    from roombots.model.ik import DEFAULT_IK, solve_ik
 
     target = ik_target(args)
     seed = None if args.seed is None else joints_rad(args.seed, args.units, "--seed")
@@ -208,7 +208,7 @@ def run_urdf(args: argparse.Namespace) -> int:
     import sys
     from pathlib import Path
 
-    from roombots.urdf import urdf_xml, write_meshes, write_urdf
+    from roombots.model.urdf import urdf_xml, write_meshes, write_urdf
 
     if args.out is not None:
         path = write_urdf(args.out, args.connection)

@@ -24,7 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     add_connection(p)
     add_units(p)
     p.add_argument("--occupancy", nargs="+", type=int, default=None, metavar="N",
-                   help="occupied world boxes as i j k triples")
+                   help="occupied boxes of the program frame (the root frame at the start), "
+                        "as i j k triples")
     p.add_argument("--vc", choices=["vc", "vc_rule", "best"], default="vc_rule",
                    help="what the VC suffix does (default %(default)s)")
     p.add_argument("--plate-method", choices=["vc", "aligned"], default="vc",
@@ -38,9 +39,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run_program_cmd(args: argparse.Namespace) -> int:
-    from roombots.docking import ApproachMethod
-    from roombots.instructions import parse_program
-    from roombots.program import ProgramSettings, program_result_to_dict, run_program
+    from roombots.programs.docking import ApproachMethod
+    from roombots.programs.instructions import parse_program
+    from roombots.programs.runner import ProgramSettings, program_result_to_dict, run_program
 
     text = sys.stdin.read() if args.file == "-" else Path(args.file).read_text()
     occupancy = None
@@ -71,7 +72,7 @@ def run_program_cmd(args: argparse.Namespace) -> int:
 
 
 def run_handover(args: argparse.Namespace) -> int:
-    from roombots.plates import handover_program
+    from roombots.programs.plates import handover_program
 
     h = handover_program()
     sys.stdout.write(h.program)

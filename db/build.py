@@ -3,14 +3,15 @@
 Steps (format in ``docs/database.md``):
 
 1. For each connection type: the milestones (valid shape positions) and the directed
-   neighbour pairs (:func:`roombots.milestones.neighbour_pairs`), and, on request, every
+   neighbour pairs (:func:`roombots.planning.milestones.neighbour_pairs`), and, on request, every
    ordered pair of shape positions with joint 5 at 0 (direct moves, absolute targets).
-2. Each move has a canonical key (:func:`roombots.milestones.canonical_keys`): moves that
-   differ only by joint 0 (turns of the whole metamodule about the world diagonal) or by
+2. Each move has a canonical key (:func:`roombots.planning.milestones.canonical_keys`): moves that
+   differ only by joint 0 (turns of the whole metamodule about the root-frame diagonal) or by
    joint 5's start value share one cloud, and mirror-image moves (SRS <-> SRZ, PAR and PER
    with themselves) share one up to the x <-> y reflection
-   (:func:`roombots.milestones.representative_keys`). Every distinct cloud is computed once, in
-   chunks of ``chunk_size`` moves (one batched :func:`roombots.cloud.compute_clouds`
+   (:func:`roombots.planning.milestones.representative_keys`). Every distinct cloud is computed
+   once, in
+   chunks of ``chunk_size`` moves (one batched :func:`roombots.clouds.api.compute_clouds`
    call each), on local processes or a Dask cluster; durations and EETL are computed for
    every edge (they depend on joint 5).
 3. Every finished chunk is committed to ``<out>.partial`` at once, so a killed build
@@ -44,9 +45,11 @@ import numpy as np
 from db import DEFAULT_DB_PATH, SCHEMA_PATH, SCHEMA_VERSION
 from db.errors import DatabaseError
 from roombots import model
-from roombots.cloud import DEFAULT_CLOUD, CloudSettings, compute_clouds
-from roombots.grid import U64, Grid
-from roombots.milestones import (
+from roombots.clouds.api import DEFAULT_CLOUD, CloudSettings, compute_clouds
+from roombots.model.constants import Connection, FloatArray, IntArray
+from roombots.model.grid import U64, Grid
+from roombots.model.shapes import ShapeTable, shape_table
+from roombots.planning.milestones import (
     DEFAULT_NEIGHBOURS,
     NeighbourSettings,
     canonical_keys,
@@ -56,8 +59,6 @@ from roombots.milestones import (
     representative_keys,
     wrapped_increments,
 )
-from roombots.model import Connection, FloatArray, IntArray
-from roombots.shapes import ShapeTable, shape_table
 
 ProgressFn = Callable[[int, int], None]
 """Progress callback: (moves done, moves in total)."""
@@ -187,7 +188,7 @@ def run_task(task: Task) -> tuple[str, bytes]:
                  durations=np.array([c.duration_s for c in clouds], dtype=np.float64),
                  collision=collision)
     elif task.kind == "eetl":
-        from roombots.eetl import eetl_timed
+        from roombots.clouds.eetl import eetl_timed
 
         res = eetl_timed(task.q_from, task.q_to, task.connection, task.cloud.motion)
         np.savez(buf, eetl=np.asarray(res.length, dtype=np.float64),
@@ -591,9 +592,9 @@ def _finalise(con: sqlite3.Connection, plans: list[_ConnectionPlan], settings: B
         "connections": [p.connection.value for p in plans],
         "direct_pairs": [c.value for c in settings.direct_pairs],
         "limit": settings.limit,
-        "symmetry": "joint 0 (turns about the world diagonal, box (i,j,k) -> (k,i,j)), "
+        "symmetry": "joint 0 (turns about the root-frame diagonal, box (i,j,k) -> (k,i,j)), "
                     "joint 5's start value, mirror (SRS<->SRZ, PAR, PER; box (i,j,k) -> "
-                    "(j,i,k)); see roombots/milestones.py",
+                    "(j,i,k)); see roombots/planning/milestones.py",
         "clouds_computed": computed,
         "counts": counts,
         "checksum": checksum,

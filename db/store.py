@@ -4,7 +4,7 @@ Example::
 
     from db.store import open_store
     store = open_store("db/roombots.sqlite")
-    roadmap = store.roadmap("SRS")        # roombots.roadmap.Roadmap, bitsets (E, W) uint64
+    roadmap = store.roadmap("SRS")        # roombots.planning.roadmap.Roadmap, bitsets (E, W) uint64
     index = store.edge_index("SRS")
     e = index.find(0, 5)                  # edge id of milestone 0 -> 5, or None
 
@@ -32,10 +32,10 @@ import numpy.typing as npt
 from db import DEFAULT_DB_PATH, SCHEMA_VERSION
 from db.build import database_hash
 from db.errors import REBUILD_HINT, DatabaseError
-from roombots.cloud import DEFAULT_CLOUD, Cloud, CloudSettings, SelfCollision
-from roombots.grid import U64, Grid
-from roombots.model import Connection, FloatArray, IntArray
-from roombots.roadmap import Roadmap
+from roombots.clouds.api import DEFAULT_CLOUD, Cloud, CloudSettings, SelfCollision
+from roombots.model.constants import Connection, FloatArray, IntArray
+from roombots.model.grid import U64, Grid
+from roombots.planning.roadmap import Roadmap
 
 
 @dataclass(frozen=True)

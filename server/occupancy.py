@@ -1,10 +1,10 @@
-"""Occupancy objects of the API -> bitsets over the database's grid (via roombots.grid)."""
+"""Occupancy objects of the API -> bitsets over the database's grid (via roombots.model.grid)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from roombots.grid import U64, Grid
+from roombots.model.grid import U64, Grid
 from server.schemas import Occupancy
 
 

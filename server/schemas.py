@@ -10,7 +10,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from roombots.model import Connection
+from roombots.model.constants import Connection
 
 Units = Literal["move", "rad"]
 JointValue = Annotated[float, Field(ge=-1.0e4, le=1.0e4, allow_inf_nan=False)]
@@ -253,7 +253,7 @@ class ProgramIn(Strict):
         description="the program: one instruction per line (step, lock, unlock, move, reach, "
         "movebw, reachbw, plate, grab, release, with VC/Line/Plate suffixes)")
     occupancy: Occupancy | None = Field(
-        None, description="occupied world boxes (the root frame at the start)")
+        None, description="occupied boxes of the program frame (the root frame at the start)")
     q_start: JointVector | None = Field(None, description="start joint vector (default 0)")
 
     model_config = ConfigDict(extra="forbid", json_schema_extra={

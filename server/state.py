@@ -3,7 +3,7 @@
 One :class:`Supervisor` object owns everything the routes share (no module globals),
 so that a future multi-metamodule supervisor can hold several of them or extend it.
 Roadmaps are loaded once per connection (the edge clouds as numpy bitsets); clouds of
-moves that are not in the database are computed with :mod:`roombots.cloud` and kept in a
+moves that are not in the database are computed with :mod:`roombots.clouds.api` and kept in a
 bounded LRU cache.
 """
 
@@ -20,10 +20,10 @@ import numpy as np
 
 from db.errors import DatabaseError
 from db.store import Milestones, Store, open_store
-from roombots.cloud import DEFAULT_CLOUD, Cloud, CloudSettings, compute_clouds
-from roombots.grid import U64, Grid
-from roombots.model import Connection, FloatArray, IntArray, rad_from_move, wrap_angle
-from roombots.roadmap import Roadmap
+from roombots.clouds.api import DEFAULT_CLOUD, Cloud, CloudSettings, compute_clouds
+from roombots.model.constants import Connection, FloatArray, IntArray, rad_from_move, wrap_angle
+from roombots.model.grid import U64, Grid
+from roombots.planning.roadmap import Roadmap
 from server.settings import ServerSettings
 
 MATCH_TOLERANCE = 1e-6
@@ -139,7 +139,7 @@ class Supervisor:
         self._lock = threading.Lock()
         self._edge_clouds: dict[tuple[Connection, int], ServedCloud] = {}
         self.available = tuple(Connection.parse(c) for c in store.connections)
-        from roombots.planner import PlannerSettings
+        from roombots.planning.planner import PlannerSettings
 
         self.planner_settings = PlannerSettings(edge_check=settings.edge_check)
 
@@ -149,7 +149,7 @@ class Supervisor:
         ``settings.preload``, load every connection's roadmap."""
         sup = cls(open_store(Path(settings.db)), settings)
         if settings.preload:
-            from roombots.planner import prepare
+            from roombots.planning.planner import prepare
 
             for conn in sup.available:
                 prepare(sup.connection(conn).roadmap)

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from roombots import model
-from roombots.model import FloatArray
+from roombots.model.constants import FloatArray
 
 
 def rad_from_units(values: Sequence[float] | Sequence[Sequence[float]], units: str,

@@ -3,7 +3,7 @@
 A :class:`Timeline` is sampled joint vectors (rad) with their times and, for each
 sample, the step (move) it belongs to, so that the viewer can show the cloud of each
 step as the metamodule passes through it. Path steps are simulated with the servo law
-(:func:`roombots.motion.simulate_moves`, all steps in one batch); a program's
+(:func:`roombots.model.motion.simulate_moves`, all steps in one batch); a program's
 trajectory comes already timed from ``/v1/programs``.
 
 The :class:`Player` advances time in a background thread (play, pause, scrub, speed)
@@ -22,8 +22,8 @@ import numpy as np
 import numpy.typing as npt
 
 from roombots import model
-from roombots.model import FloatArray, IntArray
-from roombots.motion import DEFAULT_MOTION, MotionSettings, simulate_moves
+from roombots.model.constants import FloatArray, IntArray
+from roombots.model.motion import DEFAULT_MOTION, MotionSettings, simulate_moves
 from viewer.client import PathReply, ProgramReply
 
 

@@ -21,7 +21,7 @@ import numpy.typing as npt
 import viser
 
 from roombots import model
-from roombots.model import FloatArray, IntArray
+from roombots.model.constants import FloatArray, IntArray
 from viewer.animation import (
     Player,
     Timeline,
@@ -79,14 +79,14 @@ class PlateDemo:
 def plate_demo() -> PlateDemo:
     """The model package's hand-over of report 2.5 when it can build one, else a lift."""
     try:
-        from roombots.plates import handover_program  # type: ignore[attr-defined]
+        from roombots.programs.plates import handover_program  # type: ignore[attr-defined]
 
         h = handover_program()
     except Exception as exc:  # not there, or it cannot build one: a simple lift instead
         return PlateDemo(PLATE_DEMO, None, None, f"the built-in lift (hand-over: {exc})")
     return PlateDemo(str(h.program), np.asarray(h.b_root2world, dtype=np.float64),
                      np.asarray(h.occupancy_a, dtype=np.int64).reshape(-1, 3),
-                     "the hand-over of roombots.plates")
+                     "the hand-over of roombots.programs.plates")
 
 
 @dataclass(frozen=True)

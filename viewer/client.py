@@ -16,7 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from roombots import model
-from roombots.model import FloatArray, IntArray
+from roombots.model.constants import FloatArray, IntArray
 
 
 class SupervisorError(RuntimeError):

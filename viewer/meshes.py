@@ -3,7 +3,7 @@
 A submodule is ball (r = 0.064) ∩ cube (side 0.11) cut by the plane through the
 element centre perpendicular to the diagonal ``n = (1,1,1)/√3`` (ROOMBOTS_MODEL.md,
 "Parts"); the lower half is ``n·p < 0``. When the model package provides its own
-solids (``roombots/solids.py``) they are used; otherwise the halves are built here
+solids (``roombots/model/solids.py``) they are used; otherwise the halves are built here
 with manifold3d.
 """
 
@@ -15,7 +15,7 @@ from functools import lru_cache
 import numpy as np
 
 from roombots import model
-from roombots.model import FloatArray, IntArray
+from roombots.model.constants import FloatArray, IntArray
 
 
 @dataclass(frozen=True)
@@ -33,7 +33,7 @@ class TriMesh:
     Attributes:
         vertices: shape (V, 3), float32, metres.
         faces: shape (F, 3), uint32 vertex indices.
-        source: where it came from (``"roombots.solids"`` or ``"viewer.meshes"``).
+        source: where it came from (``"roombots.model.solids"`` or ``"viewer.meshes"``).
     """
 
     vertices: FloatArray
@@ -48,15 +48,15 @@ class TriMesh:
 
 
 def _from_solids(upper: bool) -> TriMesh | None:
-    """The model package's submodule solid (``roombots.solids.submodule_mesh``)."""
+    """The model package's submodule solid (``roombots.model.solids.submodule_mesh``)."""
     try:
-        from roombots.solids import submodule_mesh as solid_mesh
+        from roombots.model.solids import submodule_mesh as solid_mesh
     except ImportError:  # an older model package: build it here
         return None
     mesh = solid_mesh(upper)
     vertices = np.asarray(mesh.vertices, dtype=np.float32)
     faces = np.asarray(mesh.faces, dtype=np.uint32)
-    return TriMesh(vertices, faces, "roombots.solids")
+    return TriMesh(vertices, faces, "roombots.model.solids")
 
 
 @lru_cache(maxsize=4)

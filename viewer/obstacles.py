@@ -11,7 +11,7 @@ from collections.abc import Callable, Iterable
 
 import numpy as np
 
-from roombots.model import IntArray
+from roombots.model.constants import IntArray
 from viewer.client import GridInfo
 
 

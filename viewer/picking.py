@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from roombots.model import BOX
+from roombots.model.constants import BOX
 
 Box = tuple[int, int, int]
 

@@ -2,7 +2,7 @@
 
 Metamodules are 8 submodule meshes each (the two halves of every element in two
 shades, module 0 blue, module 1 orange) plus a red disc on the end connector
-(module 1's C3X), placed by :func:`roombots.kinematics.forward_kinematics`. A new pose
+(module 1's C3X), placed by :func:`roombots.model.kinematics.forward_kinematics`. A new pose
 only sets each node's ``wxyz``/``position`` (no mesh is re-uploaded). Obstacles and
 clouds are one batched mesh each, so hundreds of boxes cost one message.
 
@@ -30,8 +30,8 @@ import viser
 from scipy.spatial.transform import Rotation
 
 from roombots import model
-from roombots.kinematics import CONNECTOR_SUBMODULE, forward_kinematics
-from roombots.model import BOX, FloatArray, IntArray
+from roombots.model.constants import BOX, FloatArray, IntArray
+from roombots.model.kinematics import CONNECTOR_SUBMODULE, forward_kinematics
 from viewer.client import GridInfo
 from viewer.meshes import box_mesh, disc_mesh, submodule_mesh
 
@@ -122,10 +122,10 @@ class Metamodule:
 class Plate:
     """A plate: its node and either a world pose or the connector that carries it.
 
-    The plate frame is :mod:`roombots.plates`': origin at the plate's connector (the
+    The plate frame is :mod:`roombots.programs.plates`': origin at the plate's connector (the
     centre of its top face), x = that connector's outward normal, the slab
     ``-t <= x <= 0``; a held plate's frame is its connector's frame composed with
-    ``roombots.plates.PLATE2CONNECTOR`` (face to face).
+    ``roombots.programs.plates.PLATE2CONNECTOR`` (face to face).
 
     Attributes:
         plate2world: its pose (4, 4) (updated while carried).
@@ -236,7 +236,7 @@ class RobotScene:
     ) -> None:
         """Place metamodule ``robot`` at joint vector ``q`` (rad), shape (6,).
 
-        ``backward`` roots the chain at module 1's C3X (:mod:`roombots.backward`) instead
+        ``backward`` roots the chain at module 1's C3X (:mod:`roombots.model.backward`) instead
         of module 0's C0X; ``root2world`` (4, 4) moves its root frame in the world. Either
         left ``None`` keeps the previous value.
         """
@@ -246,12 +246,12 @@ class RobotScene:
         if backward is not None:
             rb.backward = bool(backward)
         if rb.backward:
-            from roombots.backward import backward_kinematics
+            from roombots.model.backward import backward_kinematics
 
             fk = backward_kinematics(q, rb.connection)
         else:
             fk = forward_kinematics(q, rb.connection)
-        wxyz = wxyz_from_matrix(fk.sub2world[0])
+        wxyz = wxyz_from_matrix(fk.sub2root[0])
         with self.server.atomic(), self._lock:
             if root2world is not None:
                 t = np.asarray(root2world, dtype=np.float64)
@@ -261,13 +261,13 @@ class RobotScene:
                 rb.frame.wxyz = wxyz_from_matrix(rb.root2world)
                 rb.frame.position = rb.root_position
             rb.q = fk.q[0].copy()
-            rb.sub2root = fk.sub2world[0]
-            rb.sub_centres_root = fk.sub_centres_world[0]
-            rb.connector2root = fk.connector2world[0]
-            rb.connector_positions_root = fk.connector_positions_world[0]
+            rb.sub2root = fk.sub2root[0]
+            rb.sub_centres_root = fk.sub_centres_root[0]
+            rb.connector2root = fk.connector2root[0]
+            rb.connector_positions_root = fk.connector_positions_root[0]
             for k, handle in enumerate(rb.subs):
                 handle.wxyz = wxyz[k]
-                handle.position = fk.sub_centres_world[0, k]
+                handle.position = fk.sub_centres_root[0, k]
             self._update_carried_plates(robot)
 
     # --- obstacles -----------------------------------------------------------
@@ -398,7 +398,7 @@ class RobotScene:
         plate.handle.position = centre
 
     def _update_carried_plates(self, robot: int) -> None:
-        from roombots.plates import PLATE2CONNECTOR
+        from roombots.programs.plates import PLATE2CONNECTOR
 
         for plate in self.plates.values():
             if plate.carrier is None or plate.carrier[0] != robot:

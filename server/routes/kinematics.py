@@ -8,7 +8,7 @@ import numpy as np
 from fastapi import APIRouter
 
 from roombots import model
-from roombots.kinematics import forward_kinematics
+from roombots.model.kinematics import forward_kinematics
 from server.schemas import ERROR_RESPONSES, FKIn, IKIn, IKOut, PoseTarget
 from server.units import rad_from_units, units_from_rad
 
@@ -26,19 +26,19 @@ def fk_object(q_rad: np.ndarray, connection: model.Connection) -> dict[str, Any]
     connectors = {}
     for i in range(20):
         name = f"{i // 10}:{model.CONNECTOR_NAMES[i % 10]}"
-        connectors[name] = {"position": _r(fk.connector_positions_world[0, i]),
-                            "rotation": _r(fk.connector2world[0, i])}
+        connectors[name] = {"position": _r(fk.connector_positions_root[0, i]),
+                            "rotation": _r(fk.connector2root[0, i])}
     return {
         "connection": fk.connection.value,
         "q_rad": _r(fk.q[0]),
         "q_move": _r(model.move_from_rad(fk.q[0])),
         "element_boxes": fk.element_boxes[0].tolist(),
-        "element_centres": _r(fk.element_centres_world[0]),
-        "end_connector": {"position": _r(fk.end_position_world[0]),
-                          "normal": _r(fk.end_normal_world[0]),
-                          "rotation": _r(fk.end2world[0])},
-        "submodules": [{"centre": _r(fk.sub_centres_world[0, k]),
-                        "rotation": _r(fk.sub2world[0, k])} for k in range(8)],
+        "element_centres": _r(fk.element_centres_root[0]),
+        "end_connector": {"position": _r(fk.end_position_root[0]),
+                          "normal": _r(fk.end_normal_root[0]),
+                          "rotation": _r(fk.end2root[0])},
+        "submodules": [{"centre": _r(fk.sub_centres_root[0, k]),
+                        "rotation": _r(fk.sub2root[0, k])} for k in range(8)],
         "connectors": connectors,
     }
 
@@ -53,7 +53,7 @@ async def fk(body: FKIn) -> dict[str, Any]:
 def ik(body: IKIn) -> IKOut:
     """A joint vector that puts the end connector on the target frame (``reach`` arguments
     or a position and rotation in the root frame); the status says whether it did."""
-    from roombots.ik import DEFAULT_IK, IKSettings, solve_ik, target_from_reach
+    from roombots.model.ik import DEFAULT_IK, IKSettings, solve_ik, target_from_reach
 
     target: np.ndarray
     if isinstance(body.target, PoseTarget):
@@ -71,8 +71,8 @@ def ik(body: IKIn) -> IKOut:
         res = solve_ik(target, body.connection, seed, settings)
     except ValueError as exc:
         msg = str(exc)
-        if msg.startswith("target2world"):
-            msg = "target.rotation" + msg[len("target2world"):]
+        if msg.startswith("target2root"):
+            msg = "target.rotation" + msg[len("target2root"):]
         raise ValueError(msg) from None
     return IKOut(
         status=res.status.value, q=units_from_rad(res.q, body.units),

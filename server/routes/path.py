@@ -1,8 +1,8 @@
 """``POST /v1/path``: a collision-free path of milestones between two milestones.
 
 ``astar`` masks every edge whose cloud meets the occupancy and runs A* on the rest
-(:func:`roombots.planner.astar`); ``report`` is the report's greedy depth-first search
-(:func:`roombots.planner.greedy_report`), kept for comparison. Every path found is
+(:func:`roombots.planning.planner.astar`); ``report`` is the report's greedy depth-first search
+(:func:`roombots.planning.planner.greedy_report`), kept for comparison. Every path found is
 re-verified against the occupancy (its edges chained, each cloud AND the occupancy zero,
 the start's boxes free) before it is sent.
 """
@@ -16,7 +16,8 @@ import numpy as np
 from fastapi import APIRouter, Response
 from starlette.concurrency import run_in_threadpool
 
-from roombots import model, planner
+from roombots import model
+from roombots.planning import planner
 from server.deps import SupervisorDep
 from server.occupancy import words_from_occupancy
 from server.responses import json_response

@@ -1,9 +1,10 @@
 """``POST /v1/programs``: run an instruction program (the report's language) given as text.
 
-The text is parsed by :func:`roombots.instructions.parse_program` (a bad line is a 422 with
-its line number and what was expected) and run by :func:`roombots.program.run_program`:
+The text is parsed by :func:`roombots.programs.instructions.parse_program` (a bad line is a 422 with
+its line number and what was expected) and run by :func:`roombots.programs.runner.run_program`:
 the timed joint trajectory, lock events, each move's cloud and whether it is free in the
-optional occupancy (world boxes, the root frame at the start), plates, approaches, issues.
+optional occupancy (boxes of the program frame: the root frame at the start), plates,
+approaches, issues.
 """
 
 from __future__ import annotations
@@ -13,8 +14,8 @@ from typing import Any
 import numpy as np
 from fastapi import APIRouter
 
-from roombots.instructions import ProgramError, parse_program
-from roombots.program import ProgramSettings, run_program
+from roombots.programs.instructions import ProgramError, parse_program
+from roombots.programs.runner import ProgramSettings, run_program
 from server.deps import SupervisorDep
 from server.schemas import ERROR_RESPONSES, ProgramIn
 from server.units import rad_from_units, units_from_rad
@@ -27,7 +28,7 @@ def _r(a: Any, digits: int = 9) -> Any:
 
 
 def result_object(res: Any, units: str) -> dict[str, Any]:
-    """A :class:`roombots.program.ProgramResult` as the JSON object of docs/api.md."""
+    """A :class:`roombots.programs.runner.ProgramResult` as the JSON object of docs/api.md."""
     moves = []
     for m in res.moves:
         cloud = m.cloud

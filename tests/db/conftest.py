@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 
 from db.build import BuildResult, build_database
-from roombots.milestones import NeighbourSettings
+from roombots.planning.milestones import NeighbourSettings
 
 SMALL: dict[str, Any] = {
     "connections": ["SRS"],

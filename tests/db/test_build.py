@@ -19,12 +19,12 @@ import pytest
 from db.build import BuildResult, build_database, database_hash, partial_path, verify_database
 from db.errors import DatabaseError
 from roombots import model
-from roombots.cloud import compute_clouds
-from roombots.eetl import eetl
-from roombots.grid import Grid
-from roombots.milestones import neighbour_pairs, wrapped_increments
-from roombots.motion import simulate_moves
-from roombots.shapes import shape_table
+from roombots.clouds.api import compute_clouds
+from roombots.clouds.eetl import eetl
+from roombots.model.grid import Grid
+from roombots.model.motion import simulate_moves
+from roombots.model.shapes import shape_table
+from roombots.planning.milestones import neighbour_pairs, wrapped_increments
 from tests.db.conftest import SMALL, SMALL_ARGS, content
 
 REPO = Path(__file__).resolve().parents[2]

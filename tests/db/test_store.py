@@ -13,8 +13,8 @@ import pytest
 from db.build import BuildResult, partial_path
 from db.errors import DatabaseError
 from db.store import open_store
-from roombots.cloud import CloudSettings
-from roombots.shapes import shape_table
+from roombots.clouds.api import CloudSettings
+from roombots.model.shapes import shape_table
 
 
 def _copy(small_db: tuple[Path, BuildResult], tmp_path: Path, name: str = "copy.sqlite") -> Path:
@@ -177,7 +177,7 @@ def test_wrong_row_count(small_db: tuple[Path, BuildResult], tmp_path: Path) -> 
 def test_direct_clouds(tmp_path: Path) -> None:
     """A build with the direct clouds of one source: the stored clouds are the absolute moves."""
     from db.build import build_database
-    from roombots.cloud import compute_clouds
+    from roombots.clouds.api import compute_clouds
     from tests.db.conftest import SMALL
 
     out = tmp_path / "direct.sqlite"

@@ -13,8 +13,8 @@ import pytest
 
 from db.store import open_store
 from roombots import model
-from roombots.cloud import compute_clouds
-from roombots.grid import Grid
+from roombots.clouds.api import compute_clouds
+from roombots.model.grid import Grid
 
 
 @pytest.fixture(scope="module")
@@ -174,7 +174,7 @@ def test_path_statuses(client: httpx.Client, roadmap) -> None:  # type: ignore[n
 
 def test_every_path_returned_is_free_under_the_cloud_code(client: httpx.Client,
                                                           roadmap) -> None:  # type: ignore[no-untyped-def]
-    """Random occupancies; every returned step's cloud, recomputed with roombots.cloud, is
+    """Random occupancies; every returned step's cloud, recomputed with roombots.clouds.api, is
     disjoint from the occupancy."""
     rng = np.random.default_rng(5)
     grid: Grid = roadmap.grid

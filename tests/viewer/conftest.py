@@ -60,7 +60,7 @@ def _database(tmp: Path) -> Path:
         except Exception:  # stale or partial default database: build a small one
             pass
     from db.build import build_database
-    from roombots.milestones import NeighbourSettings
+    from roombots.planning.milestones import NeighbourSettings
 
     out = tmp / "viewer-test.sqlite"
     build_database(out, connections=["SRS"], workers=1, limit=1, chunk_size=8,

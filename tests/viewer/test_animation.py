@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from roombots import model
-from roombots.motion import simulate_moves
+from roombots.model.motion import simulate_moves
 from viewer.animation import (
     Player,
     timeline_from_moves,

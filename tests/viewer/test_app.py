@@ -127,7 +127,7 @@ def test_clicks_add_and_remove_boxes(viewer: ViewerHandle) -> None:
         app.set_obstacles([[99, 0, 0]])
 
 
-def _sub_centres_world(app) -> np.ndarray:  # type: ignore[no-untyped-def]
+def _sub_centres_root(app) -> np.ndarray:  # type: ignore[no-untyped-def]
     rb = app.scene.robots[0]
     return rb.sub_centres_root @ rb.root2world.T + rb.root_position
 
@@ -153,10 +153,10 @@ def test_program_with_a_root_swap_is_drawn_continuously(viewer: ViewerHandle) ->
     # Just before and just after the root swap the metamodule is in the same place.
     swap = float(tl.step_starts[1])
     app.player.seek(swap - 1e-6)
-    before = _sub_centres_world(app)
+    before = _sub_centres_root(app)
     assert not app.scene.robots[0].backward
     app.player.seek(swap + 1e-6)
-    after = _sub_centres_world(app)
+    after = _sub_centres_root(app)
     assert app.scene.robots[0].backward
     np.testing.assert_allclose(after, before, atol=1e-3)
     # At the end: the last sample of the trajectory.
@@ -165,7 +165,7 @@ def test_program_with_a_root_swap_is_drawn_continuously(viewer: ViewerHandle) ->
 
 
 def test_plate_program_carries_the_plate(viewer: ViewerHandle) -> None:
-    from roombots.plates import held_plate_pose
+    from roombots.programs.plates import held_plate_pose
 
     app = viewer.app
     app.set_shape("start", [0, 0, 0, 0, 0, 0])

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from roombots.model import BOX
+from roombots.model.constants import BOX
 from viewer.client import GridInfo
 from viewer.obstacles import floor_boxes
 from viewer.picking import pick_box

@@ -8,7 +8,7 @@ import trimesh
 import viser
 
 from roombots import model
-from roombots.kinematics import forward_kinematics
+from roombots.model.kinematics import forward_kinematics
 from viewer.client import GridInfo
 from viewer.meshes import box_mesh, disc_mesh, submodule_mesh
 from viewer.scene import RobotScene, SceneSettings, matrix_from_wxyz, wxyz_from_matrix
@@ -41,7 +41,7 @@ def test_helper_meshes_are_closed() -> None:
 def test_quaternion_round_trip() -> None:
     rng = np.random.default_rng(1)
     fk = forward_kinematics(rng.uniform(-4, 4, (20, 6)), "SRS")
-    r = fk.sub2world.reshape(-1, 3, 3)
+    r = fk.sub2root.reshape(-1, 3, 3)
     np.testing.assert_allclose(matrix_from_wxyz(wxyz_from_matrix(r)), r, atol=1e-12)
 
 
@@ -64,12 +64,12 @@ def test_metamodule_nodes_follow_forward_kinematics(viser_server: viser.ViserSer
         fk = forward_kinematics(q, "SRZ")
         for k in range(8):
             rot, pos = _world_pose(scene, r, k)
-            np.testing.assert_allclose(rot, fk.sub2world[0, k], atol=1e-6)
-            np.testing.assert_allclose(pos, fk.sub_centres_world[0, k], atol=1e-6)
+            np.testing.assert_allclose(rot, fk.sub2root[0, k], atol=1e-6)
+            np.testing.assert_allclose(pos, fk.sub_centres_root[0, k], atol=1e-6)
         # The end marker is a child of sub7 on its +X face: the end connector's origin.
         rot7, pos7 = _world_pose(scene, r, 7)
         marker = rot7 @ np.asarray(scene.robots[r].end_marker.position) + pos7
-        np.testing.assert_allclose(marker, fk.end_position_world[0], atol=0.003)
+        np.testing.assert_allclose(marker, fk.end_position_root[0], atol=0.003)
 
 
 def test_second_metamodule_has_its_own_root_pose(viser_server: viser.ViserServer) -> None:
@@ -80,8 +80,8 @@ def test_second_metamodule_has_its_own_root_pose(viser_server: viser.ViserServer
     fk = forward_kinematics(model.rad_from_move([0, 1, 0, 0, 0, 0]), "PAR")
     for k in range(8):
         rot, pos = _world_pose(scene, r, k)
-        np.testing.assert_allclose(rot, turn @ fk.sub2world[0, k], atol=1e-6)
-        np.testing.assert_allclose(pos, turn @ fk.sub_centres_world[0, k] + [0.44, 0, 0],
+        np.testing.assert_allclose(rot, turn @ fk.sub2root[0, k], atol=1e-6)
+        np.testing.assert_allclose(pos, turn @ fk.sub_centres_root[0, k] + [0.44, 0, 0],
                                    atol=1e-6)
     assert len(scene.robots) == 2
 
@@ -142,7 +142,7 @@ def test_step_clouds_appear_in_order(viser_server: viser.ViserServer) -> None:
 
 
 def test_carried_plate_follows_its_connector(viser_server: viser.ViserServer) -> None:
-    from roombots.plates import held_plate_pose, plate_on_floor
+    from roombots.programs.plates import held_plate_pose, plate_on_floor
 
     scene = RobotScene(viser_server, GRID)
     r = scene.add_metamodule("SRS")
@@ -161,7 +161,7 @@ def test_carried_plate_follows_its_connector(viser_server: viser.ViserServer) ->
                                    atol=1e-6)
         # Face to face: the plate's normal is opposite the end connector's.
         fk = forward_kinematics(q, "SRS")
-        np.testing.assert_allclose(expected[:3, 0], -fk.end_normal_world[0], atol=1e-9)
+        np.testing.assert_allclose(expected[:3, 0], -fk.end_normal_root[0], atol=1e-9)
     scene.detach_plate("p")
     left = plate.plate2world.copy()
     scene.set_pose(r, np.zeros(6))
@@ -170,7 +170,7 @@ def test_carried_plate_follows_its_connector(viser_server: viser.ViserServer) ->
 
 
 def test_backward_root_and_root_pose(viser_server: viser.ViserServer) -> None:
-    from roombots.backward import backward_kinematics
+    from roombots.model.backward import backward_kinematics
 
     scene = RobotScene(viser_server, GRID)
     r = scene.add_metamodule("SRS")
@@ -181,7 +181,7 @@ def test_backward_root_and_root_pose(viser_server: viser.ViserServer) -> None:
     bk = backward_kinematics(q, "SRS")
     for k in range(8):
         rot, pos = _world_pose(scene, r, k)
-        np.testing.assert_allclose(rot, bk.sub2world[0, k], atol=1e-6)
-        np.testing.assert_allclose(pos, bk.sub_centres_world[0, k] + [0.33, 0, 0], atol=1e-6)
+        np.testing.assert_allclose(rot, bk.sub2root[0, k], atol=1e-6)
+        np.testing.assert_allclose(pos, bk.sub_centres_root[0, k] + [0.33, 0, 0], atol=1e-6)
     scene.set_pose(r, q)  # stays backward until told otherwise
     assert scene.robots[r].backward

@@ -1,0 +1,130 @@
+"""The occupancy grid: boxes centred on the root box, and bitsets over it.
+
+Bit index of box (i, j, k): ``((k - kmin)*ny + (j - jmin))*nx + (i - imin)``,
+least significant bit first (DESIGN.md, "Occupancy and cloud encoding").
+Bitsets are numpy arrays of uint64 words (word w holds bits 64w .. 64w+63);
+on the wire they are hex strings of the little-endian bytes... see
+:meth:`Grid.hex_from_words`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from roombots.model.constants import IntArray
+
+U64 = npt.NDArray[np.uint64]
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A grid of ``nx*ny*nz`` boxes from ``lo`` (inclusive), centred on the root box.
+
+    Attributes:
+        lo: lowest box (imin, jmin, kmin).
+        shape: (nx, ny, nz).
+    """
+
+    lo: tuple[int, int, int]
+    shape: tuple[int, int, int]
+
+    @classmethod
+    def centred(cls, half_extent: tuple[int, int, int]) -> Grid:
+        """The grid from ``-h`` to ``+h`` boxes along each axis."""
+        hx, hy, hz = (int(v) for v in half_extent)
+        if min(hx, hy, hz) < 0:
+            raise ValueError(f"half_extent: expected non-negative integers, got {half_extent}")
+        return cls((-hx, -hy, -hz), (2 * hx + 1, 2 * hy + 1, 2 * hz + 1))
+
+    @property
+    def hi(self) -> tuple[int, int, int]:
+        """Highest box (inclusive)."""
+        return (self.lo[0] + self.shape[0] - 1, self.lo[1] + self.shape[1] - 1,
+                self.lo[2] + self.shape[2] - 1)
+
+    @property
+    def n_bits(self) -> int:
+        """Number of boxes."""
+        return self.shape[0] * self.shape[1] * self.shape[2]
+
+    @property
+    def n_words(self) -> int:
+        """Number of uint64 words of a bitset."""
+        return (self.n_bits + 63) // 64
+
+    @property
+    def n_hex(self) -> int:
+        """Number of hex digits of a bitset on the wire (whole bytes)."""
+        return 2 * ((self.n_bits + 7) // 8)
+
+    def contains(self, boxes: npt.ArrayLike) -> npt.NDArray[np.bool_]:
+        """Whether each box (M, 3) lies in the grid, shape (M,)."""
+        b = np.asarray(boxes, dtype=np.int64).reshape(-1, 3)
+        lo = np.array(self.lo)
+        return ((b >= lo) & (b < lo + np.array(self.shape))).all(axis=1)
+
+    def bit_index(self, boxes: npt.ArrayLike, name: str = "boxes") -> IntArray:
+        """Bit index of each box, shape (M,); a box outside the grid is a ``ValueError``."""
+        b = np.asarray(boxes, dtype=np.int64).reshape(-1, 3)
+        inside = self.contains(b)
+        if not inside.all():
+            bad = b[~inside][0].tolist()
+            raise ValueError(
+                f"{name}: box {bad} is outside the grid {list(self.lo)}..{list(self.hi)}"
+            )
+        rel = b - np.array(self.lo)
+        nx, ny, _ = self.shape
+        return (rel[:, 2] * ny + rel[:, 1]) * nx + rel[:, 0]
+
+    def boxes_from_index(self, idx: npt.ArrayLike) -> IntArray:
+        """Boxes (M, 3) of bit indices (M,)."""
+        i = np.asarray(idx, dtype=np.int64)
+        nx, ny, _ = self.shape
+        out = np.stack([i % nx, (i // nx) % ny, i // (nx * ny)], axis=1)
+        return out + np.array(self.lo)
+
+    def words_from_boxes(self, boxes: npt.ArrayLike, name: str = "boxes") -> U64:
+        """Bitset (n_words,) uint64 of a set of boxes."""
+        idx = self.bit_index(boxes, name)
+        bits = np.zeros(self.n_words * 64, dtype=np.uint8)
+        bits[idx] = 1
+        return np.packbits(bits, bitorder="little").view(np.uint64).copy()
+
+    def boxes_from_words(self, words: npt.ArrayLike) -> IntArray:
+        """Boxes (M, 3) of a bitset, in bit order."""
+        w = np.ascontiguousarray(words, dtype=np.uint64)
+        bits = np.unpackbits(w.view(np.uint8), bitorder="little")[: self.n_bits]
+        return self.boxes_from_index(np.nonzero(bits)[0])
+
+    def hex_from_words(self, words: npt.ArrayLike) -> str:
+        """Hex string of a bitset: bytes in bit order (byte 0 holds bits 0..7), each as 2 digits.
+
+        Bit b is bit (b % 8) of byte b // 8, so the string is the little-endian
+        integer ``sum(2**b)`` written byte by byte from the lowest.
+        """
+        w = np.ascontiguousarray(words, dtype=np.uint64)
+        return w.view(np.uint8)[: self.n_hex // 2].tobytes().hex()
+
+    def words_from_hex(self, text: str, name: str = "bits") -> U64:
+        """Bitset from its hex string; a wrong length, a non-hex digit or a bit past the grid
+        is a ``ValueError`` naming ``name``."""
+        if not isinstance(text, str):
+            raise ValueError(f"{name}: expected a hex string, got {type(text).__name__}")
+        if len(text) != self.n_hex:
+            raise ValueError(
+                f"{name}: expected {self.n_hex} hex digits for a grid of {self.n_bits} boxes, "
+                f"got {len(text)}"
+            )
+        try:
+            raw = bytes.fromhex(text)
+        except ValueError:
+            raise ValueError(f"{name}: expected only hex digits 0-9a-f, got {text!r}") from None
+        buf = np.zeros(self.n_words * 8, dtype=np.uint8)
+        buf[: len(raw)] = np.frombuffer(raw, dtype=np.uint8)
+        bits = np.unpackbits(buf, bitorder="little")
+        if bits[self.n_bits:].any():
+            raise ValueError(f"{name}: bits set past the last box {self.n_bits - 1} of the grid")
+        return buf.view(np.uint64).copy()
