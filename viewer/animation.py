@@ -119,11 +119,6 @@ class Timeline:
         return min(max(s, 0), self.n_steps - 1)
 
 
-def effective_targets(q_from: FloatArray, q_to: FloatArray) -> FloatArray:
-    """Targets of moves between milestones: ``q_from`` + the difference wrapped to (-π, π]."""
-    return q_from + model.wrap_angle(q_to - q_from)
-
-
 def timeline_from_moves(
     q_from: npt.ArrayLike, q_to: npt.ArrayLike, clouds: Sequence[npt.ArrayLike] | None = None,
     motion: MotionSettings = DEFAULT_MOTION, wrap: bool = True, label: str = "path",
