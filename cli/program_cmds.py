@@ -72,7 +72,7 @@ def run_program_cmd(args: argparse.Namespace) -> int:
 
 
 def run_handover(args: argparse.Namespace) -> int:
-    from roombots.programs.plates import handover_program
+    from roombots.programs.handover import handover_program
 
     h = handover_program()
     sys.stdout.write(h.program)

@@ -78,15 +78,15 @@ class PlateDemo:
 
 def plate_demo() -> PlateDemo:
     """The model package's hand-over of report 2.5 when it can build one, else a lift."""
-    try:
-        from roombots.programs.plates import handover_program  # type: ignore[attr-defined]
+    from roombots.programs.handover import handover_program
 
+    try:
         h = handover_program()
-    except Exception as exc:  # not there, or it cannot build one: a simple lift instead
+    except ValueError as exc:  # the synthesiser found no feasible hand-over: a simple lift
         return PlateDemo(PLATE_DEMO, None, None, f"the built-in lift (hand-over: {exc})")
     return PlateDemo(str(h.program), np.asarray(h.b_root2world, dtype=np.float64),
                      np.asarray(h.occupancy_a, dtype=np.int64).reshape(-1, 3),
-                     "the hand-over of roombots.programs.plates")
+                     "the hand-over of roombots.programs.handover")
 
 
 @dataclass(frozen=True)
