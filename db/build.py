@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
-import hashlib
 import io
 import json
 import os
@@ -44,6 +43,8 @@ import numpy as np
 
 from db import DEFAULT_DB_PATH, SCHEMA_PATH, SCHEMA_VERSION
 from db.errors import DatabaseError
+from db.format import checksum as _checksum
+from db.format import database_hash, verify_database
 from roombots import model
 from roombots.clouds.api import DEFAULT_CLOUD, CloudSettings, compute_clouds
 from roombots.model.constants import Connection, FloatArray, IntArray
@@ -141,12 +142,6 @@ class BuildResult:
     duration_s: float
     file_size: int
     checksum: str
-
-
-def database_hash(cloud: CloudSettings = DEFAULT_CLOUD) -> str:
-    """Hash of the model constants and of the cloud parameters a database was built with."""
-    payload = {"model": model.model_hash(), "cloud": cloud.key()}
-    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
 
 
 # --- tasks (run in worker processes or on Dask workers) ---------------------------------------
@@ -349,6 +344,39 @@ def partial_path(out: Path) -> Path:
     return out.with_name(out.name + ".partial")
 
 
+def first_stage_path(out: Path) -> Path:
+    """Where a build of ``out`` with ``first=`` writes the database of its first connection
+    type alone (until ``out`` is written)."""
+    return out.with_name(out.name + ".partial-first")
+
+
+def _write_stage(out: Path, plans: list[_ConnectionPlan], plan: _ConnectionPlan,
+                 settings: BuildSettings, results: dict[str, bytes]) -> Path:
+    """The database of ``plan``'s connection type alone, from the results so far, written
+    to a temporary file, checked and renamed to :func:`first_stage_path`."""
+    path = first_stage_path(out)
+    tmp = path.with_name(path.name + ".tmp")
+    _remove_db(tmp)
+    con = sqlite3.connect(tmp)
+    try:
+        con.executescript(SCHEMA_PATH.read_text())
+        info = {"date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+                "first_stage_of": [p.connection.value for p in plans]}
+        with con:
+            _finalise(con, plans, settings, results, info, write=[plan])
+    finally:
+        con.close()
+    try:
+        verify_database(tmp)
+    except DatabaseError:
+        _remove_db(tmp)
+        raise
+    with open(tmp, "rb") as fh:
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    return path
+
+
 def _remove_db(path: Path) -> None:
     for p in (path, Path(str(path) + "-wal"), Path(str(path) + "-shm"),
               Path(str(path) + "-journal")):
@@ -468,18 +496,6 @@ def _words_of(clouds: _Clouds, key_rows: IntArray, mirrored: np.ndarray, turns: 
     return words
 
 
-def _checksum(con: sqlite3.Connection) -> str:
-    """SHA-256 over the cloud blobs: edges, then direct clouds, each by (connection, src, dst)."""
-    h = hashlib.sha256()
-    for table in ("edges", "direct_clouds"):
-        for conn, blob in con.execute(
-            f"SELECT connection, cloud FROM {table} ORDER BY connection, src, dst"
-        ):
-            h.update(conn.encode())
-            h.update(blob)
-    return h.hexdigest()
-
-
 def _milestone_rows(plan: _ConnectionPlan) -> Iterable[tuple[Any, ...]]:
     t = plan.table
     for i in plan.ids.tolist():
@@ -504,9 +520,18 @@ def _extent(ext: IntArray, rows: IntArray, mirrored: np.ndarray, turns: IntArray
 
 
 def _finalise(con: sqlite3.Connection, plans: list[_ConnectionPlan], settings: BuildSettings,
-              results: dict[str, bytes], build_info: dict[str, Any]) -> str:
-    """Write milestones, edges, direct clouds and meta; drop the work; returns the checksum."""
+              results: dict[str, bytes], build_info: dict[str, Any],
+              write: list[_ConnectionPlan] | None = None) -> str:
+    """Write milestones, edges, direct clouds and meta; drop the work; returns the checksum.
+
+    ``write``: only these plans (a first stage of the build, see ``first`` in
+    :func:`build_database`); the representative clouds are still those of all ``plans``, so
+    that the same task results serve both. Default: every plan."""
     tables, placements = _representatives(plans)
+    if write is not None:
+        needed = {placements[p.connection.value].rep_connection for p in write}
+        tables = {c: k for c, k in tables.items() if c in needed}
+        plans = write
     clouds = {c: _collect_clouds(results, c, len(keys)) for c, keys in tables.items()}
     extents = {c: cl.extent() for c, cl in clouds.items()}
     # Per plan: representative row and mirror flag of every edge and direct move.
@@ -590,7 +615,8 @@ def _finalise(con: sqlite3.Connection, plans: list[_ConnectionPlan], settings: B
         "grid_extent_edges": [int(v) for v in half_edges],
         "neighbours": settings.neighbours.key(),
         "connections": [p.connection.value for p in plans],
-        "direct_pairs": [c.value for c in settings.direct_pairs],
+        "direct_pairs": [c.value for c in settings.direct_pairs
+                         if c in {p.connection for p in plans}],
         "limit": settings.limit,
         "symmetry": "joint 0 (turns about the root-frame diagonal, box (i,j,k) -> (k,i,j)), "
                     "joint 5's start value, mirror (SRS<->SRZ, PAR, PER; box (i,j,k) -> "
@@ -607,39 +633,6 @@ def _finalise(con: sqlite3.Connection, plans: list[_ConnectionPlan], settings: B
     return checksum
 
 
-def verify_database(path: Path) -> dict[str, Any]:
-    """Check a database file: integrity, row counts and checksum against its meta.
-
-    Returns the meta as a dict; a failed check is a :class:`DatabaseError`.
-    """
-    try:
-        con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
-    except sqlite3.Error as exc:
-        raise DatabaseError(f"database {path}: cannot open ({exc})") from None
-    try:
-        status = con.execute("PRAGMA integrity_check").fetchone()[0]
-        if status != "ok":
-            first = " / ".join(str(status).splitlines()[:3])
-            raise DatabaseError(f"database {path}: corrupt, integrity check failed: {first}")
-        meta = {k: json.loads(v) for k, v in con.execute("SELECT key, value FROM meta")}
-        for conn, c in meta["counts"].items():
-            for table, key in (("milestones", "milestones"), ("edges", "edges"),
-                               ("direct_clouds", "direct_clouds")):
-                n = con.execute(f"SELECT COUNT(*) FROM {table} WHERE connection = ?",
-                                (conn,)).fetchone()[0]
-                if n != c[key]:
-                    raise DatabaseError(
-                        f"database {path}: {table} of {conn}: expected {c[key]} rows, got {n}"
-                    )
-        if _checksum(con) != meta["checksum"]:
-            raise DatabaseError(f"database {path}: the checksum of the cloud blobs differs")
-        return meta
-    except sqlite3.DatabaseError as exc:
-        raise DatabaseError(f"database {path}: corrupt or truncated ({exc})") from None
-    finally:
-        con.close()
-
-
 # --- the build ----------------------------------------------------------------------------
 
 def build_database(
@@ -654,6 +647,8 @@ def build_database(
     cloud: CloudSettings = DEFAULT_CLOUD,
     limit: int | None = None,
     chunk_size: int = 256,
+    first: Connection | str | None = None,
+    on_first: Callable[[Path], None] | None = None,
 ) -> BuildResult:
     """Build the database at ``out_path`` (see the module docstring).
 
@@ -670,6 +665,12 @@ def build_database(
         cloud: parameters of the cloud computation.
         limit: only the first ``limit`` milestones of each connection are sources (tests).
         chunk_size: moves per cloud task.
+        first: build this connection type's tasks first and, as soon as they are done,
+            write a database of it alone to :func:`first_stage_path` (atomically, checked)
+            and call ``on_first`` with its path; the rest of the build goes on. The full
+            database is the same as without ``first`` (only the task order changes); the
+            first-stage file is removed once ``out_path`` is written.
+        on_first: see ``first``.
     """
     t0 = time.perf_counter()
     out = Path(out_path)
@@ -688,12 +689,33 @@ def build_database(
     out.parent.mkdir(parents=True, exist_ok=True)
     partial = partial_path(out)
 
-    # Test aid: a pause after each committed task, so that a test can kill a build part way.
-    throttle = float(os.environ.get("ROOMBOTS_BUILD_THROTTLE_S", "0") or 0)
+    first_conn = None if first is None else Connection.parse(first)
+    if first_conn is not None and first_conn not in conns:
+        raise ValueError(f"first: expected one of the connections built "
+                         f"{[c.value for c in conns]}, got {first_conn.value}")
     plans = [_plan_connection(c, settings) for c in conns]
-    tables, _ = _representatives(plans)
+    tables, placements = _representatives(plans)
     tasks = _tasks(plans, tables, settings)
     total = sum(t.size for t in tasks)
+    stage_plan: _ConnectionPlan | None = None
+    stage_names: set[str] = set()
+    if first_conn is not None and len(conns) > 1:
+        stage_plan = next(p for p in plans if p.connection == first_conn)
+        rep = placements[first_conn.value].rep_connection
+        stage_names = {t.name for t in tasks if t.name.startswith(
+            (f"clouds/{rep}/", f"eetl/{first_conn.value}/"))}
+        # The first stage's tasks first (the order of tasks does not change the content).
+        tasks = ([t for t in tasks if t.name in stage_names]
+                 + [t for t in tasks if t.name not in stage_names])
+    stage_written = False
+
+    def write_stage(results: dict[str, bytes]) -> None:
+        nonlocal stage_written
+        assert stage_plan is not None
+        stage_written = True
+        path = _write_stage(out, plans, stage_plan, settings, results)
+        if on_first is not None:
+            on_first(path)
 
     con, _ = _open_partial(partial, settings.key(), settings.chunking())
     try:
@@ -711,6 +733,8 @@ def build_database(
         if progress is not None:
             progress(done, total)
         computed = 0
+        if not complete and stage_plan is not None and stage_names <= results.keys():
+            write_stage(results)
         if not complete:
             runner = (_run_dask(todo, scheduler) if scheduler
                       else _run_local(todo, n_workers))
@@ -725,8 +749,9 @@ def build_database(
                     computed += sizes[name]
                 if progress is not None:
                     progress(done, total)
-                if throttle:
-                    time.sleep(throttle)
+                if (stage_plan is not None and not stage_written
+                        and stage_names <= results.keys()):
+                    write_stage(results)
             build_info = {
                 "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
                 "duration_s": round(time.perf_counter() - t0, 3),
@@ -755,6 +780,7 @@ def build_database(
     with open(partial, "rb") as fh:
         os.fsync(fh.fileno())
     os.replace(partial, out)
+    _remove_db(first_stage_path(out))
     grid_meta = meta["grid"]
     return BuildResult(
         path=out,
@@ -776,6 +802,7 @@ __all__ = [
     "Task",
     "build_database",
     "database_hash",
+    "first_stage_path",
     "partial_path",
     "run_task",
     "verify_database",

@@ -30,9 +30,9 @@ import numpy as np
 import numpy.typing as npt
 
 from db import DEFAULT_DB_PATH, SCHEMA_VERSION
-from db.build import database_hash
-from db.errors import REBUILD_HINT, DatabaseError
-from roombots.clouds.api import DEFAULT_CLOUD, Cloud, CloudSettings, SelfCollision
+from db.errors import DatabaseError, rebuild_hint
+from db.format import database_hash, read_cloud_settings, verify_database
+from roombots.clouds.api import Cloud, CloudSettings, SelfCollision
 from roombots.model.constants import Connection, FloatArray, IntArray
 from roombots.model.grid import U64, Grid
 from roombots.planning.roadmap import Roadmap
@@ -122,8 +122,12 @@ class Store:
     Thread-safe: one SQLite connection behind a lock; loaded roadmaps are cached.
     """
 
-    def __init__(self, path: Path, con: sqlite3.Connection, meta: dict[str, Any]) -> None:
+    def __init__(self, path: Path, con: sqlite3.Connection, meta: dict[str, Any],
+                 cloud_settings: CloudSettings) -> None:
         self.path = path
+        self.cloud_settings = cloud_settings
+        """The cloud settings the database was built with (clouds computed beside the
+        stored ones must use these)."""
         self._con = con
         self._meta = meta
         self._lock = threading.Lock()
@@ -187,7 +191,8 @@ class Store:
                 return self._con.execute(sql, args).fetchall()
             except sqlite3.DatabaseError as exc:
                 raise DatabaseError(
-                    f"database {self.path}: corrupt or truncated ({exc}); {REBUILD_HINT}"
+                    f"database {self.path}: corrupt or truncated ({exc}); "
+                    f"{rebuild_hint(self.path)}"
                 ) from None
 
     # -- milestones and roadmaps -----------------------------------------------------------------
@@ -229,7 +234,7 @@ class Store:
             if len(blob) != n * w * 8:
                 raise DatabaseError(
                     f"database {self.path}: edge clouds of {conn.value}: expected {w} words "
-                    f"each, got {len(blob)} bytes for {n} edges; {REBUILD_HINT}"
+                    f"each, got {len(blob)} bytes for {n} edges; {rebuild_hint(self.path)}"
                 )
             words = np.frombuffer(blob, dtype="<u8").astype(np.uint64).reshape(n, w)
             cols = list(zip(*rows, strict=True)) if rows else [(), (), (), (), (), ()]
@@ -311,8 +316,6 @@ class Store:
 
     def verify(self) -> None:
         """Full check: integrity, row counts and the checksum of the cloud blobs (slower)."""
-        from db.build import verify_database
-
         verify_database(self.path)
 
     def close(self) -> None:
@@ -334,36 +337,39 @@ def _connect_ro(path: Path) -> sqlite3.Connection:
 
 def open_store(
     path: str | os.PathLike[str] = DEFAULT_DB_PATH,
-    cloud: CloudSettings = DEFAULT_CLOUD,
+    cloud: CloudSettings | None = None,
     quick_check: bool = True,
 ) -> Store:
     """Open a cloud database read-only and check that it can be served from.
 
     Checks, in order: the file exists; it is a SQLite database of the right size (not
-    truncated); its schema version; its model hash against this code's (model
-    constants and ``cloud`` parameters); that the build finished; and, with
-    ``quick_check``, ``PRAGMA quick_check`` and the row counts. Each failure is a
-    :class:`DatabaseError` saying which and what to run.
+    truncated); its schema version; its cloud settings (meta ``cloud_settings``: valid
+    :class:`CloudSettings` of this code's cloud kernel, or equal to ``cloud`` when given);
+    its model hash against this code's model constants and those settings; that the build
+    finished; and, with ``quick_check``, ``PRAGMA quick_check`` and the row counts. Each
+    failure is a :class:`DatabaseError` saying which and what to run.
     """
     p = Path(path)
+    hint = rebuild_hint(p)  # the same words for every failure below
     if not p.is_file():
-        raise DatabaseError(f"database {p}: missing file; {REBUILD_HINT}")
+        raise DatabaseError(f"database {p}: missing file; {hint}")
     t0 = time.perf_counter()
     try:
         con = _connect_ro(p)
     except sqlite3.Error as exc:
-        raise DatabaseError(f"database {p}: cannot open ({exc}); {REBUILD_HINT}") from None
+        raise DatabaseError(f"database {p}: cannot open ({exc}); {hint}") from None
     try:
-        meta = _check(p, con, cloud, quick_check)
+        meta, settings = _check(p, con, cloud, quick_check)
     except BaseException:
         con.close()
         raise
     meta["_open_s"] = time.perf_counter() - t0
-    return Store(p, con, meta)
+    return Store(p, con, meta, settings)
 
 
-def _check(p: Path, con: sqlite3.Connection, cloud: CloudSettings,
-           quick_check: bool) -> dict[str, Any]:
+def _check(p: Path, con: sqlite3.Connection, cloud: CloudSettings | None,
+           quick_check: bool) -> tuple[dict[str, Any], CloudSettings]:
+    hint = rebuild_hint(p)
     try:
         page_size = con.execute("PRAGMA page_size").fetchone()[0]
         page_count = con.execute("PRAGMA page_count").fetchone()[0]
@@ -371,38 +377,48 @@ def _check(p: Path, con: sqlite3.Connection, cloud: CloudSettings,
         if page_count == 0 or size < page_size * page_count:
             raise DatabaseError(
                 f"database {p}: truncated file ({size} bytes, expected "
-                f"{page_size * page_count}); {REBUILD_HINT}"
+                f"{page_size * page_count}); {hint}"
             )
         tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
         if "meta" not in tables:
             raise DatabaseError(f"database {p}: not a Roombots cloud database (no meta "
-                                f"table); {REBUILD_HINT}")
+                                f"table); {hint}")
         meta = {k: json.loads(v) for k, v in con.execute("SELECT key, value FROM meta")}
     except sqlite3.DatabaseError as exc:
         raise DatabaseError(
-            f"database {p}: corrupt or truncated, or not SQLite ({exc}); {REBUILD_HINT}"
+            f"database {p}: corrupt or truncated, or not SQLite ({exc}); {hint}"
         ) from None
     version = meta.get("schema_version")
     if version != SCHEMA_VERSION:
         raise DatabaseError(
             f"database {p}: schema version {version}, this code reads version "
-            f"{SCHEMA_VERSION}; run `roombots build-db` to rebuild it"
+            f"{SCHEMA_VERSION}; {hint}"
         )
     if "build_work" in tables or "checksum" not in meta:
-        raise DatabaseError(f"database {p}: an unfinished build; rerun `roombots build-db` "
-                            "to finish it")
-    expected = database_hash(cloud)
+        raise DatabaseError(f"database {p}: an unfinished build; rerun "
+                            f"`roombots build-db --out {p}` to finish it")
+    try:
+        built_with = read_cloud_settings(meta)
+    except DatabaseError as exc:
+        raise DatabaseError(f"database {p}: {exc}; {hint}") from None
+    if cloud is not None and cloud.key() != built_with.key():
+        raise DatabaseError(
+            f"database {p}: built with cloud parameters {built_with.key()}, expected "
+            f"{cloud.key()} (model hash {database_hash(built_with)}, expected "
+            f"{database_hash(cloud)}); {hint}"
+        )
+    expected = database_hash(built_with)
     if meta.get("model_hash") != expected:
         raise DatabaseError(
             f"database {p}: built for model hash {meta.get('model_hash')}, this code's model "
-            f"and cloud parameters hash to {expected}; run `roombots build-db` to rebuild it"
+            f"and the database's cloud parameters hash to {expected}; {hint}"
         )
     if quick_check:
         try:
             status = con.execute("PRAGMA quick_check").fetchone()[0]
             if status != "ok":
                 first = " / ".join(str(status).splitlines()[:3])
-                raise DatabaseError(f"database {p}: corrupt ({first}); {REBUILD_HINT}")
+                raise DatabaseError(f"database {p}: corrupt ({first}); {hint}")
             for conn, c in meta["counts"].items():
                 for table in ("milestones", "edges"):
                     n = con.execute(f"SELECT COUNT(*) FROM {table} WHERE connection = ?",
@@ -410,12 +426,12 @@ def _check(p: Path, con: sqlite3.Connection, cloud: CloudSettings,
                     if n != c[table]:
                         raise DatabaseError(
                             f"database {p}: {table} of {conn}: expected {c[table]} rows, got "
-                            f"{n}; {REBUILD_HINT}"
+                            f"{n}; {hint}"
                         )
         except sqlite3.DatabaseError as exc:
             raise DatabaseError(f"database {p}: corrupt or truncated ({exc}); "
-                                f"{REBUILD_HINT}") from None
-    return meta
+                                f"{hint}") from None
+    return meta, built_with
 
 
 __all__ = ["EdgeIndex", "Milestones", "Store", "open_store"]

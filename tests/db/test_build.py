@@ -10,7 +10,6 @@ import signal
 import sqlite3
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +24,7 @@ from roombots.model.grid import Grid
 from roombots.model.motion import simulate_moves
 from roombots.model.shapes import shape_table
 from roombots.planning.milestones import neighbour_pairs, wrapped_increments
-from tests.db.conftest import SMALL, SMALL_ARGS, content
+from tests.db.conftest import SMALL, content
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -160,18 +159,34 @@ def test_sigkill_leaves_the_old_database_and_the_rerun_resumes(
     # The old database: a different (smaller) build at the same path.
     old = build_database(out, workers=1, **{**SMALL, "limit": 1})
     old_sha = _sha(out)
-    env = {**os.environ, "ROOMBOTS_BUILD_THROTTLE_S": "0.3", "PYTHONPATH": str(REPO)}
-    cmd = [sys.executable, "-m", "cli", "build-db", "--out", str(out), *SMALL_ARGS,
-           "--chunk-size", "4", "--workers", "1", "--no-progress"]
-    proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.DEVNULL,
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    # A real build in its own process whose progress callback (called after each committed
+    # task) reports on stdout and then waits for this test: it is killed after two tasks.
+    script = (
+        "import sys\n"
+        "from db.build import build_database\n"
+        "from tests.db.conftest import SMALL\n"
+        "def progress(done, total):\n"
+        "    print(done, total, flush=True)\n"
+        "    sys.stdin.readline()\n"
+        f"build_database({str(out)!r}, workers=1, progress=progress, "
+        "**{**SMALL, 'chunk_size': 4})\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script], cwd=REPO, env=env, text=True,
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE)
     partial = partial_path(out)
     try:
-        deadline = time.monotonic() + 120
-        while _count_done(partial) < 2:
-            assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
-            assert time.monotonic() < deadline, "the build made no progress"
-            time.sleep(0.05)
+        assert proc.stdin is not None and proc.stdout is not None
+        lines = []
+        while len(lines) < 3:  # the resumed count, then two committed tasks
+            line = proc.stdout.readline()
+            assert line, proc.stderr.read() if proc.stderr else "the build stopped"
+            lines.append(line)
+            if len(lines) < 3:
+                proc.stdin.write("\n")
+                proc.stdin.flush()
+        assert _count_done(partial) == 2
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=30)
     finally:
