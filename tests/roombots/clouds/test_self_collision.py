@@ -1,7 +1,7 @@
 """Self-collision of the product's cloud kernel against an independent volume-sampling check.
 
-The product (``roombots/clouds/sweep.py``) reports a move as self-colliding when the solids of
-two submodules of elements two or more apart, each eroded by ``(tolerance +
+The product (``roombots/clouds/self_collision.py``) reports a move as self-colliding when the
+solids of two submodules of elements two or more apart, each eroded by ``(tolerance +
 contact_margin) / 2``, meet at some time; it never checks submodules of one element or of
 adjacent elements (the joint plane between them keeps them apart).
 
@@ -31,7 +31,7 @@ import pytest
 
 from roombots import model
 from roombots.clouds.api import DEFAULT_CLOUD, Cloud, compute_clouds
-from roombots.clouds.sweep import self_collision_pairs
+from roombots.clouds.self_collision import self_collision_pairs
 from roombots.model.constants import BALL_RADIUS, HALF_CUBE
 from roombots.model.kinematics import submodule_poses
 from roombots.model.motion import simulate_moves
