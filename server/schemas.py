@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictInt, model_validator
 
 from roombots.model.constants import Connection
 
@@ -17,6 +17,10 @@ JointValue = Annotated[float, Field(ge=-1.0e4, le=1.0e4, allow_inf_nan=False)]
 JointVector = Annotated[list[JointValue], Field(min_length=6, max_length=6)]
 Coordinate = Annotated[int, Field(ge=-(2**31), le=2**31)]
 Box = Annotated[list[Coordinate], Field(min_length=3, max_length=3)]
+MilestoneIdIn = Annotated[StrictInt, Field(ge=0, le=2**31)]
+MilestoneName = Annotated[str, Field(min_length=1, max_length=200)]
+MilestoneSpec = JointVector | MilestoneIdIn | MilestoneName
+"""A milestone given by joint vector (in the request's units), id or unique name."""
 ConnectionName = Annotated[
     Connection, Field(description="connection type between the two modules")
 ]
@@ -69,7 +73,10 @@ class MilestoneOut(BaseModel):
     id: int
     q_move: list[float]
     q_rad: list[float]
-    name: str
+    name: str = Field(description="unique name: kind/joint vector in move units, "
+                      "e.g. U/0,0,1,1,0,0")
+    shape: str = Field(description="shape family name (the pattern of element boxes; "
+                       "shared by many milestones)")
     kind: str
     element_boxes: list[list[int]]
 
@@ -157,8 +164,10 @@ class PathIn(Strict):
 
     connection: ConnectionName = Connection.SRS
     units: Units = "move"
-    start: JointVector = Field(description="start joint vector (a milestone)")
-    goal: JointVector = Field(description="goal joint vector (a milestone)")
+    start: MilestoneSpec = Field(description="start milestone: a joint vector (in units), a "
+                                 "milestone id or a unique milestone name (GET /v1/milestones)")
+    goal: MilestoneSpec = Field(description="goal milestone: a joint vector (in units), a "
+                                "milestone id or a unique milestone name")
     occupancy: Occupancy
     cost: Literal["time", "volume", "hops"] = "time"
     algorithm: Literal["astar", "report"] = "astar"
@@ -181,14 +190,19 @@ class StepOut(BaseModel):
 
 
 class PathOut(BaseModel):
-    status: str = Field(description="found, no_path, invalid_start, invalid_goal, "
-                        "start_blocked or goal_blocked")
+    status: Literal["found", "no_path", "invalid_start", "invalid_goal", "start_blocked",
+                    "goal_blocked", "limit_reached"] = Field(
+        description="found, no_path, invalid_start, invalid_goal, start_blocked, "
+        "goal_blocked or limit_reached (the search stopped at its expansion limit)")
     algorithm: str
     cost_kind: str
     path: list[list[float]]
     milestone_ids: list[int]
+    milestone_names: list[str] = Field(description="unique name of each milestone of the path")
     steps: list[StepOut]
     cost: float | None
+    optimal: bool = Field(description="the cost is proved the least (astar); false for the "
+                          "report's greedy search and when nothing was found")
     duration_s: float
     edges_checked: int
     elapsed_ms: float
@@ -237,13 +251,44 @@ class IKIn(Strict):
 
 class IKOut(BaseModel):
     status: str
-    q: list[float]
+    q: list[float] = Field(description="the joint vector found, in the request's units")
+    q_rad: list[float]
+    q_move: list[float]
     position_error: float
     orientation_error: float
     iterations: int
     from_shape: bool
+    shape_index: int | None = Field(description="shape-table row when from_shape")
     reason: str
     elapsed_ms: float
+    target: list[list[float]] = Field(description="the target frame (4 x 4, root frame)")
+
+
+class FrameOut(BaseModel):
+    position: list[float]
+    rotation: list[list[float]]
+
+
+class EndConnectorOut(BaseModel):
+    position: list[float]
+    normal: list[float]
+    rotation: list[list[float]]
+
+
+class SubmoduleOut(BaseModel):
+    centre: list[float]
+    rotation: list[list[float]]
+
+
+class FKOut(BaseModel):
+    connection: str
+    q_rad: list[float]
+    q_move: list[float]
+    element_boxes: list[list[int]]
+    element_centres: list[list[float]]
+    end_connector: EndConnectorOut
+    submodules: list[SubmoduleOut]
+    connectors: dict[str, FrameOut] = Field(description="by name, e.g. '0:C0X' (module:name)")
 
 
 class ProgramIn(Strict):

@@ -9,7 +9,6 @@ bounded LRU cache.
 
 from __future__ import annotations
 
-import math
 import threading
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -23,11 +22,9 @@ from db.store import Milestones, Store, open_store
 from roombots.clouds.api import DEFAULT_CLOUD, Cloud, CloudSettings, compute_clouds
 from roombots.model.constants import Connection, FloatArray, IntArray, rad_from_move, wrap_angle
 from roombots.model.grid import U64, Grid
-from roombots.planning.roadmap import Roadmap
+from roombots.planning.lookup import MATCH_TOLERANCE, MilestoneIndex
+from roombots.planning.roadmap import MilestoneId, Roadmap, Row
 from server.settings import ServerSettings
-
-MATCH_TOLERANCE = 1e-6
-"""Two joint vectors name the same position when they agree to this (rad) modulo 2π."""
 
 
 @dataclass(frozen=True)
@@ -48,8 +45,8 @@ class ServedCloud:
     duration_s: float
     self_collision: tuple[int, int, float] | None
     source: str
-    from_id: int | None
-    to_id: int | None
+    from_id: MilestoneId | None
+    to_id: MilestoneId | None
 
     @property
     def size(self) -> int:
@@ -62,26 +59,18 @@ class ConnectionData:
 
     roadmap: Roadmap
     milestones: Milestones
-    """The store's milestones (ids, names, kinds, q_move, ...)."""
-    external_ids: IntArray
-    """Milestone id (``Milestones.ids``) of each roadmap row, shape (M,)."""
-    row_of_id: dict[int, int]
-    row_of_key: dict[tuple[int, ...], int]
-    """Roadmap row of each milestone's :func:`angle_key` (fast exact lookup)."""
+    """The store's milestones (ids, names, kinds, q_move, ...), row-aligned with ``roadmap``."""
+    index: MilestoneIndex
+    """Ids, unique names and lookups of the roadmap's rows (ids are not rows)."""
 
-
-KEY_STEP = 1e-4
-"""Quantum (rad) of :func:`angle_key`."""
-_KEY_PERIOD = round(2 * np.pi / KEY_STEP)
-_TWO_PI = 2 * math.pi
-
-
-def angle_key(q_rad: FloatArray) -> tuple[int, ...]:
-    """A hashable key of a joint vector (6,) modulo 2π: equal positions (to well below
-    ``KEY_STEP``) get equal keys, except for values within rounding of a bin edge, which
-    :meth:`Supervisor.milestone_row` catches with its exact fallback."""
-    k = np.rint(np.mod(q_rad, 2 * np.pi) / KEY_STEP).astype(np.int64) % _KEY_PERIOD
-    return tuple(k.tolist())
+    @classmethod
+    def of(cls, roadmap: Roadmap, milestones: Milestones) -> ConnectionData:
+        """A roadmap and its row-aligned milestones, with their index (hashed once)."""
+        if len(milestones) != roadmap.n_milestones:
+            raise ValueError(f"milestones: expected {roadmap.n_milestones} (one per roadmap "
+                             f"row), got {len(milestones)}")
+        return cls(roadmap, milestones, MilestoneIndex.build(
+            roadmap.q_rad, milestones.ids, milestones.names, milestones.kinds))
 
 
 def sorted_boxes(boxes: IntArray) -> IntArray:
@@ -183,44 +172,33 @@ class Supervisor:
         with self._lock:
             data = self._connections.get(conn)
             if data is None:
-                roadmap = self.store.roadmap(conn)
-                milestones = self.store.milestones(conn)
-                ids = np.asarray(milestones.ids, dtype=np.int64)
-                keys: dict[tuple[int, ...], int] = {}
-                for r in range(roadmap.n_milestones):
-                    keys.setdefault(angle_key(roadmap.q_rad[r]), r)
-                data = ConnectionData(roadmap, milestones, ids,
-                                      {int(v): r for r, v in enumerate(ids.tolist())}, keys)
+                data = ConnectionData.of(self.store.roadmap(conn), self.store.milestones(conn))
                 self._connections[conn] = data
         return data
 
-    def milestone_row(self, connection: Connection, q_rad: FloatArray) -> int | None:
+    def use(self, connection: Connection, data: ConnectionData) -> None:
+        """Serve ``data`` (a roadmap and its milestones, e.g. over a subset or a reordering of
+        the store's milestones: ids stay the store's) for ``connection``."""
+        if connection not in self.available:
+            raise ValueError(f"connection: the database has {[c.value for c in self.available]}"
+                             f", not {connection.value}")
+        with self._lock:
+            self._connections[connection] = data
+            self._edge_clouds = {k: v for k, v in self._edge_clouds.items()
+                                 if k[0] is not connection}
+
+    def milestone_row(self, connection: Connection, q_rad: FloatArray) -> Row | None:
         """Roadmap row of the milestone at ``q_rad`` (6,) (equal modulo 2π), or ``None``."""
         if connection not in self.available:
             return None
-        data = self.connection(connection)
-        rm = data.roadmap
-        # Fast path on Python floats (six values: cheaper than numpy's per-call overhead);
-        # the same key as angle_key (float % and round are numpy's mod and rint).
-        q = q_rad.tolist()
-        row = data.row_of_key.get(
-            tuple(round((v % _TWO_PI) / KEY_STEP) % _KEY_PERIOD for v in q))
-        if row is not None:
-            ref = rm.q_rad[row].tolist()
-            d0 = max(abs((a - b + math.pi) % _TWO_PI - math.pi)
-                     for a, b in zip(ref, q, strict=True))
-            if d0 <= MATCH_TOLERANCE:
-                return row
-        d = np.abs(wrap_angle(rm.q_rad - q_rad[None, :])).max(axis=1)
-        hits = np.nonzero(d <= MATCH_TOLERANCE)[0]
-        return int(hits[0]) if len(hits) else None
+        return self.connection(connection).index.row_of_q(q_rad)
 
-    def row_from_id(self, connection: Connection, milestone_id: int, name: str) -> int:
+    def row_from_id(self, connection: Connection, milestone_id: MilestoneId, name: str) -> Row:
         """Roadmap row of a milestone id; an unknown id is a ``ValueError`` naming ``name``."""
-        data = self.connection(connection)
-        row = data.row_of_id.get(int(milestone_id))
+        index = self.connection(connection).index
+        row = index.row_of_id(milestone_id)
         if row is None:
-            ids = data.external_ids
+            ids = index.ids
             raise ValueError(f"{name}: no milestone {milestone_id} for {connection.value} "
                              f"(ids {int(ids.min())}..{int(ids.max())})")
         return row
@@ -228,7 +206,7 @@ class Supervisor:
     # --- clouds ----------------------------------------------------------------
 
     def edge_move(self, connection: Connection, q_from: FloatArray,
-                  q_to: FloatArray) -> tuple[int | None, int | None, int | None]:
+                  q_to: FloatArray) -> tuple[int | None, Row | None, Row | None]:
         """(edge id, from row, to row) of the move q_from -> q_to (rad): the edge is the
         roadmap's when both ends are milestones and the move turns each joint by the
         edge's wrapped difference; ``None`` where there is none."""
@@ -245,7 +223,7 @@ class Supervisor:
             return None, i, j
         return e, i, j
 
-    def edge_cloud(self, connection: Connection, e: int, i: int, j: int) -> ServedCloud:
+    def edge_cloud(self, connection: Connection, e: int, i: Row, j: Row) -> ServedCloud:
         """The stored cloud of roadmap edge ``e`` (from row i to row j), decoded once."""
         key = (connection, e)
         hit = self._edge_clouds.get(key)
@@ -258,8 +236,8 @@ class Supervisor:
         if rm.self_collides is not None and bool(rm.self_collides[e]):
             sc = (-1, -1, 0.0)
         served = ServedCloud(sorted_boxes(self.grid.boxes_from_words(words)), words,
-                             float(rm.duration[e]), sc, "database", int(data.external_ids[i]),
-                             int(data.external_ids[j]))
+                             float(rm.duration[e]), sc, "database", data.index.id_of(i),
+                             data.index.id_of(j))
         self._edge_clouds[key] = served  # at most one per edge
         return served
 
@@ -268,12 +246,12 @@ class Supervisor:
         return (connection.value, tuple(np.round(wrap_angle(q_from), 9).tolist()),
                 tuple(np.round(q_to - q_from, 9).tolist()))
 
-    def _ids(self, connection: Connection, i: int | None,
-             j: int | None) -> tuple[int | None, int | None]:
+    def _ids(self, connection: Connection, i: Row | None,
+             j: Row | None) -> tuple[MilestoneId | None, MilestoneId | None]:
         if i is None and j is None:
             return (None, None)
-        ext = self.connection(connection).external_ids
-        return (None if i is None else int(ext[i]), None if j is None else int(ext[j]))
+        index = self.connection(connection).index
+        return (None if i is None else index.id_of(i), None if j is None else index.id_of(j))
 
     def lookup(self, connection: Connection, q_from: FloatArray,
                q_to: FloatArray) -> ServedCloud | None:
@@ -322,7 +300,8 @@ class Supervisor:
         hit = self.lookup(connection, q_from, q_to)
         return hit if hit is not None else self.compute(connection, q_from, q_to)
 
-    def _served(self, c: Cloud, source: str, ids: tuple[int | None, int | None]) -> ServedCloud:
+    def _served(self, c: Cloud, source: str,
+                ids: tuple[MilestoneId | None, MilestoneId | None]) -> ServedCloud:
         words = c.words(self.grid) if bool(self.grid.contains(c.boxes).all()) else None
         sc = None
         if c.self_collision is not None:
@@ -331,8 +310,9 @@ class Supervisor:
         return ServedCloud(np.asarray(c.boxes, dtype=np.int64), words, float(c.duration_s),
                            sc, source, ids[0], ids[1])
 
-    def _direct(self, connection: Connection, i: int, j: int, q_from: FloatArray,
-                q_to: FloatArray, ids: tuple[int | None, int | None]) -> ServedCloud | None:
+    def _direct(self, connection: Connection, i: Row, j: Row, q_from: FloatArray,
+                q_to: FloatArray,
+                ids: tuple[MilestoneId | None, MilestoneId | None]) -> ServedCloud | None:
         """A stored direct shape-to-shape cloud, when the database has it for this move: the
         move to j's absolute joint values (move units of the shape table) with joint 5 still."""
         if ids[0] is None or ids[1] is None or not self.store.has_direct(connection):

@@ -8,6 +8,7 @@ import numpy as np
 
 from roombots import model
 from roombots.model.constants import FloatArray
+from roombots.model.views import joints_view
 
 
 def rad_from_units(values: Sequence[float] | Sequence[Sequence[float]], units: str,
@@ -24,6 +25,8 @@ def rad_from_units(values: Sequence[float] | Sequence[Sequence[float]], units: s
 def units_from_rad(q_rad: FloatArray, units: str, digits: int = 12) -> list[float]:
     """Joint vector (6,) or (K, 6) in the request's units as (nested) lists, rounding noise
     below 1e-12 removed."""
+    if digits == 12:
+        return joints_view(q_rad, units)  # type: ignore[no-any-return]
     q = model.move_from_rad(q_rad) if units == "move" else np.asarray(q_rad, dtype=np.float64)
     out: list[float] = (np.round(q, digits) + 0.0).tolist()
     return out

@@ -20,9 +20,13 @@ tests an edge's cloud only when the search would relax it (same result, fewer
 clouds tested). Both give the same optimal cost; ``benchmarks/planning.py``
 measures them and scipy's Dijkstra on the masked graph (``docs/results/planning.md``).
 
-Planners return a :class:`PathResult` whose status says what happened; they raise
-``ValueError`` only for malformed arguments. Every path found is re-verified with
-:func:`verify_path` before it is returned.
+Planners return a :class:`PathResult` whose status says what happened (as OMPL's planner
+statuses: a search stopped by its expansion limit is ``LIMIT_REACHED``, never ``NO_PATH``)
+and whether its cost is proved optimal (A* and Dijkstra: yes; the greedy search: no); they
+raise ``ValueError`` only for malformed arguments. Every path found is re-verified with
+:func:`verify_path` (the one path check, which the server runs again before sending a path)
+before it is returned. Start, goal and paths are roadmap rows (:data:`Row`), never milestone
+ids; :class:`roombots.planning.lookup.MilestoneIndex` converts.
 """
 
 from __future__ import annotations
@@ -44,11 +48,13 @@ from roombots import model
 from roombots._jit import NO_NRT
 from roombots.model.constants import BoolArray, FloatArray, IntArray
 from roombots.model.grid import U64
-from roombots.planning.roadmap import Roadmap
+from roombots.planning.roadmap import Roadmap, Row
 
 Cost = Literal["time", "volume", "hops"]
 COSTS: tuple[Cost, ...] = ("time", "volume", "hops")
 EdgeCheck = Literal["mask", "lazy"]
+Algorithm = Literal["astar", "report"]
+ALGORITHMS: tuple[Algorithm, ...] = ("astar", "report")
 
 
 class PathStatus(enum.StrEnum):
@@ -62,6 +68,9 @@ class PathStatus(enum.StrEnum):
     START_BLOCKED = "start_blocked"
     """The start milestone's element boxes meet the occupancy."""
     GOAL_BLOCKED = "goal_blocked"
+    LIMIT_REACHED = "limit_reached"
+    """The search stopped at ``PlannerSettings.max_expansions`` before it could decide (a
+    path may exist)."""
 
 
 @dataclass(frozen=True)
@@ -98,12 +107,15 @@ class PathResult:
 
     Attributes:
         status: what happened.
-        path: milestone ids from start to goal, shape (K,) (empty unless found).
+        path: roadmap rows (not milestone ids) from start to goal, shape (K,) (empty unless
+            found).
         edge_ids: the edges taken, shape (K - 1,).
         cost: total cost of the path in the query's cost (``inf`` unless found).
         edges_checked: number of edge clouds tested against the occupancy.
         elapsed_s: wall time of the query (s).
         expanded: number of milestones expanded (A*) or visited (greedy).
+        optimal: whether ``cost`` is proved the least over every free path (A*, Dijkstra);
+            ``False`` for the greedy search and whenever nothing was found.
     """
 
     status: PathStatus
@@ -113,6 +125,7 @@ class PathResult:
     edges_checked: int
     elapsed_s: float
     expanded: int
+    optimal: bool = False
 
     @property
     def found(self) -> bool:
@@ -150,20 +163,10 @@ def _check_cost(cost: str) -> Cost:
     return cost  # type: ignore[return-value]
 
 
-def _milestone_id(value: object, name: str) -> int:
+def _row(value: object, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int | np.integer):
-        raise ValueError(f"{name}: expected a milestone id (int), got {type(value).__name__}")
+        raise ValueError(f"{name}: expected a roadmap row (int), got {type(value).__name__}")
     return int(value)
-
-
-def milestone_index(roadmap: Roadmap, q_rad: npt.ArrayLike, atol: float = 1e-6) -> int | None:
-    """Id of the milestone at joint vector ``q_rad`` (6,) (equal modulo 2π), or ``None``."""
-    q = np.asarray(q_rad, dtype=np.float64)
-    if q.shape != (6,):
-        raise ValueError(f"q_rad: expected shape (6,), got {q.shape}")
-    d = np.abs(model.wrap_angle(roadmap.q_rad - q)).max(axis=1)
-    hits = np.nonzero(d <= atol)[0]
-    return int(hits[0]) if len(hits) else None
 
 
 # --- Validity checker and motion validator --------------------------------------------
@@ -193,8 +196,10 @@ def free_edges(roadmap: Roadmap, occupancy_words: npt.ArrayLike) -> BoolArray:
 
 def verify_path(roadmap: Roadmap, edge_ids: npt.ArrayLike, occupancy_words: npt.ArrayLike,
                 path: npt.ArrayLike | None = None) -> bool:
-    """Re-check a path: its edges are chained (each starts where the last ended, and follow
-    ``path`` (K,) when given) and each is free in the occupancy."""
+    """Re-check a path (the one path check: the planners run it on every path they return,
+    the server again before it sends one): its edges are chained (each starts where the last
+    ended, and they follow the rows ``path`` (K,) when given), no edge self-collides, every
+    edge's cloud AND the occupancy is zero, and every milestone of ``path`` is clear of it."""
     occ = check_occupancy(roadmap, occupancy_words)
     e = np.asarray(edge_ids, dtype=np.int64).reshape(-1)
     if len(e) and (e.min() < 0 or e.max() >= roadmap.n_edges):
@@ -205,14 +210,31 @@ def verify_path(roadmap: Roadmap, edge_ids: npt.ArrayLike, occupancy_words: npt.
         p = np.asarray(path, dtype=np.int64).reshape(-1)
         if len(p) != len(e) + 1 or len(p) == 0:
             return False
+        if p.min() < 0 or p.max() >= roadmap.n_milestones:
+            return False
         if len(e) and not (np.array_equal(roadmap.src[e], p[:-1])
                            and np.array_equal(roadmap.dst[e], p[1:])):
             return False
-        if not milestone_valid(roadmap, int(p[0]), occ):
+        if bool((roadmap.element_words[p] & occ[None, :]).any()):
             return False
     if roadmap.self_collides is not None and roadmap.self_collides[e].any():
         return False
     return not bool((roadmap.words[e] & occ).any())
+
+
+def path_steps(roadmap: Roadmap, edge_ids: npt.ArrayLike, q_start: FloatArray) -> FloatArray:
+    """The joint vectors (rad) of a path of edges, shape (K + 1, 6): it starts at ``q_start``
+    (6,) (the start as given, any multiple of 2π away from its milestone) and each step turns
+    by its edge's wrapped difference, so consecutive moves sweep exactly the edge clouds."""
+    e = np.asarray(edge_ids, dtype=np.int64).reshape(-1)
+    turns = model.wrap_angle(roadmap.q_rad[roadmap.dst[e]] - roadmap.q_rad[roadmap.src[e]])
+    out = np.empty((len(e) + 1, 6), dtype=np.float64)
+    out[0] = q_start
+    q = np.asarray(q_start, dtype=np.float64)
+    for k, t in enumerate(turns):
+        q = q + t  # step by step, as a client adds the turns
+        out[k + 1] = q
+    return out
 
 
 # --- Per-roadmap precomputation ---------------------------------------------------------
@@ -436,11 +458,12 @@ def _astar_kernel(
     offsets: IntArray, dst: IntArray, cost: FloatArray, words: U64, occ_idx: IntArray,
     occ_val: U64, state: npt.NDArray[np.int8], h: FloatArray, blocked_node: BoolArray,
     start: int, goal: int, max_expansions: int,
-) -> tuple[float, IntArray, int, int]:
+) -> tuple[float, IntArray, int, int, bool]:
     """A* from start to goal over CSR edges. ``state`` (E,) per CSR position: 0 not yet
     tested (tested here against the occupied words ``occ_idx``/``occ_val``), 1 free,
     2 blocked. Returns (cost of goal or inf, predecessor CSR position per milestone,
-    milestones expanded, clouds tested)."""
+    milestones expanded, clouds tested, whether the search stopped at ``max_expansions``
+    before the goal was expanded)."""
     m = len(offsets) - 1
     g = np.full(m, np.inf)
     pred = np.full(m, -1, dtype=np.int64)
@@ -453,6 +476,7 @@ def _astar_kernel(
     expanded = 0
     checked = 0
     n_occ = len(occ_idx)
+    limited = False
     while size > 0:
         n = nodes[0]
         size = _heap_pop(keys, nodes, size)
@@ -460,7 +484,10 @@ def _astar_kernel(
             continue
         closed[n] = True
         expanded += 1
-        if n == goal or expanded >= max_expansions:
+        if n == goal:
+            break
+        if expanded >= max_expansions:
+            limited = True
             break
         gn = g[n]
         for p in range(offsets[n], offsets[n + 1]):
@@ -484,7 +511,7 @@ def _astar_kernel(
             g[v] = ng
             pred[v] = p
             size = _heap_push(keys, nodes, size, ng + h[v], v)
-    return g[goal], pred, expanded, checked
+    return g[goal], pred, expanded, checked, limited
 
 
 _WARM = False
@@ -505,8 +532,8 @@ def warm_up() -> None:
 
 def _endpoint_status(roadmap: Roadmap, start: object, goal: object, occ: U64,
                      t0: float) -> tuple[int, int, BoolArray | None, PathResult | None]:
-    s = _milestone_id(start, "start")
-    g = _milestone_id(goal, "goal")
+    s = _row(start, "start")
+    g = _row(goal, "goal")
     m = roadmap.n_milestones
     if not 0 <= s < m:
         return s, g, None, _result(PathStatus.INVALID_START, t0)
@@ -534,17 +561,18 @@ def _path_from_pred(prep: _Prepared, roadmap: Roadmap, pred: IntArray, start: in
 
 
 def _found(roadmap: Roadmap, path: IntArray, edge_ids: IntArray, cost: float, occ: U64,
-           settings: PlannerSettings, t0: float, checked: int, expanded: int) -> PathResult:
+           settings: PlannerSettings, t0: float, checked: int, expanded: int,
+           optimal: bool) -> PathResult:
     if settings.verify and not verify_path(roadmap, edge_ids, occ, path):
         raise AssertionError("planner invariant broken: a path found is not free")
     return PathResult(PathStatus.FOUND, path, edge_ids, cost, checked,
-                      time.perf_counter() - t0, expanded)
+                      time.perf_counter() - t0, expanded, optimal)
 
 
 def astar(
     roadmap: Roadmap,
-    start: int,
-    goal: int,
+    start: Row,
+    goal: Row,
     occupancy_words: npt.ArrayLike,
     cost: Cost = "time",
     settings: PlannerSettings = DEFAULT_PLANNER,
@@ -553,7 +581,7 @@ def astar(
 
     Args:
         roadmap: the milestones and edge clouds.
-        start, goal: milestone ids (rows of the roadmap); one outside 0..M-1 gives
+        start, goal: roadmap rows (not milestone ids); one outside 0..M-1 gives
             ``INVALID_START`` / ``INVALID_GOAL``.
         occupancy_words: occupied boxes as a bitset over ``roadmap.grid``, shape (W,).
         cost: ``"time"`` (sum of move durations), ``"volume"`` (sum of cloud sizes) or
@@ -561,8 +589,10 @@ def astar(
         settings: see :class:`PlannerSettings`.
 
     Returns:
-        A :class:`PathResult`; ``edges_checked`` counts the clouds tested (all E with
-        ``edge_check="mask"``, those the search relaxed with ``"lazy"``).
+        A :class:`PathResult` (``optimal`` when found); ``LIMIT_REACHED`` when
+        ``settings.max_expansions`` milestones were expanded before the goal;
+        ``edges_checked`` counts the clouds tested (all E with ``edge_check="mask"``, those
+        the search relaxed with ``"lazy"``).
     """
     t0 = time.perf_counter()
     cost = _check_cost(cost)
@@ -573,7 +603,7 @@ def astar(
     assert valid is not None
     if s == g:
         single: IntArray = np.array([s], dtype=np.int64)
-        return _found(roadmap, single, _EMPTY, 0.0, occ, settings, t0, 0, 0)
+        return _found(roadmap, single, _EMPTY, 0.0, occ, settings, t0, 0, 0, True)
     prep = _prepared(roadmap)
     warm_up()
     h = heuristic(roadmap, g, cost)
@@ -584,21 +614,23 @@ def astar(
     else:
         state = prep.base_state.copy()
         checked = 0
-    total, pred, expanded, tested = _astar_kernel(
+    total, pred, expanded, tested, limited = _astar_kernel(
         prep.offsets, prep.dst, prep.costs[cost], prep.words, occ_idx, occ[occ_idx],
         state, h, ~valid, s, g, settings.max_expansions)
     checked += int(tested)
+    if limited:  # the goal was not expanded: its cost (if any) is not proved optimal
+        return _result(PathStatus.LIMIT_REACHED, t0, checked, int(expanded))
     if not math.isfinite(total):
         return _result(PathStatus.NO_PATH, t0, checked, int(expanded))
     path, edge_ids = _path_from_pred(prep, roadmap, pred, s, g)
     return _found(roadmap, path, edge_ids, float(total), occ, settings, t0, checked,
-                  int(expanded))
+                  int(expanded), True)
 
 
 def dijkstra_csgraph(
     roadmap: Roadmap,
-    start: int,
-    goal: int,
+    start: Row,
+    goal: Row,
     occupancy_words: npt.ArrayLike,
     cost: Cost = "time",
     settings: PlannerSettings = DEFAULT_PLANNER,
@@ -630,7 +662,7 @@ def dijkstra_csgraph(
     path = np.array(nodes[::-1], dtype=np.int64)
     edge_ids = _cheapest_edges(roadmap, prep, path, free, cost)
     total = float(np.asarray(prep.costs[cost])[prep.position_of_edge[edge_ids]].sum())
-    return _found(roadmap, path, edge_ids, total, occ, settings, t0, roadmap.n_edges, m)
+    return _found(roadmap, path, edge_ids, total, occ, settings, t0, roadmap.n_edges, m, True)
 
 
 def _cheapest_edges(roadmap: Roadmap, prep: _Prepared, path: IntArray, free: BoolArray,
@@ -657,8 +689,8 @@ def path_finding_distance(roadmap: Roadmap, goal: int, angle_weight: float) -> F
 
 def greedy_report(
     roadmap: Roadmap,
-    start: int,
-    goal: int,
+    start: Row,
+    goal: Row,
     occupancy_words: npt.ArrayLike,
     cost: Cost = "time",
     settings: PlannerSettings = DEFAULT_PLANNER,
@@ -698,8 +730,10 @@ def greedy_report(
     stack: list[tuple[int, list[int], list[int]]] = [(s, candidates(s), [0])]
     taken: list[int] = []
     found = s == g
+    limited = False
     while stack and not found:
         if visited >= settings.max_expansions:
+            limited = True
             break
         _, cand, nxt = stack[-1]
         advanced = False
@@ -729,14 +763,34 @@ def greedy_report(
             if taken:
                 taken.pop()
     if not found:
-        return _result(PathStatus.NO_PATH, t0, checked, visited)
+        status = PathStatus.LIMIT_REACHED if limited else PathStatus.NO_PATH
+        return _result(status, t0, checked, visited)
     edge_ids = prep.edge_of_position[np.array(taken, dtype=np.int64)].astype(np.int64)
     path = np.concatenate([[s], roadmap.dst[edge_ids]]).astype(np.int64)
     total = float(prep.costs[cost][np.array(taken, dtype=np.int64)].sum()) if taken else 0.0
-    return _found(roadmap, path, edge_ids, total, occ, settings, t0, checked, visited)
+    return _found(roadmap, path, edge_ids, total, occ, settings, t0, checked, visited, s == g)
+
+
+def plan(
+    roadmap: Roadmap,
+    start: Row,
+    goal: Row,
+    occupancy_words: npt.ArrayLike,
+    cost: Cost = "time",
+    algorithm: Algorithm = "astar",
+    settings: PlannerSettings = DEFAULT_PLANNER,
+) -> PathResult:
+    """The path query of ``algorithm``: ``"astar"`` (:func:`astar`, optimal) or ``"report"``
+    (:func:`greedy_report`, not optimal); anything else is a ``ValueError``."""
+    if algorithm == "astar":
+        return astar(roadmap, start, goal, occupancy_words, cost, settings)
+    if algorithm == "report":
+        return greedy_report(roadmap, start, goal, occupancy_words, cost, settings)
+    raise ValueError(f"algorithm: expected one of {list(ALGORITHMS)}, got {algorithm!r}")
 
 
 __all__ = [
+    "ALGORITHMS",
     "COSTS",
     "DEFAULT_PLANNER",
     "PathResult",
@@ -747,9 +801,10 @@ __all__ = [
     "free_edges",
     "greedy_report",
     "heuristic",
-    "milestone_index",
     "milestone_valid",
     "path_finding_distance",
+    "path_steps",
+    "plan",
     "prepare",
     "valid_milestones",
     "verify_path",

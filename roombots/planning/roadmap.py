@@ -16,7 +16,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NewType
 
 import numpy as np
 import numpy.typing as npt
@@ -26,6 +26,16 @@ from roombots.model.grid import U64, Grid
 
 if TYPE_CHECKING:
     from roombots.clouds.api import Cloud
+
+Row = NewType("Row", int)
+"""A row of a :class:`Roadmap` (0..M-1): where a milestone sits in *this* roadmap's arrays.
+Planners, ``src``/``dst`` and :class:`~roombots.planning.planner.PathResult` paths count rows."""
+
+MilestoneId = NewType("MilestoneId", int)
+"""A milestone's id in the database: stable across rebuilds of the same parameters, and what
+the HTTP API shows. It equals the row only by accident (a roadmap over a subset or a
+reordering of the milestones has other rows); :class:`~roombots.planning.lookup.MilestoneIndex`
+converts between the two."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -175,4 +185,4 @@ def roadmap_from_clouds(
     )
 
 
-__all__ = ["Roadmap", "roadmap_from_clouds"]
+__all__ = ["MilestoneId", "Roadmap", "Row", "roadmap_from_clouds"]

@@ -9,14 +9,14 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
 from fastapi import APIRouter, Response
 from starlette.concurrency import run_in_threadpool
 
+from roombots.clouds.views import self_collision_view
+from roombots.planning.checks import check_move
 from server.deps import SupervisorDep
-from server.occupancy import occupied_boxes_of, words_from_occupancy
+from server.occupancy import words_from_occupancy
 from server.responses import json_response
-from server.routes.cloud import self_collision_json
 from server.schemas import ERROR_RESPONSES, CheckIn, CheckOut
 from server.state import ServedCloud
 from server.units import rad_from_units, units_from_rad
@@ -57,18 +57,12 @@ async def check(body: CheckIn, sup: SupervisorDep) -> Response:
     units = body.units
     for k, c in enumerate(clouds):
         assert c is not None
-        if c.words is not None:
-            meets = bool(np.bitwise_and(c.words, occ).any())
-            hits: list[list[int]] = (occupied_boxes_of(c.boxes, occ, sup.grid).tolist()
-                                     if meets else [])
-        else:
-            hits = occupied_boxes_of(c.boxes, occ, sup.grid).tolist()
-        free = not hits and c.self_collision is None
-        all_free &= free
+        res = check_move(c.boxes, c.words, c.self_collision is not None, occ, sup.grid)
+        all_free &= res.free
         segments.append({
             "from": units_from_rad(q[k], units), "to": units_from_rad(q[k + 1], units),
-            "free": free, "colliding_boxes": hits, "size": c.size,
-            "duration_s": c.duration_s, "self_collision": self_collision_json(c),
+            "free": res.free, "colliding_boxes": res.colliding_boxes.tolist(), "size": c.size,
+            "duration_s": c.duration_s, "self_collision": self_collision_view(c.self_collision),
             "source": c.source,
         })
     # The body of CheckOut, serialised once (see server.responses).

@@ -1,35 +1,26 @@
-"""``GET /v1/cloud``: the cloud of one move, by joint vectors or by milestone ids."""
+"""``GET /v1/cloud``: the cloud of one move, by joint vectors or by milestone ids.
+
+The body is :func:`roombots.clouds.views.cloud_view` (what ``roombots cloud --json`` prints)
+plus what only the database knows: the milestone ids of the ends, the bitset over its grid
+and the cloud's source."""
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated
 
 import numpy as np
 from fastapi import APIRouter, Query
 from starlette.concurrency import run_in_threadpool
 
 from roombots import model
+from roombots.clouds.views import cloud_view
+from roombots.planning.roadmap import MilestoneId
 from server.deps import SupervisorDep
-from server.schemas import ERROR_RESPONSES, CloudOut, SelfCollisionOut, Units
+from server.schemas import ERROR_RESPONSES, CloudOut, Units
 from server.state import ServedCloud, Supervisor
-from server.units import parse_joint_list, rad_from_units, units_from_rad
+from server.units import parse_joint_list, rad_from_units
 
 router = APIRouter(prefix="/v1", tags=["clouds"], responses=ERROR_RESPONSES)
-
-
-def self_collision_out(c: ServedCloud) -> SelfCollisionOut | Literal[False]:
-    if c.self_collision is None:
-        return False
-    a, b, t = c.self_collision
-    return SelfCollisionOut(submodules=[a, b], time_s=t)
-
-
-def self_collision_json(c: ServedCloud) -> dict[str, Any] | Literal[False]:
-    """:func:`self_collision_out` as plain JSON (for pre-serialised responses)."""
-    if c.self_collision is None:
-        return False
-    a, b, t = c.self_collision
-    return {"submodules": [a, b], "time_s": t}
 
 
 async def served_cloud(sup: Supervisor, conn: model.Connection, q_from: np.ndarray,
@@ -70,7 +61,7 @@ async def cloud(
         if text is not None:
             return rad_from_units(parse_joint_list(text, name), units, name)
         assert mid is not None
-        row = sup.row_from_id(connection, mid, f"{name}_id")
+        row = sup.row_from_id(connection, MilestoneId(mid), f"{name}_id")
         return np.asarray(sup.connection(connection).roadmap.q_rad[row], dtype=np.float64)
 
     q_from = end(from_, from_id, "from")
@@ -79,12 +70,7 @@ async def cloud(
         # Between two milestones the move turns each joint by the wrapped difference.
         q_to = q_from + model.wrap_angle(q_to - q_from)
     c = await served_cloud(sup, connection, q_from, q_to)
-    return CloudOut.model_validate({
-        "connection": connection.value, "units": units,
-        "from": units_from_rad(q_from, units), "to": units_from_rad(q_to, units),
-        "from_id": c.from_id, "to_id": c.to_id,
-        "boxes": c.boxes.tolist(),
-        "bits": None if c.words is None else sup.grid.hex_from_words(c.words),
-        "size": c.size, "duration_s": c.duration_s, "self_collision": self_collision_out(c),
-        "source": c.source,
-    })
+    view = cloud_view(connection, units, q_from, q_to, c.boxes, c.duration_s, c.self_collision)
+    view.update({"from_id": c.from_id, "to_id": c.to_id, "source": c.source,
+                 "bits": None if c.words is None else sup.grid.hex_from_words(c.words)})
+    return CloudOut.model_validate(view)

@@ -1,4 +1,7 @@
-"""``POST /v1/fk`` and ``POST /v1/ik``: forward and inverse kinematics of the metamodule."""
+"""``POST /v1/fk`` and ``POST /v1/ik``: forward and inverse kinematics of the metamodule.
+
+The bodies are :func:`roombots.model.views.fk_view` and :func:`~roombots.model.views.ik_view`,
+what ``roombots fk --json`` and ``roombots ik --json`` print."""
 
 from __future__ import annotations
 
@@ -7,43 +10,20 @@ from typing import Any
 import numpy as np
 from fastapi import APIRouter
 
-from roombots import model
 from roombots.model.kinematics import forward_kinematics
-from server.schemas import ERROR_RESPONSES, FKIn, IKIn, IKOut, PoseTarget
-from server.units import rad_from_units, units_from_rad
+from roombots.model.views import fk_view, ik_view
+from server.schemas import ERROR_RESPONSES, FKIn, FKOut, IKIn, IKOut, PoseTarget
+from server.units import rad_from_units
 
 router = APIRouter(prefix="/v1", tags=["kinematics"], responses=ERROR_RESPONSES)
 
 
-def _r(a: Any) -> Any:
-    """Array as nested lists with tiny noise (< 1e-12) removed (as ``roombots fk --json``)."""
-    return (np.round(np.asarray(a, dtype=np.float64), 12) + 0.0).tolist()
+def fk_object(q_rad: np.ndarray, connection: str) -> dict[str, Any]:
+    """Forward kinematics of one joint vector (6,) rad as JSON (the FK view)."""
+    return fk_view(forward_kinematics(q_rad, connection))
 
 
-def fk_object(q_rad: np.ndarray, connection: model.Connection) -> dict[str, Any]:
-    """Forward kinematics of one joint vector: the object ``roombots fk --json`` prints."""
-    fk = forward_kinematics(q_rad, connection)
-    connectors = {}
-    for i in range(20):
-        name = f"{i // 10}:{model.CONNECTOR_NAMES[i % 10]}"
-        connectors[name] = {"position": _r(fk.connector_positions_root[0, i]),
-                            "rotation": _r(fk.connector2root[0, i])}
-    return {
-        "connection": fk.connection.value,
-        "q_rad": _r(fk.q[0]),
-        "q_move": _r(model.move_from_rad(fk.q[0])),
-        "element_boxes": fk.element_boxes[0].tolist(),
-        "element_centres": _r(fk.element_centres_root[0]),
-        "end_connector": {"position": _r(fk.end_position_root[0]),
-                          "normal": _r(fk.end_normal_root[0]),
-                          "rotation": _r(fk.end2root[0])},
-        "submodules": [{"centre": _r(fk.sub_centres_root[0, k]),
-                        "rotation": _r(fk.sub2root[0, k])} for k in range(8)],
-        "connectors": connectors,
-    }
-
-
-@router.post("/fk")
+@router.post("/fk", response_model=FKOut)
 async def fk(body: FKIn) -> dict[str, Any]:
     """Element boxes and centres, submodule and connector frames, end connector frame."""
     return fk_object(rad_from_units(body.q, body.units, "q"), body.connection)
@@ -74,9 +54,4 @@ def ik(body: IKIn) -> IKOut:
         if msg.startswith("target2root"):
             msg = "target.rotation" + msg[len("target2root"):]
         raise ValueError(msg) from None
-    return IKOut(
-        status=res.status.value, q=units_from_rad(res.q, body.units),
-        position_error=float(res.position_error), orientation_error=float(res.orientation_error),
-        iterations=int(res.iterations), from_shape=bool(res.from_shape), reason=res.reason,
-        elapsed_ms=float(res.elapsed_s) * 1e3,
-    )
+    return IKOut.model_validate(ik_view(res, body.units, target))

@@ -19,18 +19,19 @@ async def milestones(
     sup: SupervisorDep,
     connection: Annotated[model.Connection, Query()] = model.DEFAULT_CONNECTION,
 ) -> MilestonesOut:
-    """Every milestone: id, joint vector (move units and radians), shape name, kind and
-    element boxes."""
+    """Every milestone: id, joint vector (move units and radians), unique name (kind/joint
+    vector in move units, also accepted by ``POST /v1/path``), shape family name, kind and
+    element boxes, in roadmap order."""
     data = sup.connection(connection)
     rm, ms = data.roadmap, data.milestones
     q_move: list[list[float]] = units_from_rad(rm.q_rad, "move")  # type: ignore[assignment]
     q_rad: list[list[float]] = units_from_rad(rm.q_rad, "rad")  # type: ignore[assignment]
-    names, kinds = ms.names, ms.kinds
+    index = data.index
     boxes = rm.element_boxes.tolist()
-    ids = data.external_ids.tolist()
+    ids = index.ids.tolist()
     rows = [
-        MilestoneOut(id=ids[r], q_move=q_move[r], q_rad=q_rad[r], name=str(names[r]),
-                     kind=str(kinds[r]), element_boxes=boxes[r])
+        MilestoneOut(id=ids[r], q_move=q_move[r], q_rad=q_rad[r], name=index.names[r],
+                     shape=str(ms.names[r]), kind=str(ms.kinds[r]), element_boxes=boxes[r])
         for r in range(rm.n_milestones)
     ]
     return MilestonesOut(connection=connection.value, count=len(rows), milestones=rows)

@@ -270,17 +270,23 @@ def test_reverification_rejects_an_unsafe_path(db_path: Path, roadmap) -> None: 
     from server.state import Supervisor
 
     sup = Supervisor(open_store(db_path), ServerSettings(db=db_path))
+    rm = sup.connection(model.Connection.SRS).roadmap
     e = 0
-    path = np.array([roadmap.src[e], roadmap.dst[e]])
+    path = np.array([rm.src[e], rm.dst[e]])
     edges = np.array([e])
-    free = np.zeros(roadmap.grid.n_words, dtype=np.uint64)
-    verify(sup, model.Connection.SRS, path, edges, free)
-    cloud = roadmap.grid.boxes_from_words(roadmap.words[e])
-    hit = roadmap.grid.words_from_boxes(cloud[-1:])
+    free = np.zeros(rm.grid.n_words, dtype=np.uint64)
+    verify(rm, path, edges, free)
+    cloud = rm.grid.boxes_from_words(rm.words[e])
+    hit = rm.grid.words_from_boxes(cloud[-1:])
     with pytest.raises(UnsafePath):
-        verify(sup, model.Connection.SRS, path, edges, hit)
+        verify(rm, path, edges, hit)
     with pytest.raises(UnsafePath):
-        verify(sup, model.Connection.SRS, path[::-1].copy(), edges, free)
+        verify(rm, path[::-1].copy(), edges, free)
+    # A milestone of the path that is occupied fails too (its element boxes).
+    boxes = rm.element_boxes[int(path[1])]
+    inside = rm.grid.contains(boxes)
+    with pytest.raises(UnsafePath):
+        verify(rm, path, edges, rm.grid.words_from_boxes(boxes[inside][-1:]))
     sup.close()
 
 

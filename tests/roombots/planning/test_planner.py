@@ -14,6 +14,7 @@ from roombots.clouds.api import compute_cloud, compute_clouds
 from roombots.model.grid import Grid
 from roombots.model.motion import simulate_moves
 from roombots.model.shapes import shape_table
+from roombots.planning.lookup import find_milestone
 from roombots.planning.planner import (
     COSTS,
     PathStatus,
@@ -23,7 +24,6 @@ from roombots.planning.planner import (
     free_edges,
     greedy_report,
     heuristic,
-    milestone_index,
     path_finding_distance,
     valid_milestones,
     verify_path,
@@ -367,10 +367,10 @@ def test_self_colliding_edges_are_never_used(real: Roadmap) -> None:
     assert not free_edges(marked, free)[first.edge_ids].any()
 
 
-def test_milestone_index_is_modulo_two_pi(real: Roadmap) -> None:
+def test_find_milestone_is_modulo_two_pi(real: Roadmap) -> None:
     q = real.q_rad[5] + np.array([2 * np.pi, 0, -2 * np.pi, 0, 4 * np.pi, 0])
-    assert milestone_index(real, q) == 5
-    assert milestone_index(real, real.q_rad[5] + 0.1) is None
+    assert find_milestone(real, q) == 5
+    assert find_milestone(real, real.q_rad[5] + 0.1) is None
 
 
 # --- the synthetic roadmap (real milestones and durations, random clouds) ---------------

@@ -1,0 +1,58 @@
+"""Checking one move against an occupancy: its cloud AND the occupancy bitset, and the
+colliding boxes that explain a failure."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from roombots.model.constants import IntArray
+from roombots.model.grid import U64, Grid
+
+
+@dataclass(frozen=True)
+class MoveCheck:
+    """The outcome of :func:`check_move`.
+
+    Attributes:
+        free: no box of the cloud is occupied and the move does not self-collide.
+        colliding_boxes: the occupied boxes of the cloud, shape (K, 3) (sorted as the cloud).
+    """
+
+    free: bool
+    colliding_boxes: IntArray
+
+
+def occupied_boxes(boxes: IntArray, occupancy_words: U64, grid: Grid) -> IntArray:
+    """The boxes of ``boxes`` (M, 3) that are occupied, shape (K, 3); boxes outside the grid
+    are never occupied (an occupancy lies inside the grid)."""
+    b = np.asarray(boxes, dtype=np.int64).reshape(-1, 3)
+    if len(b) == 0:
+        return b
+    inside = grid.contains(b)
+    b_in = b[inside]
+    idx = grid.bit_index(b_in)
+    word = occupancy_words[idx >> 6]
+    hit = (word >> (idx & 63).astype(np.uint64)) & np.uint64(1)
+    return b_in[hit.astype(bool)]
+
+
+_NO_BOXES: IntArray = np.zeros((0, 3), dtype=np.int64)
+
+
+def check_move(boxes: IntArray, words: U64 | None, self_collides: bool, occupancy_words: U64,
+               grid: Grid) -> MoveCheck:
+    """Whether a move is free in an occupancy (W,) over ``grid``: its cloud ``boxes`` (M, 3)
+    (and, when the cloud lies inside the grid, the same cloud as a bitset ``words`` (W,): one
+    AND, the boxes are only searched when it meets the occupancy) meets no occupied box, and
+    the move does not self-collide."""
+    hits: IntArray
+    if words is not None and not bool(np.bitwise_and(words, occupancy_words).any()):
+        hits = _NO_BOXES
+    else:
+        hits = occupied_boxes(boxes, occupancy_words, grid)
+    return MoveCheck(len(hits) == 0 and not self_collides, hits)
+
+
+__all__ = ["MoveCheck", "check_move", "occupied_boxes"]
