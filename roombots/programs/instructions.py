@@ -25,7 +25,10 @@ blank lines are allowed, keywords are case-insensitive. The instructions
 :func:`parse_program` turns the text into a :class:`Program` of frozen dataclasses
 that carry their line numbers; a bad line raises :class:`ProgramError` (a
 ``ValueError``) whose ``.line`` is the line number and whose message says what
-was expected, e.g. ``line 3: move expects 6 numbers, got 5``.
+was expected, e.g. ``line 3: move expects 6 numbers, got 5``. Every number must be finite
+and, but for ``step``, of magnitude at most :data:`MAX_ARGUMENT` (move units, boxes, π/2
+units); ``step`` is bounded by the run's ``max_duration_s``
+(:func:`roombots.programs.runner.run_program` checks it before any work).
 """
 
 from __future__ import annotations
@@ -35,6 +38,11 @@ import math
 from dataclasses import dataclass
 
 from roombots import model
+
+MAX_ARGUMENT: float = 1.0e4
+"""Largest magnitude of a numeric argument other than ``step``'s (move units, boxes, π/2 units):
+far beyond any reachable box or any move the servos end within the motion law's
+``max_duration``, small enough that no computation on it overflows."""
 
 
 class ProgramError(ValueError):
@@ -153,8 +161,10 @@ _KEYWORDS = ("step", "lock", "unlock", "move", "reach", "movebw", "reachbw", "pl
 _CONNECTORS_UPPER = {name.upper(): name for name in model.CONNECTOR_NAMES}
 
 
-def _numbers(line: int, keyword: str, words: list[str], counts: tuple[int, ...]) -> list[float]:
-    """The arguments as finite floats; their count must be one of ``counts``."""
+def _numbers(line: int, keyword: str, words: list[str], counts: tuple[int, ...],
+             limit: float | None = MAX_ARGUMENT) -> list[float]:
+    """The arguments as finite floats of magnitude at most ``limit`` (``None``: any finite);
+    their count must be one of ``counts``."""
     if len(words) not in counts:
         expected = " or ".join(str(c) for c in counts)
         noun = "number" if counts == (1,) else "numbers"
@@ -170,6 +180,9 @@ def _numbers(line: int, keyword: str, words: list[str], counts: tuple[int, ...])
         if not math.isfinite(value):
             raise ProgramError(line, f"{keyword} argument {pos}: expected a finite number, "
                                f"got {w!r}")
+        if limit is not None and abs(value) > limit:
+            raise ProgramError(line, f"{keyword} argument {pos}: expected a number of "
+                               f"magnitude at most {limit:g}, got {w!r}")
         out.append(value)
     return out
 
@@ -197,7 +210,7 @@ def parse_line(line: int, text: str) -> Instruction | None:
     keyword, args = words[0], words[1:]
     low = keyword.lower()
     if low == "step":
-        (n,) = _numbers(line, "step", args, (1,))
+        (n,) = _numbers(line, "step", args, (1,), limit=None)  # bounded by the run
         if n < 0 or n != int(n):
             raise ProgramError(line, f"step expects a whole number of time steps >= 0, "
                                f"got {args[0]}")
@@ -284,6 +297,7 @@ def format_program(instructions: list[Instruction] | tuple[Instruction, ...]) ->
 
 
 __all__ = [
+    "MAX_ARGUMENT",
     "Approach",
     "Grab",
     "Instruction",

@@ -6,7 +6,11 @@ the servo law (16 ms steps), each move's collision cloud, whether it is free in 
 optional occupancy, lock events with their times, plates placed, grabbed, carried
 and released. Problems (an IK failure, a grab with no plate in front of the
 connector, a self-collision) are values in the result (:class:`ProgramIssue`, with
-the line), not exceptions; only a malformed argument raises ``ValueError``.
+the line), not exceptions; only a malformed argument raises ``ValueError``: a
+:class:`~roombots.programs.instructions.ProgramError` naming the line and what was expected
+for anything wrong with an instruction (a ``step`` longer than ``max_duration_s``, a move
+the servos cannot end within the motion law's ``max_duration``), checked before the work
+it bounds.
 
 **Frames and the root.** The *world* frame is the root frame at the start of the
 program (module 0's C0X locked, the forward root frame of ROOMBOTS_MODEL.md). The
@@ -80,6 +84,7 @@ from roombots.programs.instructions import (
     Move,
     PlacePlate,
     Program,
+    ProgramError,
     Reach,
     Step,
     format_instruction,
@@ -594,6 +599,14 @@ class _Run:
         if isinstance(ins, Move):
             q_f = (q_from_movebw(ins.q_move) if ins.backward
                    else model.rad_from_move(ins.q_move))
+            # The servos turn at most MAX_SPEED: a move that needs longer than the motion
+            # law's max_duration is refused before it is simulated.
+            limit = self.s.cloud.motion.max_duration
+            least = float(np.max(np.abs(q_f - self.q) / model.MAX_SPEED))
+            if least > limit:
+                raise ProgramError(ins.line, f"{text}: expected a move the servos can end "
+                                   f"within max_duration={limit:g} s, got one that needs at "
+                                   f"least {least:.4g} s")
             goal = Goal(q_final=q_f, extra_offset=extra)
         else:
             goal = Goal(target2root=target_from_reach(ins.args), extra_offset=extra)
@@ -773,97 +786,119 @@ def run_program(
     model.check_joint_shape(q0, "q_start")
     occ = occupancy if isinstance(occupancy, Occupancy) or occupancy is None else \
         Occupancy.from_boxes(occupancy)
+    check_program_bounds(program, settings)
     run = _Run(program, conn, settings, occ, q0)
     for ins in program.instructions:
         if run.stopped:
             break
-        if isinstance(ins, Step):
-            run.step(ins)
-        elif isinstance(ins, Lock):
-            run.lock(ins)
-        elif isinstance(ins, PlacePlate):
-            run.place_plate(ins)
-        elif isinstance(ins, Grab):
-            run.grab(ins)
-        else:
-            run.motion(ins)
+        try:
+            if isinstance(ins, Step):
+                run.step(ins)
+            elif isinstance(ins, Lock):
+                run.lock(ins)
+            elif isinstance(ins, PlacePlate):
+                run.place_plate(ins)
+            elif isinstance(ins, Grab):
+                run.grab(ins)
+            else:
+                run.motion(ins)
+        except ProgramError:
+            raise
+        except ValueError as exc:  # a bound of the model the instruction ran into
+            raise ProgramError(ins.line, f"{format_instruction(ins)}: {exc}") from exc
     return run.result(t0)
 
 
-# --- HTTP-facing helper --------------------------------------------------------------
+def max_steps(settings: ProgramSettings = DEFAULT_PROGRAM) -> int:
+    """The longest ``step`` a run accepts: ``max_duration_s`` in time steps of the motion law."""
+    return math.floor(settings.max_duration_s / settings.cloud.motion.dt + 1e-9)
 
 
-def _q_out(q: FloatArray, units: str) -> list[float]:
-    values = model.move_from_rad(q) if units == "move" else q
-    return [float(v) for v in values]
+def check_program_bounds(program: Program, settings: ProgramSettings = DEFAULT_PROGRAM) -> None:
+    """Raise :class:`~roombots.programs.instructions.ProgramError` for the first ``step``
+    longer than the run may last (``max_duration_s``), before anything is allocated."""
+    most = max_steps(settings)
+    for ins in program.instructions:
+        if isinstance(ins, Step) and ins.n > most:
+            words = program.source_line(ins.line).split()
+            got = words[1] if len(words) == 2 else str(ins.n)
+            raise ProgramError(ins.line, f"step expects at most {most} time steps "
+                               f"(max_duration_s={settings.max_duration_s:g} s of "
+                               f"{settings.cloud.motion.dt * 1000:g} ms), got {got}")
 
 
-def _frame_out(t: FloatArray) -> list[list[float]]:
-    return [[float(v) for v in row] for row in np.asarray(t)]
+# --- The JSON view of a result (the CLI's --json and POST /v1/programs) ---------------
+
+
+def _rounded(a: npt.ArrayLike, digits: int = 9) -> list[object]:
+    """Nested lists of floats rounded to ``digits`` (rounding noise and -0.0 removed)."""
+    out: list[object] = (np.round(np.asarray(a, dtype=np.float64), digits) + 0.0).tolist()
+    return out
+
+
+def _joints_out(q_rad: FloatArray, units: str) -> list[object]:
+    """Joint vector(s) (6,) or (K, 6) in ``units`` as lists, noise below 1e-12 removed."""
+    q = model.move_from_rad(q_rad) if units == "move" else np.asarray(q_rad, dtype=np.float64)
+    return _rounded(q, 12)
+
+
+def _float_or_none(v: float | None) -> float | None:
+    return None if v is None else float(v)
 
 
 def program_result_to_dict(result: ProgramResult, units: str = "move") -> dict[str, object]:
-    """A JSON-able dict of a program result; joint vectors in ``units`` (``move`` or ``rad``).
+    """The one JSON view of a program result (``roombots program --json`` prints it,
+    ``POST /v1/programs`` returns it); joint vectors in ``units`` (``move`` or ``rad``).
 
-    Fields are documented in ``docs/instructions.md`` ("Result").
+    Fields are documented in ``docs/instructions.md`` ("Result") and ``docs/api.md``.
     """
     if units not in ("move", "rad"):
         raise ValueError(f"units: expected 'move' or 'rad', got {units!r}")
-    q = model.move_from_rad(result.q) if units == "move" else result.q
+    moves = []
+    for m in result.moves:
+        cloud = m.cloud
+        sc = None if cloud is None else cloud.self_collision
+        moves.append({
+            "line": m.line, "instruction": m.instruction, "phase": m.phase,
+            "from": _joints_out(m.q_from, units), "to": _joints_out(m.q_to, units),
+            "t_start": float(m.t_start), "duration_s": float(m.duration_s),
+            "root": m.root.value, "root2world": _rounded(m.root2world),
+            "cloud": None if cloud is None else cloud.boxes.tolist(),
+            "self_collision": False if sc is None else {
+                "submodules": list(sc.submodules), "time_s": float(sc.time_s)},
+            "free": m.free, "colliding_boxes": np.asarray(m.colliding_boxes).tolist(),
+            "plate": m.plate, "plate_boxes": np.asarray(m.plate_boxes).tolist(),
+        })
     return {
         "connection": result.connection.value,
         "units": units,
-        "duration_s": result.duration_s,
-        "ok": result.ok,
+        "duration_s": float(result.duration_s),
         "free": result.free,
-        "trajectory": {
-            "dt": float(result.times[1] - result.times[0]) if len(result.times) > 1
-            else model.DT,
-            "times": [float(t) for t in result.times],
-            "q": [[float(v) for v in row] for row in q],
-            "roots": [Root.C3X.value if r else Root.C0X.value for r in result.roots],
-        },
-        "locks": [
-            {"line": e.line, "time_s": e.time_s, "module": e.module, "connector": e.connector,
-             "locked": e.locked, "root": e.root.value} for e in result.locks
-        ],
-        "moves": [
-            {"line": m.line, "instruction": m.instruction, "phase": m.phase,
-             "from": _q_out(m.q_from, units), "to": _q_out(m.q_to, units),
-             "t_start": m.t_start, "duration_s": m.duration_s, "root": m.root.value,
-             "root2world": _frame_out(m.root2world),
-             "cloud": None if m.cloud is None else m.cloud.boxes.tolist(),
-             "size": None if m.cloud is None else m.cloud.size,
-             "self_collision": False if m.cloud is None or m.cloud.self_collision is None
-             else {"submodules": list(m.cloud.self_collision.submodules),
-                   "time_s": m.cloud.self_collision.time_s},
-             "free": m.free, "colliding_boxes": m.colliding_boxes.tolist(),
-             "plate": m.plate, "plate_boxes": m.plate_boxes.tolist()}
-            for m in result.moves
-        ],
-        "approaches": [
-            {"line": a.line, "instruction": a.instruction, "method": a.method.value,
-             "used": a.used.value, "status": a.status.value,
-             "docking_angle_deg": None if a.docking_angle is None
-             else math.degrees(a.docking_angle),
-             "direct_docking_angle_deg": None if a.direct_docking_angle is None
-             else math.degrees(a.direct_docking_angle),
-             "message": a.message} for a in result.approaches
-        ],
-        "plates": [
-            {"index": p.index, "line": p.line, "plate2world": _frame_out(p.plate2world),
-             "held_by": p.held_by} for p in result.plates
-        ],
-        "plate_events": [
-            {"line": e.line, "time_s": e.time_s, "plate": e.plate, "action": e.action,
-             "plate2world": _frame_out(e.plate2world), "connector": e.connector}
-            for e in result.plate_events
-        ],
+        "ok": bool(result.ok),
+        "trajectory": {"times": _rounded(result.times, 6),
+                       "q": _joints_out(result.q, units) if len(result.q) else [],
+                       "roots": np.asarray(result.roots).tolist()},
+        "locks": [{"line": e.line, "time_s": float(e.time_s), "module": e.module,
+                   "connector": e.connector, "locked": e.locked, "root": e.root.value}
+                  for e in result.locks],
+        "moves": moves,
+        "approaches": [{"line": a.line, "instruction": a.instruction,
+                        "method": a.method.value, "used": a.used.value,
+                        "status": a.status.value,
+                        "docking_angle": _float_or_none(a.docking_angle),
+                        "direct_docking_angle": _float_or_none(a.direct_docking_angle),
+                        "message": a.message}
+                       for a in result.approaches],
+        "plate_events": [{"line": e.line, "time_s": float(e.time_s), "plate": e.plate,
+                          "action": e.action, "plate2world": _rounded(e.plate2world),
+                          "connector": e.connector} for e in result.plate_events],
+        "plates": [{"index": p.index, "line": p.line, "plate2world": _rounded(p.plate2world),
+                    "held_by": p.held_by} for p in result.plates],
         "issues": [{"line": i.line, "kind": i.kind, "message": i.message}
                    for i in result.issues],
         "final_root": result.final_root.value,
-        "final_root2world": _frame_out(result.final_root2world),
-        "elapsed_ms": result.elapsed_s * 1000.0,
+        "final_root2world": _rounded(result.final_root2world),
+        "elapsed_ms": float(result.elapsed_s) * 1e3,
     }
 
 
@@ -879,7 +914,9 @@ __all__ = [
     "ProgramResult",
     "ProgramSettings",
     "Root",
+    "check_program_bounds",
     "leg_clouds",
+    "max_steps",
     "plate_attachment",
     "program_result_to_dict",
     "root_swap_transform",

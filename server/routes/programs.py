@@ -1,10 +1,13 @@
 """``POST /v1/programs``: run an instruction program (the report's language) given as text.
 
-The text is parsed by :func:`roombots.programs.instructions.parse_program` (a bad line is a 422 with
-its line number and what was expected) and run by :func:`roombots.programs.runner.run_program`:
-the timed joint trajectory, lock events, each move's cloud and whether it is free in the
-optional occupancy (boxes of the program frame: the root frame at the start), plates,
-approaches, issues.
+The text is parsed by :func:`roombots.programs.instructions.parse_program` and run by
+:func:`roombots.programs.runner.run_program`: the timed joint trajectory, lock events, each
+move's cloud and whether it is free in the optional occupancy (boxes of the program frame:
+the root frame at the start), plates, approaches, issues; the answer is
+:func:`roombots.programs.runner.program_result_to_dict` (the object ``roombots program
+--json`` prints). Every bound (the number of lines, each number, each ``step`` against
+``max_program_seconds``, each move against the motion law) is checked before the work it
+bounds; a bad line is a 422 ``text: line N: ...`` saying what was expected.
 """
 
 from __future__ import annotations
@@ -15,68 +18,18 @@ import numpy as np
 from fastapi import APIRouter
 
 from roombots.programs.instructions import ProgramError, parse_program
-from roombots.programs.runner import ProgramSettings, run_program
+from roombots.programs.runner import ProgramSettings, program_result_to_dict, run_program
 from server.deps import SupervisorDep
 from server.schemas import ERROR_RESPONSES, ProgramIn
-from server.units import rad_from_units, units_from_rad
+from server.units import rad_from_units
 
 router = APIRouter(prefix="/v1", tags=["programs"], responses=ERROR_RESPONSES)
-
-
-def _r(a: Any, digits: int = 9) -> Any:
-    return (np.round(np.asarray(a, dtype=np.float64), digits) + 0.0).tolist()
-
-
-def result_object(res: Any, units: str) -> dict[str, Any]:
-    """A :class:`roombots.programs.runner.ProgramResult` as the JSON object of docs/api.md."""
-    moves = []
-    for m in res.moves:
-        cloud = m.cloud
-        moves.append({
-            "line": m.line, "instruction": m.instruction, "phase": m.phase,
-            "from": units_from_rad(m.q_from, units), "to": units_from_rad(m.q_to, units),
-            "t_start": float(m.t_start), "duration_s": float(m.duration_s),
-            "root": m.root.value, "root2world": _r(m.root2world),
-            "cloud": None if cloud is None else cloud.boxes.tolist(),
-            "self_collision": False if cloud is None or cloud.self_collision is None else {
-                "submodules": list(cloud.self_collision.submodules),
-                "time_s": float(cloud.self_collision.time_s)},
-            "free": m.free, "colliding_boxes": np.asarray(m.colliding_boxes).tolist(),
-            "plate": m.plate, "plate_boxes": np.asarray(m.plate_boxes).tolist(),
-        })
-    return {
-        "connection": res.connection.value,
-        "units": units,
-        "duration_s": float(res.duration_s),
-        "free": res.free,
-        "ok": bool(res.ok),
-        "trajectory": {"times": _r(res.times, 6), "q": units_from_rad(res.q, units)
-                       if len(res.q) else [], "roots": np.asarray(res.roots).tolist()},
-        "locks": [{"line": e.line, "time_s": float(e.time_s), "module": e.module,
-                   "connector": e.connector, "locked": e.locked, "root": e.root.value}
-                  for e in res.locks],
-        "moves": moves,
-        "approaches": [{"line": a.line, "instruction": a.instruction,
-                        "method": str(a.method), "used": str(a.used), "status": str(a.status),
-                        "docking_angle": a.docking_angle,
-                        "direct_docking_angle": a.direct_docking_angle, "message": a.message}
-                       for a in res.approaches],
-        "plate_events": [{"line": p.line, "time_s": float(p.time_s), "plate": p.plate,
-                          "action": p.action, "plate2world": _r(p.plate2world),
-                          "connector": p.connector} for p in res.plate_events],
-        "plates": [{"index": p.index, "line": p.line, "plate2world": _r(p.plate2world),
-                    "held_by": p.held_by} for p in res.plates],
-        "issues": [{"line": i.line, "kind": i.kind, "message": i.message} for i in res.issues],
-        "final_root": res.final_root.value,
-        "final_root2world": _r(res.final_root2world),
-        "elapsed_ms": float(res.elapsed_s) * 1e3,
-    }
 
 
 @router.post("/programs")
 def programs(body: ProgramIn, sup: SupervisorDep) -> dict[str, Any]:
     """Timed joint trajectory, lock events and each move's cloud (free or not in the
-    optional occupancy); a bad line is a 422 with its line number."""
+    optional occupancy); a bad line is a 422 ``text: line N: ...``."""
     limits = sup.settings
     n_lines = body.text.count("\n") + 1
     if n_lines > limits.max_program_lines:
@@ -85,10 +38,7 @@ def programs(body: ProgramIn, sup: SupervisorDep) -> dict[str, Any]:
     try:
         program = parse_program(body.text)
     except ProgramError as exc:
-        line = getattr(exc, "line", None)
-        msg = str(exc)
-        raise ValueError(msg if line is None or f"line {line}" in msg
-                         else f"text: line {line}: {msg}") from None
+        raise ValueError(f"text: {exc}") from None
     occupancy = None
     if body.occupancy is not None:
         if body.occupancy.bits is not None:
@@ -101,5 +51,8 @@ def programs(body: ProgramIn, sup: SupervisorDep) -> dict[str, Any]:
                                                                 "q_start")
     settings = ProgramSettings(max_instructions=limits.max_program_lines,
                                max_duration_s=limits.max_program_seconds)
-    res = run_program(program, body.connection, settings, occupancy, q_start)
-    return result_object(res, body.units)
+    try:
+        res = run_program(program, body.connection, settings, occupancy, q_start)
+    except ProgramError as exc:
+        raise ValueError(f"text: {exc}") from None
+    return program_result_to_dict(res, body.units)
