@@ -245,8 +245,7 @@ class Room:
     def contains(self, boxes: npt.ArrayLike) -> BoolArray:
         """Whether each box (M, 3) lies in the room, shape (M,)."""
         b = np.asarray(boxes, dtype=np.int64).reshape(-1, 3)
-        out: BoolArray = ((b >= 0) & (b < np.asarray(self.shape))).all(axis=1)
-        return out
+        return np.asarray(((b >= 0) & (b < np.asarray(self.shape))).all(axis=1), dtype=np.bool_)
 
     def is_solid(self, boxes: npt.ArrayLike) -> BoolArray:
         """Whether each box (M, 3) is solid, shape (M,); every box outside the room is."""
