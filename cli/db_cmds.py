@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from typing import Any
+import time
+from collections.abc import Callable
+from typing import Any, TextIO
 
 from cli.common import print_json
 
@@ -38,10 +40,20 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    help="neighbours: largest change of a joint (degrees, default 120)")
     p.add_argument("--max-end-displacement", type=float, default=None, metavar="M",
                    help="neighbours: largest end connector displacement (m, default 0.18)")
+    p.add_argument("--accuracy", type=float, default=None, metavar="M",
+                   help="clouds: a box is added if the solid comes within this of entering "
+                   "it (m, 0.0002..0.02, default 0.002)")
+    p.add_argument("--tolerance", type=float, default=None, metavar="M",
+                   help="clouds: a box counts when the solid enters it by more than this "
+                   "(m, >= 0, default 0)")
+    p.add_argument("--contact-margin", type=float, default=None, metavar="M",
+                   help="clouds: flush contact up to this depth does not count (m, "
+                   "1e-6..accuracy/2, default 0.0001)")
     p.add_argument("--limit", type=int, default=None, metavar="N",
                    help="only the first N milestones of each type are sources (for tests)")
     p.add_argument("--chunk-size", type=int, default=256, help="moves per task (%(default)s)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress (a bar on a terminal, else a line every 5 %% or 10 s)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.set_defaults(handler=run_build)
 
@@ -50,6 +62,62 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--verify", action="store_true",
                    help="also verify the checksum of every cloud blob")
     p.set_defaults(handler=run_info)
+
+
+class ProgressLines:
+    """Progress as one line each on a stream that is not a terminal (logs, Docker): a line
+    when another ``step`` of the moves is done or ``every_s`` seconds have passed, and one
+    at the end. Callable as a build ``progress`` callback."""
+
+    def __init__(self, stream: TextIO, label: str = "build-db", step: float = 0.05,
+                 every_s: float = 10.0, clock: Callable[[], float] = time.monotonic) -> None:
+        self.stream = stream
+        self.label = label
+        self.step = step
+        self.every_s = every_s
+        self.clock = clock
+        self.t0 = clock()
+        self._last_t = -float("inf")
+        self._last_frac = -1.0
+
+    def __call__(self, done: int, total: int) -> None:
+        now = self.clock()
+        frac = done / total if total else 1.0
+        if not (frac >= 1.0 or frac - self._last_frac >= self.step
+                or now - self._last_t >= self.every_s):
+            return
+        if frac >= 1.0 and self._last_frac >= 1.0:
+            return
+        elapsed = now - self.t0
+        started = self._last_frac < 0
+        self._last_t, self._last_frac = now, frac
+        eta = ""
+        if 0 < frac < 1 and not started:
+            eta = f", about {elapsed * (1 - frac) / frac:.0f} s left"
+        print(f"{self.label}: {done:,}/{total:,} moves ({100 * frac:.0f} %), "
+              f"{elapsed:.0f} s{eta}", file=self.stream, flush=True)
+
+
+def cloud_settings(args: argparse.Namespace) -> Any:
+    """The :class:`CloudSettings` of ``--accuracy``, ``--tolerance``, ``--contact-margin``
+    (defaults for those not given); bad values are a ``ValueError`` naming the option."""
+    from roombots.clouds.api import DEFAULT_CLOUD, CloudSettings
+
+    values = {"accuracy": args.accuracy, "tolerance": args.tolerance,
+              "contact_margin": args.contact_margin}
+    for name, v in values.items():
+        if v is not None and not math.isfinite(v):
+            raise ValueError(f"--{name.replace('_', '-')}: expected a number of metres, "
+                             f"got {v}")
+    given = {k: v for k, v in values.items() if v is not None}
+    if not given:
+        return DEFAULT_CLOUD
+    try:
+        return CloudSettings(**{**{"accuracy": DEFAULT_CLOUD.accuracy,
+                                   "tolerance": DEFAULT_CLOUD.tolerance,
+                                   "contact_margin": DEFAULT_CLOUD.contact_margin}, **given})
+    except ValueError as exc:
+        raise ValueError(f"--{str(exc).replace('_', '-')}") from None
 
 
 def run_build(args: argparse.Namespace) -> int:
@@ -70,10 +138,12 @@ def run_build(args: argparse.Namespace) -> int:
     kwargs: dict[str, Any] = {
         "connections": args.connection, "workers": args.workers, "scheduler": args.scheduler,
         "direct_pairs": direct, "neighbours": neighbours, "limit": args.limit,
-        "chunk_size": args.chunk_size,
+        "chunk_size": args.chunk_size, "cloud": cloud_settings(args),
     }
     if args.no_progress or args.json:
         result = build_database(args.out, progress=None, **kwargs)
+    elif not sys.stderr.isatty():
+        result = build_database(args.out, progress=ProgressLines(sys.stderr), **kwargs)
     else:
         from rich.progress import (
             BarColumn,

@@ -2,8 +2,12 @@
 
 - ``ValueError`` (the convention of the core packages) -> 422 with its message;
 - ``DatabaseError`` (a missing, stale or corrupt database) -> 503 with its message;
-- request validation errors -> 422 whose ``detail`` names each field (``body.occupancy.bits:
-  ...``), with the structured list under ``errors``.
+- a body that is not JSON -> 400 (``body: not JSON: ...``, where it fails);
+- request validation errors (JSON that does not validate) -> 422 whose ``detail`` names each
+  field (``body.occupancy.bits: ...``), with the structured list under ``errors``.
+
+400 for a body that cannot be parsed and 422 for one that parses but does not validate is the
+common HTTP convention (and what ``docs/api.md`` promises).
 """
 
 from __future__ import annotations
@@ -39,6 +43,14 @@ def describe_validation(exc: RequestValidationError) -> tuple[str, list[dict[str
 
 async def _validation_handler(request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, RequestValidationError)
+    bad_json = [e for e in exc.errors() if e.get("type") == "json_invalid"]
+    if bad_json:
+        e = bad_json[0]
+        where = f" at character {e['loc'][1]}" if len(e.get("loc", ())) > 1 else ""
+        reason = e.get("ctx", {}).get("error", "")
+        return JSONResponse(
+            {"detail": f"body: not JSON{where}" + (f" ({reason})" if reason else "")},
+            status_code=400)
     detail, errors = describe_validation(exc)
     return JSONResponse({"detail": detail, "errors": errors}, status_code=422)
 

@@ -67,6 +67,10 @@ class InfoOut(BaseModel):
     connections: list[str]
     counts: dict[str, dict[str, int]]
     build: dict[str, Any]
+    cloud_settings: dict[str, Any] = {}
+    """The cloud parameters the database was built with (``CloudSettings.key()``)."""
+    building: list[str] = []
+    """Connection types a first start is still building (their routes answer 503)."""
 
 
 class MilestoneOut(BaseModel):

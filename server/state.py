@@ -19,12 +19,17 @@ import numpy as np
 
 from db.errors import DatabaseError
 from db.store import Milestones, Store, open_store
-from roombots.clouds.api import DEFAULT_CLOUD, Cloud, CloudSettings, compute_clouds
+from roombots.clouds.api import Cloud, CloudSettings, compute_clouds
 from roombots.model.constants import Connection, FloatArray, IntArray, rad_from_move, wrap_angle
 from roombots.model.grid import U64, Grid
 from roombots.planning.lookup import MATCH_TOLERANCE, MilestoneIndex
 from roombots.planning.roadmap import MilestoneId, Roadmap, Row
 from server.settings import ServerSettings
+
+
+class ConnectionBuilding(DatabaseError):
+    """A connection type that a first start is still building (a 503 at the HTTP edge)."""
+
 
 
 @dataclass(frozen=True)
@@ -120,9 +125,11 @@ class Supervisor:
         self.settings = settings
         self.grid: Grid = store.grid
         self._info: dict[str, Any] = dict(store.info())
-        # open_store checks the database's hash against these parameters, so computed
-        # clouds use the same ones as the stored clouds.
-        self.cloud_settings: CloudSettings = DEFAULT_CLOUD
+        # The settings the database was built with (read from it by the store, which checks
+        # them against its hash): computed clouds use the same ones as the stored clouds.
+        self.cloud_settings: CloudSettings = store.cloud_settings
+        self.building: tuple[Connection, ...] = ()
+        """Connection types of a first start that are still being built (503 until then)."""
         self.cache = CloudCache(settings.cloud_cache_size)
         self._connections: dict[Connection, ConnectionData] = {}
         self._lock = threading.Lock()
@@ -133,10 +140,13 @@ class Supervisor:
         self.planner_settings = PlannerSettings(edge_check=settings.edge_check)
 
     @classmethod
-    def open(cls, settings: ServerSettings) -> Supervisor:
-        """Open the database of ``settings`` read-only (checked by the store) and, if
-        ``settings.preload``, load every connection's roadmap."""
-        sup = cls(open_store(Path(settings.db)), settings)
+    def open(cls, settings: ServerSettings, path: Path | None = None,
+             building: tuple[Connection, ...] = ()) -> Supervisor:
+        """Open the database of ``settings`` (or ``path``) read-only (checked by the store)
+        and, if ``settings.preload``, load every connection's roadmap. ``building``: the
+        connection types a first start is still building (their routes answer 503)."""
+        sup = cls(open_store(Path(settings.db) if path is None else path), settings)
+        sup.building = tuple(c for c in building if c not in sup.available)
         if settings.preload:
             from roombots.planning.planner import prepare
 
@@ -164,6 +174,12 @@ class Supervisor:
         data = self._connections.get(conn)
         if data is not None:
             return data
+        if conn in self.building:
+            raise ConnectionBuilding(
+                f"connection {conn.value} is being built (first start; the database "
+                f"has {[c.value for c in self.available]} so far); it is served once its "
+                f"build finishes, try again in a few minutes (GET /v1/info: building)"
+            )
         if conn not in self.available:
             raise ValueError(
                 f"connection: the database has {[c.value for c in self.available]}, "
@@ -189,7 +205,7 @@ class Supervisor:
 
     def milestone_row(self, connection: Connection, q_rad: FloatArray) -> Row | None:
         """Roadmap row of the milestone at ``q_rad`` (6,) (equal modulo 2π), or ``None``."""
-        if connection not in self.available:
+        if connection not in self.available and connection not in self.building:
             return None
         return self.connection(connection).index.row_of_q(q_rad)
 

@@ -34,4 +34,6 @@ async def info(sup: SupervisorDep) -> InfoOut:
         connections=[c.value for c in sup.available],
         counts=counts,
         build=build,
+        cloud_settings=sup.cloud_settings.key(),
+        building=[c.value for c in sup.building],
     )
