@@ -35,11 +35,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def cloud_report(args: argparse.Namespace) -> dict[str, Any]:
-    """The cloud of the command line's path as a JSON-able dict."""
+    """The cloud of the command line's path: the cloud view
+    (:func:`roombots.clouds.views.cloud_view`, shared with ``GET /v1/cloud``) plus the
+    waypoints (``q_path_rad``) and the settings (``law``, ``tolerance``, ``accuracy``)."""
     import numpy as np
 
     from roombots import model
     from roombots.clouds.api import CloudSettings, compute_cloud
+    from roombots.clouds.views import cloud_view
     from roombots.model.motion import MotionLaw, MotionSettings
 
     points = [args.q_from, *args.via, args.q_to]
@@ -50,21 +53,13 @@ def cloud_report(args: argparse.Namespace) -> dict[str, Any]:
         motion=MotionSettings(law=MotionLaw(args.law)),
     )
     cloud = compute_cloud(path, args.connection, settings)
-    sc: Any = False
-    if cloud.self_collision is not None:
-        sc = {"submodules": list(cloud.self_collision.submodules),
-              "time_s": cloud.self_collision.time_s}
-    return {
-        "connection": model.Connection.parse(args.connection).value,
-        "q_path_rad": rounded(path),
-        "law": args.law,
-        "tolerance": args.tolerance,
-        "accuracy": args.accuracy,
-        "boxes": cloud.boxes.tolist(),
-        "size": cloud.size,
-        "duration_s": cloud.duration_s,
-        "self_collision": sc,
-    }
+    # The cloud view (what GET /v1/cloud answers, less what only a database knows), then
+    # what only the command line has: the waypoints and the cloud settings.
+    report = cloud_view(model.Connection.parse(args.connection), args.units, path[0], path[-1],
+                        cloud.boxes, cloud.duration_s, cloud.self_collision)
+    report.update({"q_path_rad": rounded(path), "law": args.law, "tolerance": args.tolerance,
+                   "accuracy": args.accuracy})
+    return report
 
 
 def run_cloud(args: argparse.Namespace) -> int:

@@ -64,35 +64,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def fk_report(q_rad: Any, connection: str) -> dict[str, Any]:
-    """Forward kinematics of one joint vector as a JSON-able dict."""
-    from roombots import model
+    """Forward kinematics of one joint vector: the FK view (what ``POST /v1/fk`` answers)."""
     from roombots.model.kinematics import forward_kinematics
+    from roombots.model.views import fk_view
 
-    fk = forward_kinematics(q_rad, connection)
-    connectors = {}
-    for i in range(20):
-        name = f"{i // 10}:{model.CONNECTOR_NAMES[i % 10]}"
-        connectors[name] = {
-            "position": rounded(fk.connector_positions_root[0, i]),
-            "rotation": rounded(fk.connector2root[0, i]),
-        }
-    return {
-        "connection": fk.connection.value,
-        "q_rad": rounded(fk.q[0]),
-        "q_move": rounded(model.move_from_rad(fk.q[0])),
-        "element_boxes": fk.element_boxes[0].tolist(),
-        "element_centres": rounded(fk.element_centres_root[0]),
-        "end_connector": {
-            "position": rounded(fk.end_position_root[0]),
-            "normal": rounded(fk.end_normal_root[0]),
-            "rotation": rounded(fk.end2root[0]),
-        },
-        "submodules": [
-            {"centre": rounded(fk.sub_centres_root[0, k]), "rotation": rounded(fk.sub2root[0, k])}
-            for k in range(8)
-        ],
-        "connectors": connectors,
-    }
+    return fk_view(forward_kinematics(q_rad, connection))
 
 
 def run_fk(args: argparse.Namespace) -> int:
@@ -156,23 +132,12 @@ def ik_target(args: argparse.Namespace) -> Any:
     return check_target(t)
 
 
-def ik_report(result: Any, target: Any) -> dict[str, Any]:
-    """An :class:`roombots.model.ik.IKResult` as a JSON-able dict."""
-    from roombots import model
+def ik_report(result: Any, target: Any, units: str = "move") -> dict[str, Any]:
+    """An :class:`roombots.model.ik.IKResult`: the IK view (what ``POST /v1/ik`` answers),
+    ``q`` in ``units``."""
+    from roombots.model.views import ik_view
 
-    return {
-        "status": result.status.value,
-        "q": rounded(result.q),
-        "q_move": rounded(model.move_from_rad(result.q)),
-        "position_error": result.position_error,
-        "orientation_error": result.orientation_error,
-        "iterations": result.iterations,
-        "from_shape": result.from_shape,
-        "shape_index": result.shape_index,
-        "reason": result.reason,
-        "elapsed_ms": 1e3 * result.elapsed_s,
-        "target": rounded(target),
-    }
+    return ik_view(result, units, target)
 
 
 def run_ik(args: argparse.Namespace) -> int:
@@ -191,11 +156,11 @@ def run_ik(args: argparse.Namespace) -> int:
         settings = replace(settings, orientation_tolerance=args.orientation_tolerance)
     solve = solve_ik_backward if args.backward else solve_ik
     result = solve(target, args.connection, seed, settings)
-    report = ik_report(result, target)
+    report = ik_report(result, target, args.units)
     if args.json:
         print_json(report)
     else:
-        q = report["q_move"] if args.units == "move" else report["q"]
+        q = report["q"]
         print(f"{report['status']}: q ({args.units}) {q}")
         print(f"position error {result.position_error:.3g} m, orientation error "
               f"{result.orientation_error:.3g} rad, {result.iterations} iterations "

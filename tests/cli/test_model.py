@@ -61,7 +61,7 @@ def test_ik_reach_json() -> None:
     assert out.returncode == 0, out.stderr
     report = json.loads(out.stdout)
     assert report["status"] == "reached" and report["from_shape"]
-    fk = forward_kinematics(np.array(report["q"]), "SRS")
+    fk = forward_kinematics(np.array(report["q_rad"]), "SRS")
     np.testing.assert_allclose(fk.end_position_root[0], [0.11, 0.0, -0.055], atol=1e-9)
 
 
