@@ -449,3 +449,35 @@ def test_edge_order_does_not_matter(synthetic: Roadmap) -> None:
             assert a.status is b.status and a.cost == pytest.approx(b.cost, rel=1e-12)
             if b.found:
                 check_found(shuffled, b, s, g, occ)
+
+
+def test_expansion_limit_is_limit_reached_not_no_path(real: Roadmap) -> None:
+    free = np.zeros(real.grid.n_words, dtype=np.uint64)
+    pairs = [(s, g) for s in range(real.n_milestones) for g in range(real.n_milestones)
+             if s != g and real.edge_between(s, g) is None]
+    s, g = next((s, g) for s, g in pairs if astar(real, s, g, free).found)
+    full = astar(real, s, g, free)
+    assert full.status is PathStatus.FOUND and full.optimal and full.expanded > 1
+    tight = PlannerSettings(max_expansions=1)
+    for res in (astar(real, s, g, free, settings=tight),
+                astar(real, s, g, free, settings=dataclasses.replace(tight, edge_check="mask")),
+                greedy_report(real, s, g, free, settings=tight)):
+        assert res.status is PathStatus.LIMIT_REACHED and res.status.value == "limit_reached"
+        assert not res.found and not res.optimal and len(res.path) == 0
+    # Just enough expansions: found again, same cost.
+    enough = astar(real, s, g, free, settings=PlannerSettings(max_expansions=full.expanded))
+    assert enough.found and enough.cost == full.cost and enough.optimal
+
+
+def test_only_proved_costs_are_optimal(real: Roadmap) -> None:
+    free = np.zeros(real.grid.n_words, dtype=np.uint64)
+    s, g = next((s, g) for s in range(real.n_milestones) for g in range(real.n_milestones)
+                if s != g and astar(real, s, g, free).found)
+    a = astar(real, s, g, free)
+    d = dijkstra_csgraph(real, s, g, free)
+    r = greedy_report(real, s, g, free)
+    assert a.found and d.found and r.found
+    assert a.optimal and d.optimal and not r.optimal
+    assert r.cost >= a.cost - 1e-9
+    blocked = astar(real, s, g, real.element_words[g])
+    assert not blocked.found and not blocked.optimal
