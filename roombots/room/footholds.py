@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Final
 
 import numpy as np
@@ -161,8 +162,19 @@ def site_placement(site: object) -> Placement:
 
     It is ``root2world`` of a C0X foothold and ``bw2world`` (the backward root frame of
     :mod:`roombots.model.backward`) of a C3X foothold on that site."""
-    t = site2world(site) @ np.linalg.inv(_ROOT_TARGET2ROOT)
+    return _site_placement(check_site(site))
+
+
+@lru_cache(maxsize=1 << 16)
+def _site_placement(site: tuple[int, ...]) -> Placement:
+    t = target_from_reach(np.asarray(site, dtype=np.float64)) @ np.linalg.inv(_ROOT_TARGET2ROOT)
     return Placement.from_matrix(t)
+
+
+@lru_cache(maxsize=1 << 16)
+def _cloud_placement(fixed: Fixed, site: tuple[int, ...]) -> Placement:
+    p = _site_placement(site)
+    return p if fixed is Fixed.C0X else p.compose(RZ90_PLACEMENT)
 
 
 def root2world(foothold: Foothold) -> Placement:
@@ -178,8 +190,7 @@ def cloud2world(foothold: Foothold) -> Placement:
 
     C0X: the root frame (``root2world``). C3X: the frame of the forward chain of the
     reversed joint vector, i.e. ``bw2world · RZ90`` (docs/room.md)."""
-    p = site_placement(foothold.site)
-    return p if foothold.fixed is Fixed.C0X else p.compose(RZ90_PLACEMENT)
+    return _cloud_placement(foothold.fixed, foothold.site)
 
 
 def cloud_q(foothold: Foothold | Fixed, q: npt.ArrayLike) -> FloatArray:

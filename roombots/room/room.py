@@ -230,6 +230,10 @@ class Room:
                 and bool(np.array_equal(self.site_carrying, other.site_carrying)))
 
     def __hash__(self) -> int:
+        return self._hash
+
+    @cached_property
+    def _hash(self) -> int:
         return hash((self.shape, self.name, self.solid.tobytes(), self.site_carrying.tobytes()))
 
     @property
