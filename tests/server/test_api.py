@@ -337,3 +337,39 @@ def test_check_equals_set_intersection_for_random_occupancies(client: httpx.Clie
         assert r1["free"] is (not expected)
 
     check()
+
+
+def test_milestone_names_are_unique_and_path_takes_ids_and_names(
+        client: httpx.Client, roadmap) -> None:  # type: ignore[no-untyped-def]
+    ms = client.get("/v1/milestones").json()["milestones"]
+    names = [m["name"] for m in ms]
+    assert len(set(names)) == len(ms) == roadmap.n_milestones
+    assert len({m["shape"] for m in ms}) < len(ms)  # the shape family is shared
+    for m in ms[:20]:
+        kind, pattern = m["name"].split("/")
+        assert kind == m["kind"] and m["shape"].startswith(kind + " ")
+        assert [float(v) for v in pattern.split(",")] == m["q_move"]
+    e = roadmap.n_edges // 2
+    i, j = int(roadmap.src[e]), int(roadmap.dst[e])
+    occ = {"boxes": []}
+    by_q = client.post("/v1/path", json={"start": ms[i]["q_move"], "goal": ms[j]["q_move"],
+                                         "occupancy": occ}).json()
+    by_id = client.post("/v1/path", json={"start": i, "goal": j, "occupancy": occ}).json()
+    by_name = client.post("/v1/path", json={"start": ms[i]["name"], "goal": ms[j]["name"],
+                                            "occupancy": occ}).json()
+    mixed = client.post("/v1/path", json={"start": i, "goal": ms[j]["name"],
+                                          "occupancy": occ}).json()
+    for r in (by_q, by_id, by_name, mixed):
+        assert r["status"] == "found" and r["optimal"] is True
+        assert r["milestone_ids"][0] == i and r["milestone_ids"][-1] == j
+        assert r["milestone_names"] == [names[k] for k in r["milestone_ids"]]
+    assert by_id["steps"] == by_name["steps"] == mixed["steps"]
+    report = client.post("/v1/path", json={"start": i, "goal": j, "occupancy": occ,
+                                           "algorithm": "report"}).json()
+    assert report["status"] == "found" and report["optimal"] is False
+    # Unknown ids and names, shared shape names, wrong types: 422 naming the field.
+    for start, word in ((10**6, "milestone id"), ("no such", "milestone name"),
+                        (ms[i]["shape"], "unique milestone name"), (True, "start"),
+                        (1.5, "start")):
+        r = client.post("/v1/path", json={"start": start, "goal": j, "occupancy": occ})
+        assert r.status_code == 422 and word in r.json()["detail"], (start, r.text)
