@@ -82,6 +82,33 @@ def test_serve_without_database_and_no_build_fails(tmp_path: Path) -> None:
     assert "missing file" in proc.stderr and "build-db" in proc.stderr
 
 
+@pytest.mark.parametrize("damage", ["corrupt", "truncated"])
+def test_serve_on_a_bad_database_says_why_in_one_line(
+    db_path: Path, tmp_path: Path, damage: str
+) -> None:
+    """A corrupt or truncated database: one line saying why and the command to run, no
+    traceback, a non-zero exit (and no uvicorn start-up)."""
+    bad = tmp_path / f"{damage}.sqlite"
+    data = bytearray(db_path.read_bytes())
+    if damage == "truncated":
+        data = data[: len(data) // 3]
+    else:
+        for k in range(0, len(data), 1024):  # scribble over every page, header included
+            data[k: k + 100] = b"\xa5" * 100
+    bad.write_bytes(bytes(data))
+    proc = subprocess.run(
+        [sys.executable, "-m", "cli", "serve", "--db", str(bad), "--port", str(free_port()),
+         "--no-viewer"],
+        env=_env(), cwd=ROOT, capture_output=True, text=True, timeout=90)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith(f"roombots serve: database {bad}: ")
+    assert damage in lines[0] or "corrupt" in lines[0]
+    assert f"roombots build-db --out {bad}" in lines[0]
+    assert "Traceback" not in proc.stderr and "startup failed" not in proc.stderr
+
+
 def _children(pid: int) -> list[int]:
     out = []
     for e in os.listdir("/proc"):

@@ -239,3 +239,42 @@ def test_bad_arguments_are_value_errors(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="direct_pairs"):
         build_database(tmp_path / "a.sqlite", connections=["SRS"], direct_pairs=["PAR"], limit=1)
     assert not (tmp_path / "a.sqlite").exists()
+
+
+def _edge_boxes(path: Path, connection: str) -> dict[tuple[int, int], list[list[int]]]:
+    meta = _meta(path)
+    grid = Grid(tuple(meta["grid"]["lo"]), tuple(meta["grid"]["shape"]))  # type: ignore[arg-type]
+    return {(r[0], r[1]): grid.boxes_from_words(np.frombuffer(r[2], dtype="<u8")).tolist()
+            for r in _edges(path, connection)}
+
+
+def test_first_stage_is_served_early_and_the_full_build_is_unchanged(
+    mirror_db: tuple[Path, BuildResult], tmp_path: Path
+) -> None:
+    """With ``first=``, the first connection type's database is written (checked, renamed
+    into place) as soon as its tasks are done, while the rest is still to do; the full
+    database is the same as without ``first`` and the first-stage file goes away."""
+    from db.build import first_stage_path
+    from db.store import open_store
+
+    out = tmp_path / "staged.sqlite"
+    seen: dict[str, object] = {}
+
+    def on_first(stage: Path) -> None:
+        assert stage == first_stage_path(out)
+        assert not out.exists()  # the full database is not there yet
+        with open_store(stage) as store:
+            seen["connections"] = [c.value for c in store.connections]
+        seen["PAR"] = _edge_boxes(stage, "PAR")
+        seen["done"] = _count_done(partial_path(out))
+
+    result = build_database(out, workers=1, first="PAR", on_first=on_first,
+                            **{**SMALL, "connections": ["SRZ", "PAR"]})
+    assert seen["connections"] == ["PAR"]
+    assert 0 < seen["done"] < result.tasks_total  # type: ignore[operator]
+    assert seen["PAR"] == _edge_boxes(mirror_db[0], "PAR")
+    assert result.checksum == mirror_db[1].checksum
+    assert content(out) == content(mirror_db[0])
+    assert not first_stage_path(out).exists()
+    with pytest.raises(ValueError, match="first"):
+        build_database(tmp_path / "b.sqlite", workers=1, first="PER", **SMALL)
