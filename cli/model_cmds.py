@@ -60,6 +60,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--out", type=str, default=None, metavar="PATH", help="URDF file to write")
     p.add_argument("--mesh-dir", type=str, default="meshes", metavar="DIR",
                    help="mesh directory in stdout mode (default %(default)s)")
+    p.add_argument("--module-mass", type=float, default=None, metavar="KG",
+                   help="mass of one module (kg), the links' density follows from it "
+                   "(default 1.4, the report gives none)")
     p.set_defaults(handler=run_urdf)
 
 
@@ -173,14 +176,19 @@ def run_urdf(args: argparse.Namespace) -> int:
     import sys
     from pathlib import Path
 
-    from roombots.model.urdf import urdf_xml, write_meshes, write_urdf
+    from roombots.model.urdf import MODULE_MASS_KG, urdf_xml, write_meshes, write_urdf
 
-    if args.out is not None:
-        path = write_urdf(args.out, args.connection)
-        print(f"wrote {path} and its meshes in {path.parent / 'meshes'}", file=sys.stderr)
-        return 0
-    mesh_dir = Path(args.mesh_dir).resolve()
+    mass = MODULE_MASS_KG if args.module_mass is None else args.module_mass
+    try:
+        if args.out is not None:
+            path = write_urdf(args.out, args.connection, module_mass=mass)
+            print(f"wrote {path} and its meshes in {path.parent / 'meshes'}", file=sys.stderr)
+            return 0
+        mesh_dir = Path(args.mesh_dir).resolve()
+        text = urdf_xml(args.connection, f"{mesh_dir}/", module_mass=mass)
+    except ValueError as exc:
+        raise ValueError(str(exc).replace("module_mass", "--module-mass", 1)) from None
     write_meshes(mesh_dir)
     print(f"meshes written to {mesh_dir}", file=sys.stderr)
-    sys.stdout.write(urdf_xml(args.connection, f"{mesh_dir}/"))
+    sys.stdout.write(text)
     return 0
