@@ -26,7 +26,8 @@ RUN pip install -e . && mkdir -p /app/db /app/.numba-cache /app/.mpl-cache \
 
 USER roombots
 # The default database, built at image build time with the same command as CI.
-RUN roombots build-db --out /app/db/roombots.sqlite --no-progress
+# Progress as plain lines in the build log (stderr is not a terminal there).
+RUN roombots build-db --out /app/db/roombots.sqlite
 
 EXPOSE 8000 8080
 HEALTHCHECK --interval=30s --timeout=5s --start-period=60s --retries=3 \
