@@ -22,6 +22,7 @@ from fastapi import FastAPI
 from fastapi_offline import FastAPIOffline
 
 from server.errors import install_error_handlers
+from server.hotpath import HotPathMiddleware
 from server.middleware import GuardMiddleware, Metrics, MetricsMiddleware
 from server.routes import ROUTERS
 from server.settings import ServerSettings
@@ -76,6 +77,7 @@ def create_app(settings: ServerSettings | None = None,
         app.include_router(router)
     app.add_middleware(GuardMiddleware, token=s.token)
     app.add_middleware(MetricsMiddleware, metrics=metrics)
+    app.add_middleware(HotPathMiddleware)  # outermost: hot routes skip FastAPI's machinery
     return app
 
 

@@ -1,0 +1,273 @@
+"""The hot path: the msgspec mirrors of the hot request models, the front door that serves
+/v1/check and /v1/path without FastAPI's machinery, and the one-write HTTP protocol.
+
+The contract is that nothing a client sees changes: the mirrors accept only what pydantic
+accepts (with the same values), and the front door answers byte for byte what FastAPI
+answers for the same request.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import copy
+import json
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import uvicorn
+from fastapi.testclient import TestClient
+from pydantic import BaseModel, ValidationError
+
+from db.store import open_store
+from roombots import model
+from server.app import create_app
+from server.fastbody import DECODERS, decode
+from server.fasthttp import OneWriteHttpToolsProtocol, OneWriteTransport
+from server.hotpath import HotPathMiddleware
+from server.schemas import CheckIn, PathIn
+from server.settings import ServerSettings
+
+CHECK = {"from": [0, 0, 0, 0, 0, 0], "to": [0, 0, 1, 1, 0, 0],
+         "occupancy": {"boxes": [[1, 0, 2]]}}
+PATH = {"start": [0, 0, 0, 0, 0, 0], "goal": [0, 0, 1, 1, 0, 0],
+        "occupancy": {"boxes": [[1, 0, 2]]}}
+
+
+def _variants(base: dict[str, Any]) -> Iterator[Any]:
+    """``base`` and many near-misses: every field set to wrong types, bounds just inside and
+    just outside, fields missing, unknown or doubled, both occupancy forms."""
+    yield base
+    odd: list[Any] = [None, True, 0, 1.5, "1", "SRS", [], [0] * 5, [0] * 6, [0] * 7, {},
+                      [[0, 0, 0]], {"boxes": []}, {"bits": ""}, "move", "rad", "hops",
+                      "report", float("nan")]
+    for key in [*base, "path", "connection", "units", "cost", "algorithm", "from_", "extra"]:
+        for v in odd:
+            b = copy.deepcopy(base)
+            b[key] = v
+            yield b
+        b = copy.deepcopy(base)
+        b.pop(key, None)
+        yield b
+    vec = next(k for k in ("from", "start") if k in base)
+    for v in (1e4, -1e4, 1e4 + 1e-9, 1.0000001e4, -2e4, 10001, True, "0", None, 1e308):
+        b = copy.deepcopy(base)
+        b[vec] = [v, 0, 0, 0, 0, 0]
+        yield b
+    for box in ([2**31, 0, 0], [2**31 + 1, 0, 0], [-(2**31), 0, 0], [-(2**31) - 1, 0, 0],
+                [1.0, 0, 0], [1.5, 0, 0], [True, 0, 0], ["1", 0, 0], [0, 0], [0, 0, 0, 0]):
+        b = copy.deepcopy(base)
+        b["occupancy"] = {"boxes": [box]}
+        yield b
+    for occ in ({"boxes": [], "bits": "00"}, {"boxes": None, "bits": None}, {"bits": None},
+                {"bits": "ff", "x": 1}, {"boxes": None, "bits": "0f"}, {"bits": 12}):
+        b = copy.deepcopy(base)
+        b["occupancy"] = occ
+        yield b
+    if "from" in base:
+        yield {"path": [[0] * 6, [0, 0, 1, 0, 0, 0]], "occupancy": {"boxes": []}}
+        yield {"path": [[0] * 6], "occupancy": {"boxes": []}}
+        yield {"path": [[0] * 6] * 1025, "occupancy": {"boxes": []}}
+        yield {"path": [[0] * 6] * 3, "from": [0] * 6, "occupancy": {"boxes": []}}
+        yield {"from": [0] * 6, "to": None, "occupancy": {"boxes": []}}
+        yield {"from": None, "to": None, "path": [[0] * 6] * 2, "occupancy": {"boxes": []}}
+    yield [base]
+    yield None
+
+
+def _raw_bodies(base: dict[str, Any]) -> Iterator[bytes]:
+    for v in _variants(base):
+        yield json.dumps(v).encode()  # NaN becomes the (non-standard) token NaN
+    text = json.dumps(base)
+    yield text.encode()[:-1]  # truncated
+    yield b""
+    yield text.replace('"occupancy"', '"occupancy": 1, "occupancy"', 1).encode()  # doubled
+
+
+@pytest.mark.parametrize("model_type, base", [(CheckIn, CHECK), (PathIn, PATH)])
+def test_mirror_accepts_only_what_pydantic_accepts(model_type: type[BaseModel],
+                                                   base: dict[str, Any]) -> None:
+    assert model_type in DECODERS  # the mirror matches the model's fields
+    accepted = 0
+    for raw in _raw_bodies(base):
+        fast = decode(model_type, raw)
+        try:  # what FastAPI does: json.loads, then validation of the Python value
+            slow: BaseModel | None = model_type.model_validate(json.loads(raw))
+        except (ValueError, ValidationError):
+            slow = None
+        if fast is None:
+            continue  # FastAPI decides (stricter is allowed)
+        accepted += 1
+        assert slow is not None, raw
+        assert fast == slow and fast.model_fields_set == slow.model_fields_set, raw
+        assert fast.model_dump() == slow.model_dump(), raw
+    assert accepted >= 10  # the fast decoder is used for the common bodies
+
+
+@pytest.fixture(scope="module")
+def app_client(db_path: Path) -> Iterator[tuple[TestClient, HotPathMiddleware]]:
+    app = create_app(ServerSettings(db=db_path, max_body_bytes=200_000))
+    with TestClient(app) as client:
+        layer: Any = app.middleware_stack
+        while not isinstance(layer, HotPathMiddleware):
+            layer = layer.app
+        yield client, layer
+
+
+def _roadmap_bodies(db_path: Path) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    with open_store(db_path) as store:
+        rm = store.roadmap("SRS")
+    rng = np.random.default_rng(3)
+    checks, paths = [], []
+    for _ in range(20):
+        e = int(rng.integers(rm.n_edges))
+        a = model.move_from_rad(rm.q_rad[rm.src[e]])
+        b = a + model.move_from_rad(model.wrap_angle(rm.q_rad[rm.dst[e]] - rm.q_rad[rm.src[e]]))
+        boxes = rm.grid.boxes_from_index(rng.choice(rm.grid.n_bits, 30, replace=False))
+        occ = {"boxes": boxes.tolist()}
+        checks.append({"from": np.round(a, 9).tolist(), "to": np.round(b, 9).tolist(),
+                       "occupancy": occ})
+        s, g = (int(v) for v in rng.choice(np.unique(rm.src), 2))
+        paths.append({"start": np.round(model.move_from_rad(rm.q_rad[s]), 9).tolist(),
+                      "goal": np.round(model.move_from_rad(rm.q_rad[g]), 9).tolist(),
+                      "occupancy": occ, "cost": ["time", "hops", "volume"][s % 3]})
+    checks.append({"path": [checks[0]["from"], checks[0]["to"], checks[0]["from"]],
+                   "occupancy": {"bits": rm.grid.hex_from_words(
+                       np.zeros(rm.grid.n_words, dtype=np.uint64))}})
+    checks.append(CHECK)  # a computed move
+    return checks, paths
+
+
+def test_front_door_answers_as_fastapi(app_client: tuple[TestClient, HotPathMiddleware],
+                                       db_path: Path) -> None:
+    """The same body through the front door (``application/json``) and through FastAPI
+    (a content type the front door leaves to FastAPI): the same status, headers and bytes."""
+    client, door = app_client
+    checks, paths = _roadmap_bodies(db_path)
+    for route, bodies in (("/v1/check", checks), ("/v1/path", paths)):
+        for body in bodies:
+            raw = json.dumps(body).encode()
+            before = door.served
+            fast = client.post(route, content=raw, headers={"content-type": "application/json"})
+            assert door.served == before + 1
+            slow = client.post(route, content=raw,
+                               headers={"content-type": "application/json; charset=utf-8"})
+            assert door.served == before + 1
+            assert fast.status_code == slow.status_code == 200
+            if route == "/v1/path":  # elapsed_ms is a measurement (and so the length)
+                assert fast.headers["content-type"] == slow.headers["content-type"]
+                f, s = fast.json(), slow.json()
+                assert f.pop("elapsed_ms") >= 0 and s.pop("elapsed_ms") >= 0
+                assert f == s
+            else:
+                assert fast.headers == slow.headers
+                assert fast.content == slow.content
+
+
+def test_front_door_leaves_errors_to_fastapi(
+        app_client: tuple[TestClient, HotPathMiddleware]) -> None:
+    client, door = app_client
+    before = door.served
+    # a bound the endpoint checks (ValueError -> 422 from server.errors)
+    too_long = {"path": [[0] * 6, [0, 0, 1, 0, 0, 0]] * 40, "occupancy": {"boxes": []}}
+    r = client.post("/v1/check", json=too_long)
+    assert r.status_code == 422 and "path" in r.json()["detail"]
+    # a body the mirror refuses: pydantic's error naming the field
+    r = client.post("/v1/check", json={**CHECK, "units": "deg"})
+    assert r.status_code == 422 and "units" in r.json()["detail"]
+    # not JSON: 400
+    r = client.post("/v1/check", content=b"{", headers={"content-type": "application/json"})
+    assert r.status_code == 400
+    # over the body limit: 413
+    r = client.post("/v1/check", json={**CHECK, "occupancy": {"boxes": [[0, 0, 0]] * 30000}})
+    assert r.status_code == 413
+    assert door.served == before
+    metrics = client.get("/metrics").text
+    assert 'route="/v1/check",status="422"' in metrics.replace('method="POST",', "")
+
+
+def test_front_door_needs_the_token(db_path: Path) -> None:
+    app = create_app(ServerSettings(db=db_path, token="tok"))
+    with TestClient(app) as client:
+        assert client.post("/v1/check", json=CHECK).status_code == 401
+        r = client.post("/v1/check", json=CHECK, headers={"authorization": "Bearer nope"})
+        assert r.status_code == 401
+        r = client.post("/v1/check", json=CHECK, headers={"authorization": "Bearer tok"})
+        assert r.status_code == 200
+
+
+def test_one_write_transport_joins_head_and_body() -> None:
+    async def run() -> list[bytes]:
+        loop = asyncio.get_running_loop()
+        a, b = socket.socketpair()
+        transport, _ = await loop.create_connection(asyncio.Protocol, sock=a)
+        w = OneWriteTransport(transport, loop)  # type: ignore[arg-type]
+        b.setblocking(False)
+        got = []
+        head = b"HTTP/1.1 200 OK\r\ncontent-length: 2\r\n\r\n"
+        w.write(head)
+        with pytest.raises(BlockingIOError):  # held, not sent
+            b.recv(1000)
+        w.write(b"{}")
+        await asyncio.sleep(0.01)
+        got.append(b.recv(1000))
+        w.write(b"HTTP/1.1 100 Continue\r\n\r\n")  # nothing follows: sent after one turn
+        await asyncio.sleep(0.01)
+        got.append(b.recv(1000))
+        w.close()
+        b.close()
+        return got
+
+    got = asyncio.run(run())
+    assert got == [b"HTTP/1.1 200 OK\r\ncontent-length: 2\r\n\r\n{}",
+                   b"HTTP/1.1 100 Continue\r\n\r\n"]
+
+
+def test_one_write_protocol_serves_the_app(db_path: Path) -> None:
+    """uvicorn with the protocol: keep-alive requests, and ``Expect: 100-continue``."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    config = uvicorn.Config(create_app(ServerSettings(db=db_path)), host="127.0.0.1",
+                            port=port, log_level="warning", http=OneWriteHttpToolsProtocol)
+    server = uvicorn.Server(config)
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    try:
+        deadline = time.monotonic() + 60
+        while not server.started:
+            assert thread.is_alive() and time.monotonic() < deadline
+            time.sleep(0.02)
+        raw = json.dumps(CHECK).encode()
+        with socket.create_connection(("127.0.0.1", port), timeout=30) as c:
+            for _ in range(3):
+                c.sendall(b"POST /v1/check HTTP/1.1\r\nhost: x\r\ncontent-type: "
+                          b"application/json\r\ncontent-length: %d\r\n\r\n" % len(raw) + raw)
+                assert _response(c)[0] == 200
+            c.sendall(b"POST /v1/check HTTP/1.1\r\nhost: x\r\ncontent-type: application/json"
+                      b"\r\nexpect: 100-continue\r\ncontent-length: %d\r\n\r\n" % len(raw))
+            assert c.recv(1000).startswith(b"HTTP/1.1 100 Continue\r\n\r\n")
+            c.sendall(raw)
+            status, body = _response(c)
+            assert status == 200 and json.loads(body)["segments"][0]["source"] == "computed"
+    finally:
+        server.should_exit = True
+        thread.join(10)
+        assert not thread.is_alive()
+
+
+def _response(c: socket.socket) -> tuple[int, bytes]:
+    buf = b""
+    while b"\r\n\r\n" not in buf:
+        buf += c.recv(65536)
+    head, rest = buf.split(b"\r\n\r\n", 1)
+    length = next(int(line.split(b":")[1]) for line in head.split(b"\r\n")
+                  if line.lower().startswith(b"content-length:"))
+    while len(rest) < length:
+        rest += c.recv(65536)
+    return int(head[9:12]), rest
