@@ -231,8 +231,11 @@ def run_serve(args: argparse.Namespace) -> int:
                       f"type", file=sys.stderr)
 
         threading.Thread(target=watch, name="first-start-watch", daemon=True).start()
+    from server.fasthttp import OneWriteHttpToolsProtocol  # one write per response
+
     config = uvicorn.Config(app, host=settings.host, port=settings.port,
-                            log_level="info", access_log=args.access_log)
+                            log_level="info", access_log=args.access_log,
+                            http=OneWriteHttpToolsProtocol)
     server = uvicorn.Server(config)
     viewers: list[Any] = []
 
