@@ -50,7 +50,8 @@ def programs(body: ProgramIn, sup: SupervisorDep) -> dict[str, Any]:
     q_start = None if body.q_start is None else rad_from_units(body.q_start, body.units,
                                                                 "q_start")
     settings = ProgramSettings(max_instructions=limits.max_program_lines,
-                               max_duration_s=limits.max_program_seconds)
+                               max_duration_s=limits.max_program_seconds,
+                               cloud=sup.cloud_settings)
     try:
         res = run_program(program, body.connection, settings, occupancy, q_start)
     except ProgramError as exc:
