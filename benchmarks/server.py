@@ -350,9 +350,25 @@ def server_cpu_s(pid: int) -> float | None:
     return total
 
 
-async def load(host: str, port: int, path: str, bodies: list[dict[str, Any]], clients: int,
+def post_requests(host: str, port: int, path: str, bodies: list[dict[str, Any]]) -> list[bytes]:
+    """Raw HTTP/1.1 POSTs of ``bodies`` (JSON) to ``path``."""
+    raws = []
+    for body in bodies:
+        data = json.dumps(body).encode()
+        raws.append(f"POST {path} HTTP/1.1\r\nHost: {host}:{port}\r\n"
+                    f"Content-Type: application/json\r\nContent-Length: {len(data)}\r\n"
+                    f"\r\n".encode() + data)
+    return raws
+
+
+def get_requests(host: str, port: int, targets: list[str]) -> list[bytes]:
+    """Raw HTTP/1.1 GETs of ``targets`` (path and query)."""
+    return [f"GET {t} HTTP/1.1\r\nHost: {host}:{port}\r\n\r\n".encode() for t in targets]
+
+
+async def load(host: str, port: int, raws: list[bytes], clients: int,
                total: int, max_s: float, rate: float | None = None) -> dict[str, Any]:
-    """``clients`` concurrent keep-alive connections posting ``bodies`` in turn until
+    """``clients`` concurrent keep-alive connections sending ``raws`` in turn until
     ``total`` requests or ``max_s`` seconds; every response must be a 200 with a JSON body
     (else it counts as an error). ``rate=None``: closed loop, each client sends its next
     request when its answer arrives (the server saturated); ``rate``: the requests are due
@@ -360,12 +376,6 @@ async def load(host: str, port: int, path: str, bodies: list[dict[str, Any]], cl
     A minimal raw HTTP/1.1 client (an asyncio protocol per
     connection, no coroutine per request) so that the load generator costs little CPU next
     to the server on the same machine."""
-    raws = []
-    for body in bodies:
-        data = json.dumps(body).encode()
-        raws.append(f"POST {path} HTTP/1.1\r\nHost: {host}:{port}\r\n"
-                    f"Content-Type: application/json\r\nContent-Length: {len(data)}\r\n"
-                    f"\r\n".encode() + data)
     loop = asyncio.get_running_loop()
     run = _Load(loop, raws, clients, total, max_s, rate)
     with FreezeMeter() as meter:
@@ -416,45 +426,76 @@ def http_bodies(rm: Roadmap, n: int, seed: int) -> tuple[list[dict[str, Any]],
     return checks, paths
 
 
-def bench_http(db: Path, rm: Roadmap, workers: int, clients: int, total: int,
-               max_s: float, seed: int) -> dict[str, Any]:
+def cloud_targets(db: Path, rm: Roadmap, n: int, seed: int) -> list[str]:
+    """``/v1/cloud`` of random stored edges, by milestone ids."""
+    rng = np.random.default_rng(seed)
+    with open_store(db) as store:
+        ids = np.asarray(store.milestones(rm.connection).ids, dtype=np.int64)
+    out = []
+    for e in rng.integers(rm.n_edges, size=n).tolist():
+        out.append(f"/v1/cloud?connection={rm.connection.value}&from_id={int(ids[rm.src[e]])}"
+                   f"&to_id={int(ids[rm.dst[e]])}")
+    return out
+
+
+ROUTES = ("check", "path", "cloud")
+"""The routes loaded in closed loop; check and path are also paced at their target rates."""
+PACED = (("check", 1500.0), ("path", 300.0))
+CPU_TARGETS_MS = {"check": 0.25, "path": 0.5, "cloud": 0.2, "check_paced": 0.35,
+                  "path_paced": 1.0}
+"""Server CPU per request targets (issue 12)."""
+
+
+def bench_http_once(db: Path, rm: Roadmap, workers: int, clients: int, total: int,
+                    max_s: float, seed: int) -> dict[str, Any]:
+    """One run: a fresh server, warm-up, every route in closed loop, then paced."""
     checks, paths = http_bodies(rm, 200, seed)
-    # the baseline: the machine's freezes with nothing of ours running
-    with FreezeMeter() as meter:
-        time.sleep(IDLE_S)
-    idle = freeze_summary(meter.result["gaps"], [], [], IDLE_S)
-    idle = {k: idle[k] for k in ("freezes", "freeze_max_ms", "freeze_total_ms", "freezes_per_s")}
+    host = "127.0.0.1"
+    load_before = load_average()
     port = free_port()
+    raws = {"check": post_requests(host, port, "/v1/check", checks),
+            "path": post_requests(host, port, "/v1/path", paths),
+            "cloud": get_requests(host, port, cloud_targets(db, rm, 200, seed))}
     proc = start_uvicorn(db, port, workers)
     try:
-        host = "127.0.0.1"
-        run_load(host, port, "/v1/check", checks[:20], 4, 200, 10)  # warm up
-        run_load(host, port, "/v1/path", paths[:20], 4, 200, 10)
-        out: dict[str, Any] = {}
-        for name, bodies in (("check", checks), ("path", paths)):
+        for name in ROUTES:  # warm up
+            run_load(host, port, raws[name][:20], 4, 200, 10)
+        out: dict[str, Any] = {"load_average_before": load_before}
+
+        def measured(key: str, name: str, n: int, rate: float | None) -> None:
             cpu0 = server_cpu_s(proc.pid)
-            r = run_load(host, port, f"/v1/{name}", bodies, clients, total, max_s)
+            r = run_load(host, port, raws[name], clients, n, max_s, rate)
             cpu1 = server_cpu_s(proc.pid)
             if cpu0 is not None and cpu1 is not None and r["requests"]:
                 r["server_cpu_ms_per_request"] = (cpu1 - cpu0) * 1e3 / r["requests"]
-            out[name] = r
+            out[key] = r if rate is None else {"rate": rate, **r}
+
+        for name in ROUTES:
+            measured(name, name, total, None)
         # The same clients paced at the target rates (below saturation).
-        for name, bodies, rate in (("check", checks, 1500.0), ("path", paths, 300.0)):
-            n = min(total, int(rate * 10))
-            cpu0 = server_cpu_s(proc.pid)
-            r = run_load(host, port, f"/v1/{name}", bodies, clients, n, max_s, rate)
-            cpu1 = server_cpu_s(proc.pid)
-            if cpu0 is not None and cpu1 is not None and r["requests"]:
-                r["server_cpu_ms_per_request"] = (cpu1 - cpu0) * 1e3 / r["requests"]
-            out[f"{name}_paced"] = {"rate": rate, **r}
+        for name, rate in PACED:
+            measured(f"{name}_paced", name, min(total, int(rate * 10)), rate)
     finally:
         proc.terminate()
         try:
             proc.wait(15)
         except subprocess.TimeoutExpired:
             proc.kill()
+    out["load_average_after"] = load_average()
+    return out
+
+
+def bench_http(db: Path, rm: Roadmap, workers: int, clients: int, total: int,
+               max_s: float, seed: int, runs: int = 1) -> dict[str, Any]:
+    # the baseline: the machine's freezes with nothing of ours running
+    with FreezeMeter() as meter:
+        time.sleep(IDLE_S)
+    idle = freeze_summary(meter.result["gaps"], [], [], IDLE_S)
+    idle = {k: idle[k] for k in ("freezes", "freeze_max_ms", "freeze_total_ms", "freezes_per_s")}
+    all_runs = [bench_http_once(db, rm, workers, clients, total, max_s, seed)
+                for _ in range(runs)]
     return {"workers": workers, "clients": clients, "idle_freezes": {"seconds": IDLE_S, **idle},
-            **out}
+            "runs": all_runs, **all_runs[-1]}
 
 
 def load_average() -> list[float] | None:
@@ -474,6 +515,40 @@ def _freezes(r: dict[str, Any]) -> str:
 
 def _policy(h: dict[str, Any] | None) -> str:
     return str((h or {}).get("check", {}).get("freeze_meter", "-"))
+
+
+PROFILE_NOTES = """## Where the server CPU goes (issue 12)
+
+Profiled before the changes (py-spy on a worker under the paced /v1/check load, cProfile of
+the ASGI app in process, strace -c of the workers):
+
+- uvicorn wrote every response in two ``write`` syscalls (head, then body: 1729 writes for
+  868 reads), two loopback segments, two wake-ups of the client; the write alone was 23 % of
+  the worker's samples under the paced load.
+- Of the ASGI app's time for a /v1/check, ~60 % was FastAPI's request handling around the
+  endpoint: routing through the included routers, three body-limit wrappers, dependency
+  solving (the supervisor dependency, the body), ``json.loads`` + pydantic validation of
+  the body (~80 µs), the exception and exit-stack middleware; the endpoint was ~40 %.
+- The middleware (token, metrics) was already pure ASGI with the Prometheus children looked
+  up once; the responses of check and path were already built once as bytes.
+
+Changes (each measured before/after, see the commit messages):
+
+- ``server/hotpath.py``: a front door, the outermost of the app's middleware, serves a
+  well-formed POST /v1/check or /v1/path itself: body decoded and validated by msgspec mirrors
+  of the pydantic models (``server/fastbody.py``, ~11 µs instead of ~80 µs), the route's own
+  endpoint called with the model and the supervisor, its bytes sent, the request counted in
+  the metrics. Anything else (another content type, no length, a bound broken, a validation
+  error, an endpoint error, a wrong token) goes through FastAPI as before, so errors, OpenAPI
+  and JSON are unchanged (the tests compare the two paths byte for byte). ASGI app CPU per
+  /v1/check in process: 0.32 -> 0.24 ms on the loaded machine.
+- ``server/fasthttp.py``: uvicorn's httptools protocol with the response head held until the
+  body, one write per response (strace: 4491 writes for 4491 reads).
+
+After: the endpoint itself (occupancy bitset from boxes, two milestone lookups, the AND and
+the response dict) is the largest part of the ASGI time of a check; the rest is uvicorn's
+per-request Python (parsing callbacks, the request task) and the kernel's loopback TCP.
+"""
 
 
 def markdown(res: dict[str, Any]) -> str:
@@ -501,36 +576,35 @@ def markdown(res: dict[str, Any]) -> str:
                   "127.0.0.1, "
                   f"{h['clients']} concurrent keep-alive clients (raw HTTP/1.1, one asyncio "
                   "protocol per connection on uvloop, in the benchmark's process; every "
-                  "response must be a 200 with a JSON body, else it is an error), closed loop: "
-                  "each client sends its next request when the previous answer arrives. "
-                  "Targets: check >= 1500 req/s, path >= 300 req/s, p99 <= 50 ms, 0 errors. "
+                  "response must be a 200 with a JSON body, else it is an error). Closed loop: "
+                  "each client sends its next request when the previous answer arrives; "
+                  "paced: the requests are due at the target rate over all clients and each "
+                  "latency counts from its due time (a late send is not hidden). "
+                  "/v1/cloud is a stored edge by milestone ids. "
+                  "Targets: check >= 1500 req/s, path >= 300 req/s, p99 <= 50 ms, 0 errors; "
+                  "server CPU per request (issue 12) closed loop check <= 0.25 ms, path <= "
+                  "0.5 ms, cloud <= 0.2 ms, paced check <= 0.35 ms, path <= 1.0 ms. "
                   "Server CPU is the user + system time of the uvicorn processes during the "
-                  "run divided by the requests (independent of the load generator).", "",
-                  "| route | requests | req/s | p50 (ms) | p99 (ms) | errors | "
-                  "server CPU (ms/request) | machine freezes (n, max ms) | "
-                  "p99 outside freezes (ms) |",
-                  "|---|---|---|---|---|---|---|---|---|"]
-        for name in ("check", "path"):
-            r = h[name]
-            cpu = r.get("server_cpu_ms_per_request")
-            lines.append(f"| /v1/{name} | {r['requests']} | {r['req_per_s']:.0f} | "
-                         f"{r['p50_ms']:.2f} | {r['p99_ms']:.2f} | {r['errors']} | "
-                         f"{'-' if cpu is None else f'{cpu:.3f}'} | {_freezes(r)} |")
-        if "check_paced" in h:
-            lines += ["", "The same 32 clients paced at the target rates (requests due at the "
-                      "rate over all clients, each latency counted from its due time, so a "
-                      "late send is not hidden):", "",
-                      "| route | rate (req/s) | requests | achieved req/s | p50 (ms) | "
-                      "p99 (ms) | errors | server CPU (ms/request) | "
-                      "machine freezes (n, max ms) | p99 outside freezes (ms) |",
+                  "run divided by the requests (independent of the load generator).", ""]
+        for k, run in enumerate(h.get("runs", [h]), 1):
+            lines += [f"Run {k} of {len(h.get('runs', [h]))} (a fresh server; load average "
+                      f"before {run.get('load_average_before')}, after "
+                      f"{run.get('load_average_after')}):", "",
+                      "| route | mode | requests | req/s | p50 (ms) | p99 (ms) | errors | "
+                      "server CPU (ms/request) | machine freezes (n, max ms) | "
+                      "p99 outside freezes (ms) |",
                       "|---|---|---|---|---|---|---|---|---|---|"]
-            for name in ("check", "path"):
-                r = h[f"{name}_paced"]
+            for key in (*ROUTES, *(f"{n}_paced" for n, _ in PACED)):
+                r = run.get(key)
+                if r is None:
+                    continue
                 cpu = r.get("server_cpu_ms_per_request")
-                lines.append(f"| /v1/{name} | {r['rate']:.0f} | {r['requests']} | "
+                mode = f"paced {r['rate']:.0f}/s" if "rate" in r else "closed"
+                lines.append(f"| /v1/{key.removesuffix('_paced')} | {mode} | {r['requests']} | "
                              f"{r['req_per_s']:.0f} | {r['p50_ms']:.2f} | {r['p99_ms']:.2f} | "
                              f"{r['errors']} | {'-' if cpu is None else f'{cpu:.3f}'} | "
                              f"{_freezes(r)} |")
+            lines.append("")
     lines += ["", "The load generator runs on the same cores as the server, so the HTTP "
               "figures are a lower bound on what the server alone sustains.", "",
               f"Machine freezes: a separate process (real-time priority where allowed: "
@@ -547,11 +621,7 @@ def markdown(res: dict[str, Any]) -> str:
                      f"before the server starts): {i['freezes']} freezes, "
                      f"{i['freezes_per_s']:.1f} per second, the longest "
                      f"{i['freeze_max_ms']:.0f} ms.")
-    if h and h.get("load_average_before") is not None:
-        lines.append(f"Load average of the machine (1, 5, 15 min) before the HTTP runs: "
-                     f"{h['load_average_before']}, after: {h.get('load_average_after')} "
-                     "(the benchmark's own processes count in the second figure; anything "
-                     "in the first is other work on the same 2 cores).")
+    lines += ["", PROFILE_NOTES]
     lines.append("")
     return "\n".join(lines)
 
@@ -568,9 +638,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-http", action="store_true")
     p.add_argument("--quick", action="store_true", help="small sizes: check that it works")
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--runs", type=int, default=3,
+                   help="consecutive HTTP runs, each on a fresh server (default %(default)s)")
     args = p.parse_args(argv)
     if args.quick:
-        args.queries, args.requests, args.max_seconds = 200, 600, 10.0
+        args.queries, args.requests, args.max_seconds, args.runs = 200, 600, 10.0, 1
     db = Path(args.db)
     if not db.is_file():
         print(f"no database at {db}: run `roombots build-db` first (or pass --db)",
@@ -590,18 +662,17 @@ def main(argv: list[str] | None = None) -> int:
         r = a[name]
         print(f"{name:14s} p50 {r['p50_ms']:.3f} ms  p99 {r['p99_ms']:.3f} ms  {r['statuses']}")
     if not args.no_http:
-        load_before = load_average()
         res["http"] = bench_http(db, rm, args.workers, args.clients, args.requests,
-                                 args.max_seconds, args.seed)
-        res["http"]["load_average_before"] = load_before
-        res["http"]["load_average_after"] = load_average()
-        for name in ("check", "path", "check_paced", "path_paced"):
-            r = res["http"][name]
-            print(f"/v1/{name:12s} {r['req_per_s']:.0f} req/s  p50 {r['p50_ms']:.2f} ms  "
-                  f"p99 {r['p99_ms']:.2f} ms  errors {r['errors']}  server CPU "
-                  f"{r.get('server_cpu_ms_per_request', float('nan')):.3f} ms/request  "
-                  f"freezes {r['freezes']} (max {r['freeze_max_ms']:.0f} ms)  p99 outside "
-                  f"{r['p99_ms_outside_freezes']:.2f} ms")
+                                 args.max_seconds, args.seed, args.runs)
+        for k, run in enumerate(res["http"]["runs"], 1):
+            print(f"run {k}: load average before {run['load_average_before']}")
+            for name in (*ROUTES, *(f"{n}_paced" for n, _ in PACED)):
+                r = run[name]
+                print(f"  /v1/{name:12s} {r['req_per_s']:.0f} req/s  p50 {r['p50_ms']:.2f} ms  "
+                      f"p99 {r['p99_ms']:.2f} ms  errors {r['errors']}  server CPU "
+                      f"{r.get('server_cpu_ms_per_request', float('nan')):.3f} ms/request  "
+                      f"freezes {r['freezes']} (max {r['freeze_max_ms']:.0f} ms)  p99 outside "
+                      f"{r['p99_ms_outside_freezes']:.2f} ms")
     OUT_JSON.parent.mkdir(parents=True, exist_ok=True)
     OUT_JSON.write_text(json.dumps(res, indent=2))
     OUT_MD.parent.mkdir(parents=True, exist_ok=True)
