@@ -519,6 +519,11 @@ def _policy(h: dict[str, Any] | None) -> str:
 
 PROFILE_NOTES = """## Where the server CPU goes (issue 12)
 
+Before (this benchmark on the code before issue 12, one run, load average 1.4 -> 2.1 from
+other work on the same cores): server CPU per request closed loop /v1/check 0.558 ms,
+/v1/path 0.951 ms; paced /v1/check 0.625 ms, /v1/path 1.257 ms (the issue's own run:
+0.62-1.09 and 1.0-2.4 ms); /v1/cloud was not measured.
+
 Profiled before the changes (py-spy on a worker under the paced /v1/check load, cProfile of
 the ASGI app in process, strace -c of the workers):
 
@@ -543,7 +548,12 @@ Changes (each measured before/after, see the commit messages):
   and JSON are unchanged (the tests compare the two paths byte for byte). ASGI app CPU per
   /v1/check in process: 0.32 -> 0.24 ms on the loaded machine.
 - ``server/fasthttp.py``: uvicorn's httptools protocol with the response head held until the
-  body, one write per response (strace: 4491 writes for 4491 reads).
+  body, one write per response (strace: 4491 writes for 4491 reads). Its CPU effect was
+  within the noise of the A/B runs we could make (load average 8-9 from other work: 0.32 and
+  0.35 ms per check with it, 0.37 and 0.36 without); it halves the syscalls and segments.
+- Not changed: /v1/cloud (a GET with query parameters) still goes through FastAPI's query
+  parameter solving (~40 % of its ASGI time in process), the router's matching and the
+  response model; a front door for it needs a mirror of the query parameters.
 
 After: the endpoint itself (occupancy bitset from boxes, two milestone lookups, the AND and
 the response dict) is the largest part of the ASGI time of a check; the rest is uvicorn's
