@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -17,6 +18,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     from db import DEFAULT_DB_PATH
     from roombots.model.constants import Connection
 
+    # the database the supervisor serves: ROOMBOTS_DB when set (as for `roombots serve`)
+    default_db = os.environ.get("ROOMBOTS_DB") or str(DEFAULT_DB_PATH)
+
     names = [c.value for c in Connection]
     p = sub.add_parser(
         "build-db",
@@ -24,7 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         description="Build the cloud database into a new file and rename it over --out when "
         "complete and checked; an interrupted build resumes from <out>.partial.",
     )
-    p.add_argument("--out", default=str(DEFAULT_DB_PATH),
+    p.add_argument("--out", default=default_db,
                    help="database file (default %(default)s)")
     p.add_argument("--connection", nargs="+", type=str.upper, choices=names, default=None,
                    metavar="CONN", help=f"connection types to build (default all: {names})")
@@ -58,7 +62,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.set_defaults(handler=run_build)
 
     p = sub.add_parser("db-info", help="check a cloud database and print its summary")
-    p.add_argument("path", nargs="?", default=str(DEFAULT_DB_PATH))
+    p.add_argument("path", nargs="?", default=default_db,
+                   help="database file (default %(default)s: ROOMBOTS_DB or the package's)")
     p.add_argument("--verify", action="store_true",
                    help="also verify the checksum of every cloud blob")
     p.set_defaults(handler=run_info)
