@@ -310,6 +310,95 @@ class ProgramIn(Strict):
                       "occupancy": {"boxes": [[1, 0, 2]]}}]})
 
 
+class ProgramMoveOut(BaseModel):
+    line: int
+    instruction: str
+    phase: str | None = Field(description="approach phase of the move, if any")
+    from_: list[float] = Field(alias="from", description="start joints, request units")
+    to: list[float]
+    t_start: float
+    duration_s: float
+    root: str = Field(description="the locked end during the move: C0X or C3X")
+    root2world: list[list[float]] = Field(description="the move's root frame in the program "
+                                          "frame (4 x 4)")
+    cloud: list[list[int]] | None = Field(description="boxes swept, the move's root frame")
+    self_collision: bool | SelfCollisionOut
+    free: bool | None = Field(description="free in the posted occupancy (None: none posted)")
+    colliding_boxes: list[list[int]]
+    plate: int | None
+    plate_boxes: list[list[int]]
+
+    model_config = ConfigDict(populate_by_name=True, serialize_by_alias=True)
+
+
+class ProgramTrajectoryOut(BaseModel):
+    times: list[float]
+    q: list[list[float]] = Field(description="joints at every servo step, request units")
+    roots: list[int] = Field(description="0 while C0X is the root, 1 while C3X is")
+
+
+class ProgramLockOut(BaseModel):
+    line: int
+    time_s: float
+    module: int
+    connector: str
+    locked: bool
+    root: str
+
+
+class ProgramApproachOut(BaseModel):
+    line: int
+    instruction: str
+    method: str
+    used: str
+    status: str
+    docking_angle: float | None
+    direct_docking_angle: float | None
+    message: str
+
+
+class ProgramPlateEventOut(BaseModel):
+    line: int
+    time_s: float
+    plate: int
+    action: str
+    plate2world: list[list[float]]
+    connector: int | None
+
+
+class ProgramPlateOut(BaseModel):
+    index: int
+    line: int
+    plate2world: list[list[float]]
+    held_by: int | None
+
+
+class ProgramIssueOut(BaseModel):
+    line: int | None
+    kind: str
+    message: str
+
+
+class ProgramOut(BaseModel):
+    """The one view of a program result (``roombots program --json`` prints the same)."""
+
+    connection: str
+    units: str
+    duration_s: float
+    free: bool | None
+    ok: bool
+    trajectory: ProgramTrajectoryOut
+    locks: list[ProgramLockOut]
+    moves: list[ProgramMoveOut]
+    approaches: list[ProgramApproachOut]
+    plate_events: list[ProgramPlateEventOut]
+    plates: list[ProgramPlateOut]
+    issues: list[ProgramIssueOut]
+    final_root: str
+    final_root2world: list[list[float]]
+    elapsed_ms: float
+
+
 class ErrorItem(BaseModel):
     loc: list[str]
     msg: str

@@ -20,13 +20,13 @@ from fastapi import APIRouter
 from roombots.programs.instructions import ProgramError, parse_program
 from roombots.programs.runner import ProgramSettings, program_result_to_dict, run_program
 from server.deps import SupervisorDep
-from server.schemas import ERROR_RESPONSES, ProgramIn
+from server.schemas import ERROR_RESPONSES, ProgramIn, ProgramOut
 from server.units import rad_from_units
 
 router = APIRouter(prefix="/v1", tags=["programs"], responses=ERROR_RESPONSES)
 
 
-@router.post("/programs")
+@router.post("/programs", response_model=ProgramOut)
 def programs(body: ProgramIn, sup: SupervisorDep) -> dict[str, Any]:
     """Timed joint trajectory, lock events and each move's cloud (free or not in the
     optional occupancy); a bad line is a 422 ``text: line N: ...``."""

@@ -73,16 +73,10 @@ def test_every_route_is_exercised(openapi: dict[str, Any]) -> None:
     assert routes <= {(m, p) for m, p, _ in REQUESTS}
 
 
-# The program view (and its response model) belongs to the programs work of issue 11.
-WITHOUT_MODEL_YET = {("POST", "/v1/programs")}
-
-
 def test_every_route_declares_a_response_model(openapi: dict[str, Any]) -> None:
     for path, ops in openapi["paths"].items():
         for method, op in ops.items():
             ok = op["responses"]["200"]["content"]
-            if (method.upper(), path) in WITHOUT_MODEL_YET:
-                continue
             if path == "/metrics":
                 assert "text/plain" in ok
                 continue
