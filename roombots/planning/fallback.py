@@ -1,0 +1,639 @@
+"""The online fallback planner: lazy A* over the fine lattice when the roadmap has no path.
+
+The search space is the fine lattice of :mod:`roombots.planning.fine` (S every π/3, M every
+π/4; from every node its 72 one- and two-joint moves) **plus the roadmap's stored edges** out
+of every node that is a roadmap milestone. Edges are evaluated lazily (lazy weighted A*):
+
+- a successor is pushed with its cost (the move's duration, known from its increments) and
+  its cloud is only looked at when the entry reaches the top of the open list;
+- clouds come, in this order, from the roadmap (stored edges: one AND with the occupancy
+  bitset), from a :class:`FineClouds` store (a database's fine level, or the clouds computed
+  by earlier queries: a bounded cache keyed by fine key, so the symmetries of
+  :mod:`roombots.planning.fine` are shared), or are computed now with the batched kernel
+  (:func:`roombots.clouds.api.compute_clouds` on the next ``batch`` unknown entries of the
+  open list at once);
+- a node with an element centre in an occupied box is never entered (its element fills part
+  of that box), so such moves need no cloud at all.
+
+Outcomes (:class:`FallbackResult`) say what was proved: ``found`` (optimal over the lattice
+for the cost when the search ran to the end), ``no_path`` (every node reachable from the
+start in this occupancy was expanded: the lattice named in ``resolution`` holds no path),
+``limit_reached`` (the time budget or the expansion cap ran out: nothing proved). Every path
+is re-verified with a whole-path sweep (every leg computed again by the kernel, not read from
+a cache) before it is returned; a failure is a bug (``AssertionError``).
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import threading
+import time
+import weakref
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from roombots import model
+from roombots.clouds.api import CloudSettings, compute_clouds
+from roombots.clouds.types import DEFAULT_CLOUD
+from roombots.model.constants import Connection, FloatArray, IntArray
+from roombots.model.grid import U64
+from roombots.model.kinematics import forward_kinematics
+from roombots.planning import fine
+from roombots.planning.milestones import rotate_boxes
+from roombots.planning.planner import Cost, PathStatus, check_occupancy
+from roombots.planning.roadmap import Roadmap, Row
+
+ROADMAP_NAME = "roadmap (shape positions and their stored neighbour edges)"
+FALLBACK_RESOLUTION = f"{fine.RESOLUTION_NAME} plus the roadmap's stored edges"
+
+
+@dataclass(frozen=True)
+class FallbackSettings:
+    """Bounds of one fallback search (defaults beside them)."""
+
+    budget_s: float = 0.2
+    """Wall-time budget of the search (s); past it the answer is ``limit_reached``."""
+    batch: int = 16
+    """Unknown clouds computed per kernel call (the next entries of the open list)."""
+    max_expansions: int = 200_000
+    """Bound on nodes expanded (a safety net: the lattice has 82,944 nodes)."""
+    use_roadmap_edges: bool = True
+    """Also follow the roadmap's stored edges out of milestone nodes."""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.budget_s) and self.budget_s > 0):
+            raise ValueError(f"budget_s: expected a positive number of seconds, got "
+                             f"{self.budget_s}")
+        if not 1 <= self.batch <= 4096:
+            raise ValueError(f"batch: expected 1..4096, got {self.batch}")
+        if not self.max_expansions >= 1:
+            raise ValueError(f"max_expansions: expected >= 1, got {self.max_expansions}")
+
+
+DEFAULT_FALLBACK = FallbackSettings()
+
+
+@dataclass(frozen=True)
+class FineCloud:
+    """The cloud of a fine key (canonical move), in the canonical frame.
+
+    Attributes:
+        boxes: boxes of the cloud, shape (M, 3) int64.
+        self_collides: whether the move self-collides (such an edge is never used).
+    """
+
+    boxes: IntArray
+    self_collides: bool
+
+
+class FineClouds:
+    """Clouds by packed fine key: a fixed part (a database's fine level, read-only arrays)
+    and a bounded LRU cache of the clouds computed online. Thread-safe.
+
+    Args:
+        connection: the connection type.
+        cloud_settings: the settings computed clouds use (the database's).
+        cache_size: most computed clouds kept.
+    """
+
+    def __init__(self, connection: Connection | str, cloud_settings: CloudSettings = DEFAULT_CLOUD,
+                 cache_size: int = 200_000) -> None:
+        if cache_size < 0:
+            raise ValueError(f"cache_size: expected >= 0, got {cache_size}")
+        self.connection = Connection.parse(connection)
+        self.cloud_settings = cloud_settings
+        self.cache_size = cache_size
+        self._cache: OrderedDict[int, FineCloud] = OrderedDict()
+        self._lock = threading.Lock()
+        self._codes: IntArray = np.zeros(0, dtype=np.int64)
+        self._offsets: IntArray = np.zeros(1, dtype=np.int64)
+        self._boxes: IntArray = np.zeros((0, 3), dtype=np.int64)
+        self._self: npt.NDArray[np.bool_] = np.zeros(0, dtype=bool)
+        self.computed = 0
+
+    def load(self, codes: npt.ArrayLike, offsets: npt.ArrayLike, boxes: npt.ArrayLike,
+             self_collides: npt.ArrayLike) -> None:
+        """Use stored clouds: sorted packed keys (K,), CSR offsets (K + 1,) into ``boxes``
+        (N, 3) (canonical frame), and whether each move self-collides (K,)."""
+        c = np.asarray(codes, dtype=np.int64)
+        o = np.asarray(offsets, dtype=np.int64)
+        b = np.asarray(boxes, dtype=np.int64).reshape(-1, 3)
+        s = np.asarray(self_collides, dtype=bool)
+        if o.shape != (len(c) + 1,) or s.shape != (len(c),) or (len(o) and o[-1] != len(b)):
+            raise ValueError("fine level: expected codes (K,), offsets (K+1,) ending at the "
+                             "number of boxes, self_collides (K,)")
+        if len(c) > 1 and not (np.diff(c) > 0).all():
+            raise ValueError("fine level: expected strictly increasing key codes")
+        self._codes, self._offsets, self._boxes, self._self = c, o, b, s
+
+    @property
+    def stored(self) -> int:
+        """Number of stored (database) clouds."""
+        return len(self._codes)
+
+    def __len__(self) -> int:
+        return self.stored + len(self._cache)
+
+    def get(self, code: int) -> FineCloud | None:
+        """The cloud of a packed key, or ``None`` if neither stored nor cached."""
+        if len(self._codes):
+            i = int(np.searchsorted(self._codes, code))
+            if i < len(self._codes) and int(self._codes[i]) == code:
+                lo, hi = int(self._offsets[i]), int(self._offsets[i + 1])
+                return FineCloud(self._boxes[lo:hi], bool(self._self[i]))
+        with self._lock:
+            hit = self._cache.get(code)
+            if hit is not None:
+                self._cache.move_to_end(code)
+            return hit
+
+    def compute(self, codes: npt.ArrayLike) -> list[FineCloud]:
+        """Compute (one batched kernel call) and cache the clouds of packed keys (N,)."""
+        c = np.asarray(codes, dtype=np.int64).reshape(-1)
+        if not len(c):
+            return []
+        q_from, q_to = fine.moves_from_fine_keys(fine.unpack_keys(c))
+        clouds = compute_clouds(q_from, q_to, self.connection, self.cloud_settings)
+        out = [FineCloud(np.asarray(x.boxes, dtype=np.int64), x.self_collision is not None)
+               for x in clouds]
+        with self._lock:
+            self.computed += len(out)
+            if self.cache_size:
+                for k, v in zip(c.tolist(), out, strict=True):
+                    self._cache[k] = v
+                    self._cache.move_to_end(k)
+                while len(self._cache) > self.cache_size:
+                    self._cache.popitem(last=False)
+        return out
+
+
+@dataclass(frozen=True)
+class FallbackResult:
+    """The outcome of one fallback search.
+
+    Attributes:
+        status: ``FOUND``, ``NO_PATH`` (the lattice of ``resolution`` was exhausted) or
+            ``LIMIT_REACHED`` (budget or expansion cap; nothing proved).
+        resolution: the search space searched (see :data:`FALLBACK_RESOLUTION`).
+        q_path: the path's joint vectors (rad), shape (K + 1, 6), from the start as given
+            (empty unless found).
+        rows: roadmap row of each path node, or -1 for a lattice node that is not a
+            milestone, shape (K + 1,).
+        clouds: the cloud of each step in the root frame, K arrays of shape (M, 3).
+        durations: duration of each step (s), shape (K,).
+        stored_steps: whether each step is a stored roadmap edge, shape (K,).
+        cost: the path's cost in the query's cost (``inf`` unless found).
+        optimal: the cost is the least over the search space (the search finished).
+        expanded: nodes expanded.
+        clouds_computed: clouds computed by the kernel during this search.
+        clouds_reused: fine clouds found stored or cached.
+        edges_checked: clouds tested against the occupancy (stored, cached or computed).
+        elapsed_s: wall time (s), re-verification included.
+        verified: the whole path was swept again and found free.
+    """
+
+    status: PathStatus
+    resolution: str
+    q_path: FloatArray
+    rows: IntArray
+    clouds: tuple[IntArray, ...]
+    durations: FloatArray
+    stored_steps: npt.NDArray[np.bool_]
+    cost: float
+    optimal: bool
+    expanded: int
+    clouds_computed: int
+    clouds_reused: int
+    edges_checked: int
+    elapsed_s: float
+    verified: bool = False
+
+    @property
+    def found(self) -> bool:
+        return self.status is PathStatus.FOUND
+
+
+# --- occupancy in the canonical frames ------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Occupied:
+    """The occupied boxes as dense boolean grids, one per turn of joint 0: ``turned[u][b]``
+    says whether ``rotate_boxes(b, u)`` is occupied (so a canonical cloud turned ``u`` times
+    is tested without turning it). Coordinates are offset by ``pad``; boxes beyond the grid
+    are never occupied."""
+
+    boxes: IntArray  # (K, 3)
+    pad: int
+    turned: tuple[npt.NDArray[np.bool_], ...] = field(repr=False)
+    plain: set[tuple[int, int, int]] = field(repr=False)
+
+    @classmethod
+    def of(cls, boxes: IntArray, pad: int) -> _Occupied:
+        n = 2 * pad + 3
+        turned = []
+        for u in range(3):
+            a = np.zeros((n, n, n), dtype=bool)
+            if len(boxes):
+                b = rotate_boxes(boxes, (3 - u) % 3) + pad + 1
+                a[b[:, 0], b[:, 1], b[:, 2]] = True
+            turned.append(a)
+        return cls(boxes, pad, tuple(turned), {tuple(b) for b in boxes.tolist()})
+
+    def hits(self, boxes: IntArray, turns: int) -> bool:
+        """Whether a canonical cloud (M, 3), turned ``turns`` times, meets the occupancy."""
+        if not len(boxes):
+            return False
+        b = np.clip(boxes + self.pad + 1, 0, 2 * self.pad + 2)
+        return bool(self.turned[turns][b[:, 0], b[:, 1], b[:, 2]].any())
+
+    def hits_root(self, boxes: IntArray) -> IntArray:
+        """The occupied boxes of a root-frame cloud (M, 3), shape (K, 3)."""
+        keep = [i for i, b in enumerate(np.asarray(boxes).tolist()) if tuple(b) in self.plain]
+        return np.asarray(boxes, dtype=np.int64).reshape(-1, 3)[keep]
+
+
+# --- the search -----------------------------------------------------------------------
+
+
+_ROADMAP = -1  # edge kind of a stored roadmap edge in an open-list entry
+
+
+@dataclass
+class _Ctx:
+    roadmap: Roadmap
+    occ_words: U64
+    occ: _Occupied
+    clouds: FineClouds
+    cost: Cost
+    durations: FloatArray
+    row_of_code: dict[int, int]
+    goal_steps: IntArray
+    goal_code: int
+    h_scale: FloatArray  # (6,) per-joint weight of the heuristic
+    blocked: dict[int, bool] = field(default_factory=dict)
+    checked: int = 0
+    computed: int = 0
+    reused: int = 0
+
+
+def _wrap_steps(d: IntArray) -> IntArray:
+    """Step differences (..., 6) wrapped to (-P/2, P/2] per joint."""
+    p = fine.PERIOD
+    return np.mod(d + p // 2 - 1, p) - (p // 2 - 1)
+
+
+def _heuristic(ctx: _Ctx, steps: IntArray) -> float:
+    d = np.abs(_wrap_steps(ctx.goal_steps - steps))
+    return float((d * ctx.h_scale).max())
+
+
+def _nodes_blocked(ctx: _Ctx, steps: IntArray) -> npt.NDArray[np.bool_]:
+    """Whether each node (N, 6) has an element centre in an occupied box (cached)."""
+    codes = fine.node_code(steps).tolist()
+    out = np.zeros(len(codes), dtype=bool)
+    todo = [i for i, c in enumerate(codes) if c not in ctx.blocked]
+    if todo and len(ctx.occ.boxes):
+        centres = forward_kinematics(fine.rad_from_steps(steps[todo]),
+                                     ctx.roadmap.connection).element_centres_root
+        boxes = np.rint(centres / model.BOX).astype(np.int64)  # (T, 4, 3)
+        b = np.clip(boxes + ctx.occ.pad + 1, 0, 2 * ctx.occ.pad + 2)
+        hit = ctx.occ.turned[0][b[..., 0], b[..., 1], b[..., 2]].any(axis=1)
+        for i, hv in zip(todo, hit.tolist(), strict=True):
+            ctx.blocked[codes[i]] = bool(hv)
+    elif todo:
+        for i in todo:
+            ctx.blocked[codes[i]] = False
+    for i, c in enumerate(codes):
+        out[i] = ctx.blocked[c]
+    return out
+
+
+def fallback_search(
+    roadmap: Roadmap,
+    start: Row,
+    goal: Row,
+    occupancy_words: npt.ArrayLike,
+    clouds: FineClouds,
+    cost: Cost = "time",
+    settings: FallbackSettings = DEFAULT_FALLBACK,
+    q_start: npt.ArrayLike | None = None,
+) -> FallbackResult:
+    """Lazy A* over the fine lattice plus the roadmap's edges, from roadmap row ``start`` to
+    ``goal`` in the occupancy (W,) over ``roadmap.grid``.
+
+    The caller has checked that both ends are valid milestones (clear of the occupancy);
+    ``q_start`` (6,) rad is the start as given (any multiple of 2π away from its milestone;
+    default the milestone's joint vector). ``cost`` ``"time"`` or ``"hops"`` are known before
+    an edge is evaluated; ``"volume"`` is the cloud size (an edge is pushed with 1 box and
+    pushed again with its size once evaluated).
+    """
+    t0 = time.perf_counter()
+    if cost not in ("time", "volume", "hops"):
+        raise ValueError(f"cost: expected one of ['time', 'volume', 'hops'], got {cost!r}")
+    if clouds.connection is not roadmap.connection:
+        raise ValueError(f"clouds: expected the clouds of {roadmap.connection.value}, got "
+                         f"{clouds.connection.value}")
+    m = roadmap.n_milestones
+    for name, v in (("start", start), ("goal", goal)):
+        if isinstance(v, bool) or not isinstance(v, int | np.integer) or not 0 <= int(v) < m:
+            raise ValueError(f"{name}: expected a roadmap row in 0..{m - 1}, got {v!r}")
+    occ_words = check_occupancy(roadmap, occupancy_words)
+    occ_boxes = roadmap.grid.boxes_from_words(occ_words)
+    pad = int(max(roadmap.grid.shape)) + 2
+    occ = _Occupied.of(np.asarray(occ_boxes, dtype=np.int64).reshape(-1, 3), pad)
+    q0 = (np.asarray(roadmap.q_rad[start], dtype=np.float64) if q_start is None
+          else np.asarray(q_start, dtype=np.float64).reshape(6))
+
+    lattice_rows, row_of_code = _lattice_of(roadmap)
+    s_steps = lattice_rows[int(start)]
+    g_steps = lattice_rows[int(goal)]
+    if s_steps is None or g_steps is None:
+        raise ValueError("start, goal: expected milestones on the fine lattice")
+
+    durations = fine.move_durations()
+    if cost == "time":
+        move_cost = durations
+        rm_cost = np.asarray(roadmap.duration, dtype=np.float64)
+        # a lower bound of any edge's duration per step of each joint
+        per_step = fine.STEP / model.MAX_SPEED
+        alpha = min(fine.time_lower_bound_factor(), _roadmap_alpha(roadmap))
+        h_scale: FloatArray = np.asarray(alpha * per_step, dtype=np.float64)
+    elif cost == "hops":
+        move_cost = np.ones(len(durations))
+        rm_cost = np.ones(roadmap.n_edges)
+        h_scale = np.asarray(1.0 / _max_steps_per_hop(roadmap), dtype=np.float64)
+    else:
+        move_cost = np.ones(len(durations))
+        rm_cost = np.ones(roadmap.n_edges)  # pushed with the least possible volume
+        h_scale = np.zeros(6)
+    ctx = _Ctx(roadmap, occ_words, occ, clouds, cost, durations, row_of_code, g_steps,
+               int(fine.node_code(g_steps)), np.asarray(h_scale, dtype=np.float64))
+
+    # Open-list entry: (f, tie, g, code, parent code, kind, index, evaluated)
+    # kind >= 0: fine move FINE_MOVES[kind]; kind == _ROADMAP: roadmap edge `index`.
+    Entry = tuple[float, int, float, int, int, int, int, bool]
+    heap: list[Entry] = []
+    tie = 0
+    best_g: dict[int, float] = {}
+    closed: dict[int, tuple[int, int, int, float]] = {}  # code -> (parent, kind, index, g)
+    steps_of: dict[int, IntArray] = {}
+    s_code = int(fine.node_code(s_steps))
+    steps_of[s_code] = s_steps
+    heapq.heappush(heap, (_heuristic(ctx, s_steps), tie, 0.0, s_code, -1, 0, -1, True))
+    expanded = 0
+    status: PathStatus | None = None
+    deadline = t0 + settings.budget_s
+
+    best_eval: dict[int, float] = {s_code: 0.0}
+
+    def push(g: float, code: int, parent: int, kind: int, index: int, evaluated: bool) -> None:
+        nonlocal tie
+        if code in closed or g >= best_eval.get(code, math.inf):
+            return
+        if evaluated:
+            best_eval[code] = g
+        else:
+            if g >= best_g.get(code, math.inf):
+                return
+            best_g[code] = g
+        tie += 1
+        heapq.heappush(heap, (g + _heuristic(ctx, steps_of[code]), tie, g, code, parent, kind,
+                              index, evaluated))
+
+    while heap:
+        if time.perf_counter() > deadline:
+            status = PathStatus.LIMIT_REACHED
+            break
+        top = heapq.heappop(heap)
+        _, _, g, code, parent, kind, index, evaluated = top
+        if code in closed:
+            continue
+        if not evaluated:
+            batch = [top]
+            while heap and len(batch) < settings.batch:
+                nxt = heap[0]
+                if nxt[3] in closed:
+                    heapq.heappop(heap)
+                    continue
+                if nxt[7]:
+                    break
+                batch.append(heapq.heappop(heap))
+            for ent, (free, size) in zip(batch, _evaluate(ctx, steps_of, batch), strict=True):
+                if free:
+                    eg = ent[2] - 1.0 + size if cost == "volume" else ent[2]
+                    push(eg, ent[3], ent[4], ent[5], ent[6], True)
+            continue
+        # evaluated: g is the node's cost (consistent heuristic)
+        closed[code] = (parent, kind, index, g)
+        expanded += 1
+        if code == ctx.goal_code:
+            status = PathStatus.FOUND
+            break
+        if expanded >= settings.max_expansions:
+            status = PathStatus.LIMIT_REACHED
+            break
+        here = steps_of[code]
+        succ = np.mod(here[None, :] + fine.FINE_MOVES, fine.PERIOD)
+        blocked = _nodes_blocked(ctx, succ)
+        succ_codes = fine.node_code(succ).tolist()
+        d = np.abs(_wrap_steps(ctx.goal_steps[None, :] - succ))
+        hs = (d * ctx.h_scale[None, :]).max(axis=1).tolist()
+        for k in range(len(fine.FINE_MOVES)):
+            c = succ_codes[k]
+            if blocked[k] or c in closed:
+                continue
+            ng = g + float(move_cost[k])
+            if ng >= best_eval.get(c, math.inf) or ng >= best_g.get(c, math.inf):
+                continue
+            best_g[c] = ng
+            if c not in steps_of:
+                steps_of[c] = succ[k]
+            tie += 1
+            heapq.heappush(heap, (ng + hs[k], tie, ng, c, code, k, -1, False))
+        row = row_of_code.get(code)
+        if settings.use_roadmap_edges and row is not None:
+            lo, hi = int(roadmap.out_offsets[row]), int(roadmap.out_offsets[row + 1])
+            eids = roadmap.out_edges[lo:hi]
+            if len(eids):
+                free = ~(roadmap.words[eids] & occ_words[None, :]).any(axis=1)
+                if roadmap.self_collides is not None:
+                    free &= ~np.asarray(roadmap.self_collides, dtype=bool)[eids]
+                ctx.checked += len(eids)
+                for e in eids[free].tolist():
+                    dst_steps = lattice_rows[int(roadmap.dst[e])]
+                    if dst_steps is None:
+                        continue
+                    c = int(fine.node_code(dst_steps))
+                    if c in closed:
+                        continue
+                    steps_of.setdefault(c, dst_steps)
+                    ec = float(rm_cost[e]) if cost != "volume" else float(
+                        roadmap.cloud_size[e])
+                    push(g + ec, c, code, _ROADMAP, int(e), True)
+    if status is None:
+        status = PathStatus.NO_PATH
+    if status is not PathStatus.FOUND:
+        return FallbackResult(status, FALLBACK_RESOLUTION, np.zeros((0, 6)),
+                              np.zeros(0, dtype=np.int64), (), np.zeros(0),
+                              np.zeros(0, dtype=bool), math.inf, False, expanded, ctx.computed,
+                              ctx.reused, ctx.checked, time.perf_counter() - t0)
+    return _finish(ctx, closed, s_code, q0, steps_of, expanded, t0)
+
+
+_LATTICE: weakref.WeakKeyDictionary[Roadmap, tuple[list[IntArray | None], dict[int, int]]] = (
+    weakref.WeakKeyDictionary())
+
+
+def _lattice_of(roadmap: Roadmap) -> tuple[list[IntArray | None], dict[int, int]]:
+    """Each roadmap row's lattice node (or ``None``) and the row of each node code (cached
+    per roadmap)."""
+    hit = _LATTICE.get(roadmap)
+    if hit is None:
+        rows = [fine.steps_from_rad(q) for q in roadmap.q_rad]
+        row_of_code: dict[int, int] = {}
+        for r, st in enumerate(rows):
+            if st is not None:
+                row_of_code.setdefault(int(fine.node_code(st)), r)
+        hit = (rows, row_of_code)
+        _LATTICE[roadmap] = hit
+    return hit
+
+
+def _roadmap_alpha(roadmap: Roadmap) -> float:
+    if roadmap.n_edges == 0:
+        return 1.0
+    span = np.abs(model.wrap_angle(roadmap.q_rad[roadmap.dst] - roadmap.q_rad[roadmap.src]))
+    bound = (span / model.MAX_SPEED).max(axis=1)
+    pos = bound > 1e-12
+    if not pos.any():
+        return 1.0
+    return float(min(1.0, np.min(np.asarray(roadmap.duration)[pos] / bound[pos])))
+
+
+def _max_steps_per_hop(roadmap: Roadmap) -> FloatArray:
+    """Largest change of each joint (in fine steps) of one edge, shape (6,)."""
+    out = np.ones(6)
+    if roadmap.n_edges:
+        span = np.abs(model.wrap_angle(roadmap.q_rad[roadmap.dst] - roadmap.q_rad[roadmap.src]))
+        out = np.maximum(out, span.max(axis=0) / fine.STEP)
+    return out
+
+
+def _evaluate(ctx: _Ctx, steps_of: dict[int, IntArray],
+              batch: list[tuple[float, int, float, int, int, int, int, bool]]
+              ) -> list[tuple[bool, int]]:
+    """(free, cloud size) of each unevaluated fine move of ``batch``; unknown clouds are
+    computed in one kernel call."""
+    starts = np.array([steps_of[e[4]] for e in batch], dtype=np.int64)
+    incs = fine.FINE_MOVES[[e[5] for e in batch]]
+    keys, turns = fine.fine_keys(starts, incs)
+    codes = fine.pack_keys(keys).tolist()
+    found: dict[int, FineCloud] = {}
+    missing: list[int] = []
+    for c in codes:
+        if c in found or c in missing:
+            continue
+        hit = ctx.clouds.get(c)
+        if hit is None:
+            missing.append(c)
+        else:
+            found[c] = hit
+            ctx.reused += 1
+    if missing:
+        for c, cl in zip(missing, ctx.clouds.compute(missing), strict=True):
+            found[c] = cl
+        ctx.computed += len(missing)
+    out = []
+    for c, u in zip(codes, turns.tolist(), strict=True):
+        cl = found[c]
+        ctx.checked += 1
+        free = not cl.self_collides and not ctx.occ.hits(cl.boxes, u)
+        out.append((free, len(cl.boxes)))
+    return out
+
+
+def _finish(ctx: _Ctx, closed: dict[int, tuple[int, int, int, float]], s_code: int,
+            q0: FloatArray, steps_of: dict[int, IntArray], expanded: int,
+            t0: float) -> FallbackResult:
+    rm = ctx.roadmap
+    chain: list[tuple[int, int, int]] = []  # (code, kind, index) from the goal back
+    code = ctx.goal_code
+    total = closed[code][3]
+    while code != s_code:
+        parent, kind, index, _ = closed[code]
+        chain.append((code, kind, index))
+        code = parent
+    chain.reverse()
+    q = [np.asarray(q0, dtype=np.float64)]
+    rows = [ctx.row_of_code.get(s_code, -1)]
+    clouds: list[IntArray] = []
+    durations: list[float] = []
+    stored: list[bool] = []
+    prev = s_code
+    for code, kind, index in chain:
+        if kind == _ROADMAP:
+            dq = model.wrap_angle(rm.q_rad[rm.dst[index]] - rm.q_rad[rm.src[index]])
+            clouds.append(rm.grid.boxes_from_words(rm.words[index]))
+            durations.append(float(rm.duration[index]))
+            stored.append(True)
+        else:
+            dq = fine.rad_from_steps(fine.FINE_MOVES[kind])
+            keys, turns = fine.fine_keys(steps_of[prev][None], fine.FINE_MOVES[kind][None])
+            key = int(fine.pack_keys(keys)[0])
+            cl = ctx.clouds.get(key)
+            if cl is None:  # evicted from a small cache since it was evaluated
+                cl = ctx.clouds.compute([key])[0]
+            clouds.append(rotate_boxes(cl.boxes, int(turns[0])))
+            durations.append(float(ctx.durations[kind]))
+            stored.append(False)
+        q.append(q[-1] + dq)
+        rows.append(ctx.row_of_code.get(code, -1))
+        prev = code
+    q_path = np.array(q)
+    verified = verify_sweep(q_path, rm.connection, ctx.occ_words, rm, ctx.clouds.cloud_settings)
+    if not verified:
+        raise AssertionError("fallback invariant broken: the path found fails its whole-path "
+                             "sweep against the occupancy")
+    return FallbackResult(PathStatus.FOUND, FALLBACK_RESOLUTION, q_path,
+                          np.array(rows, dtype=np.int64), tuple(clouds),
+                          np.array(durations), np.array(stored, dtype=bool), float(total),
+                          True, expanded, ctx.computed, ctx.reused, ctx.checked,
+                          time.perf_counter() - t0, True)
+
+
+def verify_sweep(q_path: npt.ArrayLike, connection: Connection | str,
+                 occupancy_words: npt.ArrayLike, roadmap: Roadmap,
+                 cloud_settings: CloudSettings = DEFAULT_CLOUD) -> bool:
+    """The whole-path sweep: every leg of ``q_path`` (K + 1, 6) rad computed again by the
+    kernel (one batched call, no cache), and none may self-collide or meet the occupancy (W,)
+    over ``roadmap.grid``."""
+    q = np.asarray(q_path, dtype=np.float64).reshape(-1, 6)
+    if len(q) < 2:
+        return True
+    occ = check_occupancy(roadmap, occupancy_words)
+    legs = compute_clouds(q[:-1], q[1:], connection, cloud_settings)
+    occupied = {tuple(b) for b in roadmap.grid.boxes_from_words(occ).tolist()}
+    for c in legs:
+        if c.self_collision is not None:
+            return False
+        if any(tuple(b) in occupied for b in np.asarray(c.boxes).tolist()):
+            return False
+    return True
+
+
+__all__ = [
+    "DEFAULT_FALLBACK",
+    "FALLBACK_RESOLUTION",
+    "ROADMAP_NAME",
+    "FallbackResult",
+    "FallbackSettings",
+    "FineCloud",
+    "FineClouds",
+    "fallback_search",
+    "verify_sweep",
+]
