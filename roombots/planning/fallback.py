@@ -460,11 +460,11 @@ def fallback_search(
             lo, hi = int(roadmap.out_offsets[row]), int(roadmap.out_offsets[row + 1])
             eids = roadmap.out_edges[lo:hi]
             if len(eids):
-                free = ~(roadmap.words[eids] & occ_words[None, :]).any(axis=1)
+                ok = ~(roadmap.words[eids] & occ_words[None, :]).any(axis=1)
                 if roadmap.self_collides is not None:
-                    free &= ~np.asarray(roadmap.self_collides, dtype=bool)[eids]
+                    ok &= ~np.asarray(roadmap.self_collides, dtype=bool)[eids]
                 ctx.checked += len(eids)
-                for e in eids[free].tolist():
+                for e in eids[ok].tolist():
                     dst_steps = lattice_rows[int(roadmap.dst[e])]
                     if dst_steps is None:
                         continue
