@@ -4,8 +4,6 @@ parsed and checked once here, the core takes the bitset. ``occupied_boxes_of`` i
 
 from __future__ import annotations
 
-import numpy as np
-
 from roombots.model.grid import U64, Grid
 from roombots.planning.checks import occupied_boxes as occupied_boxes_of
 from server.schemas import Occupancy
@@ -18,5 +16,5 @@ def words_from_occupancy(occupancy: Occupancy, grid: Grid, name: str = "occupanc
     wrong length or a non-hex digit is a ``ValueError`` naming the field."""
     if occupancy.bits is not None:
         return grid.words_from_hex(occupancy.bits.strip().lower(), f"{name}.bits")
-    boxes = np.asarray(occupancy.boxes or [], dtype=np.int64).reshape(-1, 3)
-    return grid.words_from_boxes(boxes, f"{name}.boxes")
+    # The model's boxes are lists of three ints: summed into the bitset in plain Python.
+    return grid.words_from_box_list(occupancy.boxes or [], f"{name}.boxes")

@@ -9,7 +9,10 @@ on the wire they are hex strings of the little-endian bytes... see
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
+from typing import cast
 
 import numpy as np
 import numpy.typing as npt
@@ -60,24 +63,53 @@ class Grid:
         """Number of hex digits of a bitset on the wire (whole bytes)."""
         return 2 * ((self.n_bits + 7) // 8)
 
+    # Constant arrays of the grid, built once (numpy's per-call overhead dominates the small
+    # arrays of a request; cached_property writes the instance dict, frozen or not).
+    @cached_property
+    def _lo_array(self) -> IntArray:
+        return np.array(self.lo, dtype=np.int64)
+
+    @cached_property
+    def _shape_array(self) -> IntArray:
+        return np.array(self.shape, dtype=np.int64)
+
+    @cached_property
+    def _strides(self) -> IntArray:
+        """Bit index of a relative box (i, j, k): ``rel @ _strides``."""
+        nx, ny, _ = self.shape
+        return np.array([1, nx, nx * ny], dtype=np.int64)
+
+    def _relative(self, boxes: npt.ArrayLike) -> tuple[IntArray, IntArray,
+                                                        npt.NDArray[np.bool_]]:
+        """(boxes (M, 3) int64, boxes - lo (M, 3), inside (M,))."""
+        b = np.asarray(boxes, dtype=np.int64).reshape(-1, 3)
+        rel = b - self._lo_array
+        inside = cast(npt.NDArray[np.bool_], ((rel >= 0) & (rel < self._shape_array)).all(1))
+        return b, rel, inside
+
     def contains(self, boxes: npt.ArrayLike) -> npt.NDArray[np.bool_]:
         """Whether each box (M, 3) lies in the grid, shape (M,)."""
-        b = np.asarray(boxes, dtype=np.int64).reshape(-1, 3)
-        lo = np.array(self.lo)
-        return ((b >= lo) & (b < lo + np.array(self.shape))).all(axis=1)
+        return self._relative(boxes)[2]
 
     def bit_index(self, boxes: npt.ArrayLike, name: str = "boxes") -> IntArray:
         """Bit index of each box, shape (M,); a box outside the grid is a ``ValueError``."""
-        b = np.asarray(boxes, dtype=np.int64).reshape(-1, 3)
-        inside = self.contains(b)
+        b, rel, inside = self._relative(boxes)
         if not inside.all():
             bad = b[~inside][0].tolist()
             raise ValueError(
                 f"{name}: box {bad} is outside the grid {list(self.lo)}..{list(self.hi)}"
             )
-        rel = b - np.array(self.lo)
-        nx, ny, _ = self.shape
-        return (rel[:, 2] * ny + rel[:, 1]) * nx + rel[:, 0]
+        out: IntArray = rel @ self._strides
+        return out
+
+    def inside_index(self, boxes: npt.ArrayLike) -> tuple[IntArray, IntArray]:
+        """The boxes (M, 3) that lie in the grid, shape (K, 3) (in their order), and their
+        bit indices, shape (K,)."""
+        b, rel, inside = self._relative(boxes)
+        if not inside.all():
+            b, rel = b[inside], rel[inside]
+        idx: IntArray = rel @ self._strides
+        return b, idx
 
     def boxes_from_index(self, idx: npt.ArrayLike) -> IntArray:
         """Boxes (M, 3) of bit indices (M,)."""
@@ -92,6 +124,26 @@ class Grid:
         bits = np.zeros(self.n_words * 64, dtype=np.uint8)
         bits[idx] = 1
         return np.packbits(bits, bitorder="little").view(np.uint64).copy()
+
+    def words_from_box_list(self, boxes: Sequence[Sequence[int]], name: str = "boxes") -> U64:
+        """:meth:`words_from_boxes` of a list of ``[i, j, k]`` Python ints (a JSON body), in
+        plain Python: for the tens of boxes of a request this is cheaper than numpy's
+        per-call overhead. The same bitset and the same errors (anything but three ints per
+        box inside the grid is handed to :meth:`words_from_boxes`)."""
+        lo_i, lo_j, lo_k = self.lo
+        nx, ny, nz = self.shape
+        acc = 0
+        try:
+            for box in boxes:
+                i, j, k = box
+                ri, rj, rk = i - lo_i, j - lo_j, k - lo_k
+                if not (0 <= ri < nx and 0 <= rj < ny and 0 <= rk < nz):
+                    return self.words_from_boxes(boxes, name)  # the error naming the box
+                acc |= 1 << ((rk * ny + rj) * nx + ri)  # TypeError unless ints
+        except (TypeError, ValueError):
+            return self.words_from_boxes(boxes, name)
+        raw = bytearray(acc.to_bytes(self.n_words * 8, "little"))
+        return np.frombuffer(raw, dtype=np.uint64)
 
     def boxes_from_words(self, words: npt.ArrayLike) -> IntArray:
         """Boxes (M, 3) of a bitset, in bit order."""
@@ -122,9 +174,10 @@ class Grid:
             raw = bytes.fromhex(text)
         except ValueError:
             raise ValueError(f"{name}: expected only hex digits 0-9a-f, got {text!r}") from None
-        buf = np.zeros(self.n_words * 8, dtype=np.uint8)
-        buf[: len(raw)] = np.frombuffer(raw, dtype=np.uint8)
-        bits = np.unpackbits(buf, bitorder="little")
-        if bits[self.n_bits:].any():
+        # Only the last byte can hold bits past the grid (the string has whole bytes).
+        spare = self.n_bits % 8
+        if spare and raw and raw[-1] >> spare:
             raise ValueError(f"{name}: bits set past the last box {self.n_bits - 1} of the grid")
-        return buf.view(np.uint64).copy()
+        buf = bytearray(raw)
+        buf += bytes(self.n_words * 8 - len(raw))
+        return np.frombuffer(buf, dtype=np.uint64)

@@ -27,15 +27,13 @@ class MoveCheck:
 def occupied_boxes(boxes: IntArray, occupancy_words: U64, grid: Grid) -> IntArray:
     """The boxes of ``boxes`` (M, 3) that are occupied, shape (K, 3); boxes outside the grid
     are never occupied (an occupancy lies inside the grid)."""
-    b = np.asarray(boxes, dtype=np.int64).reshape(-1, 3)
+    b, idx = grid.inside_index(boxes)
     if len(b) == 0:
         return b
-    inside = grid.contains(b)
-    b_in = b[inside]
-    idx = grid.bit_index(b_in)
-    word = occupancy_words[idx >> 6]
-    hit = (word >> (idx & 63).astype(np.uint64)) & np.uint64(1)
-    return b_in[hit.astype(bool)]
+    # the occupancy's bits as bytes 0/1, picked at the boxes' indices
+    bits = np.unpackbits(np.ascontiguousarray(occupancy_words, dtype=np.uint64).view(np.uint8),
+                         bitorder="little")
+    return b[bits[idx].view(np.bool_)]
 
 
 _NO_BOXES: IntArray = np.zeros((0, 3), dtype=np.int64)

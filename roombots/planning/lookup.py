@@ -32,6 +32,10 @@ from roombots.planning.roadmap import MilestoneId, Roadmap, Row
 MATCH_TOLERANCE = 1e-6
 """Two joint vectors name the same milestone when they agree to this (rad) modulo 2π."""
 
+MEMO_SIZE = 1 << 16
+"""Joint vectors whose :meth:`MilestoneIndex.row_of_q` answer an index keeps (then it
+starts again): bounds the memory that clients' vectors can take (~10 MB)."""
+
 KEY_STEP = 1e-4
 """Quantum (rad) of :func:`angle_key`."""
 _KEY_PERIOD = round(2 * np.pi / KEY_STEP)
@@ -84,6 +88,9 @@ class MilestoneIndex:
     _row_of_key: dict[tuple[int, ...], int] = field(repr=False)
     _row_of_name: dict[str, int] = field(repr=False)
     _rows_of_shape: dict[str, list[int]] = field(repr=False)
+    _row_of_bytes: dict[bytes, Row | None] = field(default_factory=dict, repr=False)
+    """Answers of :meth:`row_of_q` by the exact bytes of the float64 (6,) vector asked
+    (a request's joint vector is asked again and again); at most ``MEMO_SIZE``."""
 
     @classmethod
     def build(cls, q_rad: npt.ArrayLike, ids: npt.ArrayLike | None = None,
@@ -122,6 +129,21 @@ class MilestoneIndex:
 
     def row_of_q(self, q_rad: FloatArray) -> Row | None:
         """Row of the milestone at ``q_rad`` (6,) (equal modulo 2π), or ``None``."""
+        if q_rad.dtype == np.float64 and q_rad.shape == (6,):
+            key = q_rad.tobytes()
+            memo = self._row_of_bytes
+            try:
+                return memo[key]
+            except KeyError:
+                pass
+            row = self._row_of_q(q_rad)
+            if len(memo) >= MEMO_SIZE:
+                memo.clear()
+            memo[key] = row
+            return row
+        return self._row_of_q(q_rad)
+
+    def _row_of_q(self, q_rad: FloatArray) -> Row | None:
         q = q_rad.tolist()
         if len(q) != 6:
             raise ValueError(f"q_rad: expected shape (6,), got {np.shape(q_rad)}")

@@ -54,13 +54,13 @@ async def check(body: CheckIn, sup: SupervisorDep) -> Response:
 
     segments: list[dict[str, Any]] = []
     all_free = True
-    units = body.units
+    shown = units_from_rad(q, body.units)  # every joint vector at once (elementwise)
     for k, c in enumerate(clouds):
         assert c is not None
         res = check_move(c.boxes, c.words, c.self_collision is not None, occ, sup.grid)
         all_free &= res.free
         segments.append({
-            "from": units_from_rad(q[k], units), "to": units_from_rad(q[k + 1], units),
+            "from": shown[k], "to": shown[k + 1],
             "free": res.free, "colliding_boxes": res.colliding_boxes.tolist(), "size": c.size,
             "duration_s": c.duration_s, "self_collision": self_collision_view(c.self_collision),
             "source": c.source,
