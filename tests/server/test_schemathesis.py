@@ -1,6 +1,10 @@
 """schemathesis against the live OpenAPI of a real uvicorn server on 127.0.0.1: no request
 it generates gets a server error (5xx), and every response matches the documented status
-codes and schemas."""
+codes and schemas.
+
+One schemathesis worker: with two, hypothesis's lambda descriptions call ``ast.parse`` from two
+threads at once, which CPython 3.11 can fail with "SystemError: AST constructor recursion depth
+mismatch" (a runtime error of the tool, not of the server)."""
 
 from __future__ import annotations
 
@@ -25,7 +29,7 @@ def test_schemathesis_finds_no_server_error(db_path: Path, tmp_path: Path) -> No
             [*cmd, "run", f"{srv.url}/openapi.json", "--checks",
              "not_a_server_error,response_schema_conformance,status_code_conformance",
              "--max-examples", "10", "--phases", "examples,coverage,fuzzing",
-             "--request-timeout", "30", "--workers", "2", "--max-time", "45",
+             "--request-timeout", "30", "--workers", "1", "--max-time", "45",
              "--suppress-health-check", "all", "--no-color"],
             capture_output=True, text=True, timeout=150, cwd=tmp_path,
         )
