@@ -69,6 +69,7 @@ class PathBody(_Strict):
     units: Literal["move", "rad"] | UnsetType = UNSET
     cost: Literal["time", "volume", "hops"] | UnsetType = UNSET
     algorithm: Literal["astar", "report"] | UnsetType = UNSET
+    resolution: Literal["roadmap", "fine", "auto"] | UnsetType = UNSET
 
 
 def _given(struct: msgspec.Struct) -> dict[str, Any]:

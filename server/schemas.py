@@ -71,6 +71,9 @@ class InfoOut(BaseModel):
     """The cloud parameters the database was built with (``CloudSettings.key()``)."""
     building: list[str] = []
     """Connection types a first start is still building (their routes answer 503)."""
+    fallback: dict[str, Any] = {}
+    """The online fallback of /v1/path: its budget, the fine levels the database holds
+    (``stored_levels``) and the fine clouds loaded or computed so far per connection."""
 
 
 class MilestoneOut(BaseModel):
@@ -175,6 +178,10 @@ class PathIn(Strict):
     occupancy: Occupancy
     cost: Literal["time", "volume", "hops"] = "time"
     algorithm: Literal["astar", "report"] = "astar"
+    resolution: Literal["roadmap", "fine", "auto"] = Field(
+        "auto", description="roadmap: the stored roadmap only; fine: the online fallback (lazy "
+        "A* over the fine lattice plus the roadmap's edges, bounded by ROOMBOTS_FALLBACK_MS); "
+        "auto: the roadmap, then the fallback when the roadmap has no path")
 
     model_config = ConfigDict(extra="forbid", json_schema_extra={
         "examples": [{"connection": "SRS", "units": "move", "start": [0, 0, 0, 0, 0, 0],
@@ -185,8 +192,8 @@ class PathIn(Strict):
 class StepOut(BaseModel):
     from_: list[float] = Field(alias="from")
     to: list[float]
-    from_id: int
-    to_id: int
+    from_id: int | None = Field(description="milestone id, null for a fine-lattice node")
+    to_id: int | None
     cloud: list[list[int]]
     duration_s: float
 
@@ -201,8 +208,10 @@ class PathOut(BaseModel):
     algorithm: str
     cost_kind: str
     path: list[list[float]]
-    milestone_ids: list[int]
-    milestone_names: list[str] = Field(description="unique name of each milestone of the path")
+    milestone_ids: list[int | None] = Field(
+        description="milestone id of each node of the path (null for a fine-lattice node)")
+    milestone_names: list[str] = Field(description="unique name of each milestone of the path "
+                                       "(fine/<joint pattern> for a fine-lattice node)")
     steps: list[StepOut]
     cost: float | None
     optimal: bool = Field(description="the cost is proved the least (astar); false for the "
@@ -211,6 +220,13 @@ class PathOut(BaseModel):
     edges_checked: int
     elapsed_ms: float
     verified: bool = Field(description="every step re-checked against the occupancy")
+    resolution: Literal["roadmap", "fine", "auto"] = Field(
+        "auto", description="the resolution asked for")
+    level: Literal["roadmap", "fine"] = Field(
+        "roadmap", description="the level that answered: the stored roadmap or the fine "
+        "fallback")
+    searched: str = Field("", description="the search space of the answer; for no_path, the "
+                          "one proved to hold no path")
 
 
 class FKIn(Strict):

@@ -49,4 +49,7 @@ class ServerSettings(BaseSettings):
     edge_check: Literal["mask", "lazy"] = Field(
         default="mask", description="A*: mask every edge first (one vectorised AND) or test lazily"
     )
+    fallback_ms: float = Field(
+        default=200.0, gt=0, le=600_000,
+        description="time budget (ms) of the online fine-lattice fallback of one /v1/path")
     preload: bool = Field(default=True, description="load every connection's roadmap at start-up")

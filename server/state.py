@@ -135,9 +135,13 @@ class Supervisor:
         self._lock = threading.Lock()
         self._edge_clouds: dict[tuple[Connection, int], ServedCloud] = {}
         self.available = tuple(Connection.parse(c) for c in store.connections)
+        from roombots.planning.fallback import FallbackSettings
         from roombots.planning.planner import PlannerSettings
 
         self.planner_settings = PlannerSettings(edge_check=settings.edge_check)
+        self.fallback_settings = FallbackSettings(budget_s=settings.fallback_ms / 1e3)
+        """The online fallback's bounds (``ROOMBOTS_FALLBACK_MS``)."""
+        self._fine: dict[Connection, Any] = {}
 
     @classmethod
     def open(cls, settings: ServerSettings, path: Path | None = None,
@@ -191,6 +195,30 @@ class Supervisor:
                 data = ConnectionData.of(self.store.roadmap(conn), self.store.milestones(conn))
                 self._connections[conn] = data
         return data
+
+    def fine_clouds(self, connection: Connection) -> Any:
+        """The fine clouds of ``connection`` for the online fallback
+        (:class:`roombots.planning.fallback.FineClouds`): the database's fine level when it
+        has one (``Store.fine_level``), and the clouds computed online, shared by queries."""
+        from roombots.planning.fallback import FineClouds
+
+        with self._lock:
+            fc = self._fine.get(connection)
+            if fc is None:
+                fc = FineClouds(connection, self.cloud_settings)
+                load = getattr(self.store, "fine_level", None)
+                level = load(connection) if load is not None else None
+                if level is not None:
+                    fc.load(*level)
+                self._fine[connection] = fc
+        return fc
+
+    def fine_info(self) -> dict[str, Any]:
+        """What the fallback holds per connection type: stored and computed fine clouds."""
+        levels: list[Any] = list(getattr(self.store, "fine_levels", lambda: [])())
+        return {"fallback_ms": self.settings.fallback_ms, "stored_levels": list(levels),
+                "clouds": {c.value: {"stored": f.stored, "cached": len(f) - f.stored}
+                           for c, f in self._fine.items()}}
 
     def use(self, connection: Connection, data: ConnectionData) -> None:
         """Serve ``data`` (a roadmap and its milestones, e.g. over a subset or a reordering of

@@ -36,4 +36,5 @@ async def info(sup: SupervisorDep) -> InfoOut:
         build=build,
         cloud_settings=sup.cloud_settings.key(),
         building=[c.value for c in sup.building],
+        fallback=sup.fine_info(),
     )

@@ -190,7 +190,8 @@ def test_every_path_returned_is_free_under_the_cloud_code(client: httpx.Client,
         for algorithm in ("astar", "report"):
             r = client.post("/v1/path", json={
                 "start": q_move(roadmap, s), "goal": q_move(roadmap, g), "occupancy":
-                {"boxes": occ}, "algorithm": algorithm, "cost": "volume"})
+                {"boxes": occ}, "algorithm": algorithm, "cost": "volume",
+                "resolution": "roadmap"})  # the fallback's paths: test_path_resolution.py
             assert r.status_code == 200, r.text
             body = r.json()
             assert body["status"] in {"found", "no_path", "start_blocked", "goal_blocked"}

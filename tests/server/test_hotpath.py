@@ -135,7 +135,9 @@ def _roadmap_bodies(db_path: Path) -> tuple[list[dict[str, Any]], list[dict[str,
         s, g = (int(v) for v in rng.choice(np.unique(rm.src), 2))
         paths.append({"start": np.round(model.move_from_rad(rm.q_rad[s]), 9).tolist(),
                       "goal": np.round(model.move_from_rad(rm.q_rad[g]), 9).tolist(),
-                      "occupancy": occ, "cost": ["time", "hops", "volume"][s % 3]})
+                      "occupancy": occ, "cost": ["time", "hops", "volume"][s % 3],
+                      # the roadmap's answer: the fallback's depends on its time budget
+                      "resolution": "roadmap"})
     checks.append({"path": [checks[0]["from"], checks[0]["to"], checks[0]["from"]],
                    "occupancy": {"bits": rm.grid.hex_from_words(
                        np.zeros(rm.grid.n_words, dtype=np.uint64))}})
