@@ -1,0 +1,955 @@
+"""Cooperative lift (issue 16): two metamodules hold one large plate, a closed 12-DOF chain.
+
+Method (docs/lift.md says why): the plate's pose is the task. Along the plate's path
+(:mod:`roombots.room.lift_program`: lift, carry, turn, put) both free end connectors must stay
+locked on their plate connectors, i.e. equal ``plate2world · connector2plate ·
+grip2connector(roll)``. With the plate pose prescribed, the stacked 12-DOF residual of the
+closed chain is block diagonal (each arm's 6 joints only move its own connector), so the
+Newton/Levenberg–Marquardt projection onto the constraint manifold is solved per arm, batched:
+
+1. **Grip**: for each robot and each of the 4 grip rolls, :func:`roombots.model.ik.solve_ik`
+   (seeded by the robot's joints, then the shape restarts) gives candidate grip poses.
+2. **Continuation**: from each candidate, damped Newton on the 6-DOF residual (analytic
+   Jacobian) follows the plate's path in steps of ``path_step`` m (a predictor extrapolates
+   the previous two solutions); a step that does not converge or jumps more than
+   ``max_joint_jump`` is a failure of that candidate (no branch switching while gripping). The
+   candidate nearest the robot's joints that follows the whole path is taken.
+3. **Timing**: each leg runs on a smoothstep profile ``s(t) = 3τ² - 2τ³`` whose duration makes
+   the fastest servo turn at ``speed_fraction`` of its maximum speed; the duration is a whole
+   number of servo steps (``DT`` = 16 ms).
+4. **Servo steps**: at every servo step the plate pose ``P(s(t_k))`` is projected exactly
+   (Newton, all steps at once, seeded by the continuation); the servo goals are chosen so
+   that the position-servo law (``v = P·(goal - q)``, clipped) lands on the next sample
+   (:func:`servo_goals`), and :func:`track_goals` runs the law on them to check it.
+5. **Check**: the constraint error (position and angle between each connector and its plate
+   connector) is measured on the tracked trajectory at every servo step and half-way between
+   steps; over ``grip_position_tolerance`` / ``grip_angle_tolerance`` the lift is refused.
+6. **Clouds**: per chunk of servo steps, :func:`roombots.clouds.api.compute_clouds` on each
+   robot's servo samples (robot 0 also with the plate as an :class:`Attachment`), mapped into
+   the room; the lift is refused if they meet a solid box, if the two bodies meet in the same
+   chunk, on a self-collision, or if the plate comes near another element than the gripping
+   ones (exact slab-to-ball distance with the motion between samples bounded).
+
+Statuses (:class:`LiftStatus`) say why a lift is impossible; bad input is a ``ValueError``.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import numpy.typing as npt
+from scipy.spatial.transform import Rotation
+
+from roombots import model
+from roombots.clouds.api import DEFAULT_CLOUD, Attachment, CloudSettings, compute_clouds
+from roombots.model.constants import BOX, Connection, FloatArray, IntArray
+from roombots.model.ik import IKSettings, IKStatus, jacobian, solve_ik
+from roombots.model.kinematics import CONNECTOR2SUB, forward_kinematics, submodule_poses
+from roombots.model.motion import DEFAULT_MOTION, MotionSettings, simulate_moves
+from roombots.room.footholds import Fixed, Foothold, cloud2world, connector2world
+from roombots.room.lift_plate import LargePlate, PlateSegment, grip2connector
+from roombots.room.lift_program import (
+    LiftInstruction,
+    parse_lift_program,
+    program_segments,
+)
+from roombots.room.room import Room
+
+GOAL_POSITION_ERROR: float = 0.001
+"""Issue 16's goal for the constraint error at every servo step (m)."""
+GOAL_ANGLE_ERROR: float = math.radians(0.5)
+"""... and for the angle (rad)."""
+
+
+class LiftStatus(enum.StrEnum):
+    """Outcome of a lift."""
+
+    OK = "ok"
+    OUT_OF_REACH = "out_of_reach"
+    """A plate pose puts a connector where a robot cannot reach (any grip roll)."""
+    NO_CONSISTENT_IK = "no_consistent_ik"
+    """Every pose is reachable, but no grip follows the whole path continuously."""
+    COLLISION = "collision"
+    """A cloud meets the room or the other robot, a self-collision, or the plate meets a
+    body."""
+    VIOLATION = "violation_over_tolerance"
+    """The closed chain opens by more than the grip tolerance at some servo step."""
+
+
+@dataclass(frozen=True)
+class LiftSettings:
+    """Parameters of a cooperative lift (defaults beside them)."""
+
+    connection: Connection = model.DEFAULT_CONNECTION
+    grip_position_tolerance: float = 0.003
+    """A lift whose constraint error exceeds this (m) is refused (the docking tolerance)."""
+    grip_angle_tolerance: float = 0.05
+    """... or this angle (rad)."""
+    newton_tolerance: float = 1e-9
+    """Newton stops when position (m) and angle (rad) residuals are below this."""
+    newton_iterations: int = 12
+    path_step: float = 0.01
+    """Continuation step: largest motion of a plate point within 0.3 m of its centre (m)."""
+    max_joint_jump: float = 0.35
+    """A continuation step that turns a joint by more than this (rad) is a branch jump."""
+    speed_fraction: float = 0.8
+    """The fastest servo turns at this fraction of its maximum speed."""
+    approach_height: float = 0.02
+    """The approach comes down onto the plate connector from this height (m)."""
+    motion: MotionSettings = field(default_factory=lambda: DEFAULT_MOTION)
+    cloud: CloudSettings = field(default_factory=lambda: DEFAULT_CLOUD)
+    clouds: bool = True
+    """Compute the clouds and the collision checks (off: kinematics only)."""
+    chunk_steps: int = 16
+    """Servo steps per cloud chunk (the robots are checked against each other per chunk)."""
+    max_duration_s: float = 120.0
+    """A lift longer than this is a ``ValueError`` (checked before the servo steps)."""
+    grab_position: float = 0.006
+    """A robot whose free end is this close (m) to a grip pose already holds it (no
+    approach)."""
+    grab_angle: float = 0.1
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "connection", Connection.parse(self.connection))
+        for name in ("grip_position_tolerance", "grip_angle_tolerance", "newton_tolerance",
+                     "path_step", "max_joint_jump", "approach_height", "max_duration_s",
+                     "grab_position", "grab_angle"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: expected a finite number > 0, got {v!r}")
+        if not 0 < self.speed_fraction <= 1:
+            raise ValueError(f"speed_fraction: expected 0 < f <= 1, got {self.speed_fraction}")
+        if not 1 <= self.newton_iterations <= 100:
+            raise ValueError(f"newton_iterations: expected 1..100, got {self.newton_iterations}")
+        if not 1 <= self.chunk_steps <= 1000:
+            raise ValueError(f"chunk_steps: expected 1..1000, got {self.chunk_steps}")
+
+
+DEFAULT_LIFT = LiftSettings()
+
+
+@dataclass(frozen=True)
+class LiftRobot:
+    """One metamodule of the pair: its foothold, its joints at the start (rad, forward
+    order) and, optionally, the plate connector it grips (default: the nearest)."""
+
+    foothold: Foothold
+    q: tuple[float, ...]
+    connector: str | None = None
+
+
+# --- One arm as a forward chain in the room ------------------------------------------------
+
+
+class Arm:
+    """A robot's free end connector as the end of a forward chain placed in the room.
+
+    With C0X held it is the forward chain in ``root2world``; with C3X held it is the
+    forward chain of the reversed joints in ``cloud2world`` (docs/room.md), whose end
+    connector is the held robot's C0X up to a constant rotation ``m``.
+    """
+
+    def __init__(self, foothold: Foothold, connection: Connection) -> None:
+        self.foothold = foothold
+        self.connection = connection
+        self.reversed = foothold.fixed is Fixed.C3X
+        self.base = cloud2world(foothold).matrix()
+        self.free_connector = (model.ROOT_CONNECTOR_INDEX if self.reversed
+                               else model.END_CONNECTOR_INDEX)
+        self.m = np.eye(4)
+        if self.reversed:
+            q = np.array([[0.3, -0.7, 1.1, 0.2, 0.5, -0.4]])
+            held = connector2world(foothold, q, connection, model.ROOT_CONNECTOR_INDEX)[0]
+            mirror = self.base @ forward_kinematics(q[:, ::-1], connection).end_transform()[0]
+            m = np.linalg.inv(mirror) @ held
+            m[np.abs(m) < 1e-9] = 0.0
+            assert np.abs(m[:3, 3]).max() < 1e-9 and np.abs(np.abs(m[:3, :3]).sum(0) - 1
+                                                              ).max() < 1e-9
+            self.m = np.round(m)
+
+    def chain_q(self, q: FloatArray) -> FloatArray:
+        return q[..., ::-1] if self.reversed else q
+
+    def frames(self, q: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Free connector frames (N, 4, 4) in the room, and the chain's submodule poses."""
+        qc = np.ascontiguousarray(self.chain_q(np.atleast_2d(q)))
+        rot, centre = submodule_poses(qc, self.connection)
+        r_end = rot[:, 7] @ CONNECTOR2SUB[model.END_CONNECTOR_INDEX]
+        p_end = centre[:, 7] + model.HALF_CUBE * r_end[:, :, 0]
+        t = np.zeros((len(qc), 4, 4))
+        t[:, :3, :3] = r_end
+        t[:, :3, 3] = p_end
+        t[:, 3, 3] = 1.0
+        return self.base[None] @ t @ self.m[None], rot, centre
+
+    def jacobian_world(self, rot: FloatArray, centre: FloatArray, p_end_root: FloatArray
+                       ) -> FloatArray:
+        """Geometric Jacobian (N, 6, 6) in the room, columns in forward joint order."""
+        j = jacobian(rot, centre, p_end_root)
+        r = self.base[:3, :3]
+        j = np.concatenate([r @ j[:, :3], r @ j[:, 3:]], axis=1)
+        return j[:, :, ::-1] if self.reversed else j
+
+    def target_root(self, target2world: FloatArray) -> FloatArray:
+        """A free-connector target (4, 4) as an end-connector target of the chain's root."""
+        out: FloatArray = np.linalg.inv(self.base) @ target2world @ np.linalg.inv(self.m)
+        return out
+
+    def q_from_chain(self, q: FloatArray) -> FloatArray:
+        return q[::-1].copy() if self.reversed else q.copy()
+
+
+def frame_errors(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Position distances (N,) and rotation angles (N,) between frames (N, 4, 4)."""
+    pos = np.linalg.norm(a[:, :3, 3] - b[:, :3, 3], axis=1)
+    rel = np.einsum("nji,njk->nik", a[:, :3, :3], b[:, :3, :3])
+    cos = (np.trace(rel, axis1=1, axis2=2) - 1.0) / 2.0
+    return pos, np.arccos(np.clip(cos, -1.0, 1.0))
+
+
+def rotvec(r: FloatArray) -> FloatArray:
+    """Rotation vectors (N, 3) of rotations (N, 3, 3) (angles below π; scipy near π)."""
+    cos = np.clip((np.trace(r, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    angle = np.arccos(cos)
+    axis = np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0],
+                     r[:, 1, 0] - r[:, 0, 1]], axis=1)
+    sin = np.sin(angle)
+    out = np.empty_like(axis)
+    small = angle < 1e-6
+    out[small] = axis[small] / 2.0
+    big = angle > math.pi - 1e-3
+    mid = ~small & ~big
+    out[mid] = axis[mid] * (angle[mid] / (2.0 * sin[mid]))[:, None]
+    if big.any():
+        out[big] = Rotation.from_matrix(r[big]).as_rotvec()
+    return out
+
+
+def newton(arm: Arm, targets: FloatArray, q0: FloatArray, settings: LiftSettings
+           ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Project joint vectors (N, 6) onto ``free connector = target`` (N, 4, 4) by damped
+    Newton; returns q (N, 6), position (N,) and angle (N,) residuals."""
+    q = np.array(q0, dtype=np.float64, copy=True)
+    eye = np.eye(6)
+    pe = ae = np.full(len(q), np.inf)
+    for _ in range(settings.newton_iterations + 1):
+        t, rot, centre = arm.frames(q)
+        e_pos = targets[:, :3, 3] - t[:, :3, 3]
+        rel = targets[:, :3, :3] @ t[:, :3, :3].swapaxes(1, 2)
+        e_rot = rotvec(rel)
+        pe = np.linalg.norm(e_pos, axis=1)
+        ae = np.linalg.norm(e_rot, axis=1)
+        active = (pe > settings.newton_tolerance) | (ae > settings.newton_tolerance)
+        if not active.any():
+            break
+        idx = np.nonzero(active)[0]
+        p_end_root = centre[idx, 7] + model.HALF_CUBE * (rot[idx, 7] @ CONNECTOR2SUB[
+            model.END_CONNECTOR_INDEX])[:, :, 0]
+        jac = arm.jacobian_world(rot[idx], centre[idx], p_end_root)
+        e = np.concatenate([e_pos[idx], e_rot[idx]], axis=1)
+        jjt = jac @ jac.swapaxes(1, 2) + 1e-10 * eye
+        step = (jac.swapaxes(1, 2) @ np.linalg.solve(jjt, e[:, :, None]))[:, :, 0]
+        norm = np.abs(step).max(axis=1, keepdims=True)
+        q[idx] += step * np.minimum(1.0, 0.5 / np.maximum(norm, 1e-300))
+    return q, pe, ae
+
+
+# --- Servo law on a goal stream -----------------------------------------------------------
+
+
+def servo_goals(q: FloatArray, motion: MotionSettings = DEFAULT_MOTION) -> FloatArray:
+    """Servo goals (T, ..., 6) that make the position-servo law land on the samples ``q``
+    (T, ..., 6) one step later: ``g_k = q_k + (q_{k+1} - q_k) / (P·dt)``; a joint that moves
+    less than the arrival tolerance gets its next sample as the goal (it snaps onto it).
+    The last goal is the last sample."""
+    g = q.copy()
+    dq = np.diff(q, axis=0)
+    ff = q[:-1] + dq / (motion.p_gain * motion.dt)
+    small = np.abs(dq) < motion.arrival_tolerance
+    g[:-1] = np.where(small, q[1:], ff)
+    return g
+
+
+def track_goals(q0: FloatArray, goals: FloatArray, motion: MotionSettings = DEFAULT_MOTION
+                ) -> FloatArray:
+    """The servo law run on a goal stream: samples (T, ..., 6) from ``q0`` (..., 6), one
+    16 ms step per goal (each step ``v = P·(goal - q)`` clipped to the maximum speed, and
+    to the acceleration limit if one is set; a servo within the arrival tolerance snaps onto
+    its goal), as in :func:`roombots.model.motion.simulate_moves`."""
+    vmax = model.MAX_SPEED
+    cur = np.array(q0, dtype=np.float64, copy=True)
+    v = np.zeros_like(cur)
+    out = np.empty((len(goals), *cur.shape))
+    out[0] = cur
+    for k in range(len(goals) - 1):
+        g = goals[k]
+        arrived = np.abs(g - cur) < motion.arrival_tolerance
+        v_new = np.clip(motion.p_gain * (g - cur), -vmax, vmax)
+        if motion.acceleration is not None:
+            dv = motion.acceleration * motion.dt
+            v_new = np.clip(v_new, v - dv, v + dv)
+        v = np.where(arrived, 0.0, v_new)
+        cur = np.where(arrived, g, cur + v * motion.dt)
+        near = np.abs(g - cur) < motion.arrival_tolerance
+        if motion.acceleration is not None:
+            near &= np.abs(v) <= motion.acceleration * motion.dt + 1e-12
+        cur = np.where(near, g, cur)
+        out[k + 1] = cur
+    return out
+
+
+# --- Result ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PhaseRecord:
+    """One phase of the lift: ``approach``, ``lock``, a plate leg, ``unlock``, ``depart``."""
+
+    name: str
+    start: int
+    """First servo step index."""
+    end: int
+    """Last servo step index (inclusive)."""
+    line: int | None = None
+
+
+@dataclass(frozen=True)
+class CloudChunk:
+    """The clouds of servo steps ``start..end`` in the room: each robot's body (M, 3) and
+    the plate's boxes (swept while held, lying otherwise)."""
+
+    start: int
+    end: int
+    robots: tuple[IntArray, IntArray]
+    plate: IntArray
+
+
+@dataclass(frozen=True)
+class LiftResult:
+    """A lift: status, the synchronised trajectory and what was checked.
+
+    Arrays: ``times`` (T,), ``q`` (T, 2, 6) servo samples (rad; tracked by the servo law from
+    ``goals`` (T, 2, 6)), ``plate_poses`` (T, 4, 4), ``position_error`` / ``angle_error``
+    (T, 2) per robot (0 outside the grip), ``key_poses`` (W, 4, 4) the plate's waypoints.
+    """
+
+    status: LiftStatus
+    reason: str
+    times: FloatArray
+    q: FloatArray
+    goals: FloatArray
+    plate_poses: FloatArray
+    grip: tuple[float, float] | None
+    phases: tuple[PhaseRecord, ...]
+    position_error: FloatArray
+    angle_error: FloatArray
+    max_position_error: float
+    max_angle_error: float
+    key_poses: FloatArray
+    connectors: tuple[str, str]
+    grip_rolls: tuple[int, int]
+    clouds: tuple[CloudChunk, ...]
+    collisions: tuple[str, ...]
+    program: str
+    solve_time_s: float
+    waypoint_times_s: tuple[float, ...]
+    """Solve time per plate waypoint (leg): the grip search's share plus the leg's own."""
+
+    @property
+    def ok(self) -> bool:
+        return self.status is LiftStatus.OK
+
+
+# --- The solver -------------------------------------------------------------------------
+
+
+class _Refused(Exception):
+    def __init__(self, status: LiftStatus, reason: str) -> None:
+        super().__init__(reason)
+        self.status = status
+        self.reason = reason
+
+
+def _nearest_connector(plate: LargePlate, arm: Arm, taken: set[str]) -> str:
+    root = arm.base[:3, 3]
+    best = min((n for n in plate.connector_names if n not in taken),
+               key=lambda n: float(np.linalg.norm(plate.connectors_world()[n][:3, 3] - root)))
+    return best
+
+
+def _grip_targets(plate: LargePlate, poses: FloatArray, connector: str, roll: int
+                  ) -> FloatArray:
+    c: FloatArray = poses @ (plate.connector2plate(connector) @ grip2connector(roll))[None]
+    return c
+
+
+def _continue(arm: Arm, targets: FloatArray, q_start: FloatArray, settings: LiftSettings
+              ) -> FloatArray | None:
+    """Continuation along targets (K, 4, 4) from ``q_start`` (6,): q (K, 6) or ``None``."""
+    out = np.empty((len(targets), 6))
+    q_prev = q_start
+    q_prev2: FloatArray | None = None
+    for k in range(len(targets)):
+        seed = q_prev if q_prev2 is None else 2 * q_prev - q_prev2
+        q, pe, ae = newton(arm, targets[k:k + 1], seed[None], settings)
+        if (pe[0] > 1e3 * settings.newton_tolerance or ae[0] > 1e3 * settings.newton_tolerance
+                or np.abs(q[0] - q_prev).max() > settings.max_joint_jump):
+            return None
+        out[k] = q[0]
+        q_prev2, q_prev = q_prev, q[0]
+    _t, _rot, centre = arm.frames(out)
+    el = centre[:, ::2]
+    for a, b in ((0, 2), (0, 3), (1, 3)):  # non-adjacent elements closer than a box overlap
+        if np.linalg.norm(el[:, a] - el[:, b], axis=1).min() < BOX - 1e-6:
+            return None
+    return out
+
+
+def _candidates(arm: Arm, target: FloatArray, q_seed: FloatArray, settings: LiftSettings,
+                full: bool = True) -> tuple[list[FloatArray], str | None]:
+    """Grip joint vectors for one grip frame (4, 4): Newton from the seed; with ``full``,
+    also :func:`solve_ik` from the seed and from its shape restarts."""
+    found: list[FloatArray] = []
+    q, pe, ae = newton(arm, target[None], q_seed[None], settings)
+    if pe[0] <= 1e-7 and ae[0] <= 1e-7 and np.abs(q[0] - q_seed).max() < math.pi / 2:
+        found.append(q[0])
+    if not full:
+        return found, None
+    ik = IKSettings(position_tolerance=1e-7, orientation_tolerance=1e-7)
+    t_root = arm.target_root(target)
+    unreachable = None
+    for s in (arm.chain_q(q_seed), None):
+        r = solve_ik(t_root, arm.connection, s, ik)
+        if r.status is IKStatus.UNREACHABLE and r.reason:
+            unreachable = r.reason
+        if r.reached:
+            q, _pe, _ae = newton(arm, target[None], arm.q_from_chain(r.q)[None], settings)
+            if not any(np.abs(model.wrap_angle(q[0] - f)).max() < 1e-6 for f in found):
+                found.append(q[0])
+    return found, unreachable
+
+
+def _why_unreachable(plate: LargePlate, arm: Arm, key: FloatArray, connector: str,
+                     q_seed: FloatArray, settings: LiftSettings) -> str | None:
+    """Why some waypoint is out of reach at every grip roll, or ``None`` (each roll is
+    reachable at every waypoint by itself)."""
+    reasons = []
+    for roll in range(4):
+        for w, pose in enumerate(key):
+            tgt = _grip_targets(plate, pose[None], connector, roll)[0]
+            cands, why = _candidates(arm, tgt, q_seed, settings)
+            if not cands:
+                reasons.append(f"roll {roll}: waypoint {w} ({why or 'no IK solution'})")
+                break
+        else:
+            return None
+    return "; ".join(reasons)
+
+
+def _segment_samples(seg: PlateSegment, step: float) -> FloatArray:
+    n = max(1, math.ceil(seg.extent(0.3) / step))
+    return np.linspace(0.0, 1.0, n + 1)
+
+
+def _smoothstep(tau: FloatArray) -> FloatArray:
+    out: FloatArray = tau * tau * (3.0 - 2.0 * tau)
+    return out
+
+
+def plan_lift(
+    room: Room,
+    plate: LargePlate,
+    robots: tuple[LiftRobot, LiftRobot],
+    program: str | tuple[LiftInstruction, ...],
+    settings: LiftSettings = DEFAULT_LIFT,
+) -> LiftResult:
+    """Plan, time, track and check a cooperative lift (see the module docstring).
+
+    ``program`` is a lift program (text or parsed, :mod:`roombots.room.lift_program`).
+    Bad input (a plate in solid boxes, a site not of the room, a malformed program, a lift
+    over ``max_duration_s``) is a ``ValueError``; an impossible lift is a status.
+    """
+    t0 = time.perf_counter()
+    instructions = parse_lift_program(program) if isinstance(program, str) else program
+    text = "".join(i.text() + "\n" for i in instructions)
+    if len(robots) != 2:
+        raise ValueError(f"robots: expected 2 robots, got {len(robots)}")
+    lying = plate.boxes()
+    inside = room.contains(lying)
+    if not inside.all() or room.is_solid(lying).any():
+        bad = lying[~inside | room.is_solid(lying)][0].tolist()
+        what = "outside the room" if not room.contains(np.array(bad))[0] else "solid"
+        raise ValueError(f"plate: expected to lie in free boxes of the room, box {bad} is "
+                         f"{what}")
+    for i, r in enumerate(robots):
+        model.check_joint_shape(np.asarray(r.q, dtype=np.float64), f"robots[{i}].q")
+    conn = settings.connection
+    arms = [Arm(r.foothold, conn) for r in robots]
+    taken: set[str] = set()
+    names: list[str] = []
+    for i, (r, arm) in enumerate(zip(robots, arms, strict=True)):
+        name = r.connector or _nearest_connector(plate, arm, taken)
+        plate.connector2plate(name)
+        if name in taken:
+            raise ValueError(f"robots[{i}].connector: {name!r} is already gripped by the "
+                             f"other robot")
+        taken.add(name)
+        names.append(name)
+    rest = plate.rest2world()
+    legs = program_segments(instructions, rest)
+    key = np.stack([rest, *[g.b for _l, g in legs]])
+    samples = [_segment_samples(g, settings.path_step) for _l, g in legs]
+    dense = [np.concatenate([g.poses(s) for (_l, g), s in zip(legs, samples, strict=True)])]
+    dense_poses = dense[0] if legs else rest[None]
+    t_grip = time.perf_counter()
+
+    def empty(status: LiftStatus, reason: str) -> LiftResult:
+        z = np.zeros((0,))
+        return LiftResult(status, reason, z, np.zeros((0, 2, 6)), np.zeros((0, 2, 6)),
+                          np.zeros((0, 4, 4)), None, (), np.zeros((0, 2)), np.zeros((0, 2)),
+                          math.inf, math.inf, key, (names[0], names[1]), (-1, -1), (), (),
+                          text, time.perf_counter() - t0,
+                          tuple((time.perf_counter() - t0) / max(1, len(legs))
+                                for _ in legs))
+
+    # 1.-2. Grip candidates and continuation, per arm (the residual is block diagonal).
+    chosen: list[tuple[int, FloatArray]] = []
+    for i, (r, arm) in enumerate(zip(robots, arms, strict=True)):
+        q_seed = np.asarray(r.q, dtype=np.float64)
+        found: tuple[int, FloatArray] | None = None
+        n_tried = 0
+        for full in (False, True):
+            options: list[tuple[float, int, FloatArray]] = []
+            for roll in range(4):
+                tgt = _grip_targets(plate, dense_poses[:1], names[i], roll)[0]
+                cands, _why = _candidates(arm, tgt, q_seed, settings, full)
+                cands = [q_seed + model.wrap_angle(c - q_seed) for c in cands]
+                options += [(float(np.abs(c - q_seed).sum()), roll, c) for c in cands]
+            options.sort(key=lambda o: o[0])
+            for _cost, roll, q_grip in options:
+                n_tried += 1
+                targets = _grip_targets(plate, dense_poses, names[i], roll)
+                path = _continue(arm, targets, q_grip, settings)
+                if path is not None:
+                    found = (roll, path)
+                    break
+            if found is not None:
+                break
+        if found is None:
+            why = _why_unreachable(plate, arm, key, names[i], q_seed, settings)
+            if why is not None:
+                return empty(LiftStatus.OUT_OF_REACH,
+                             f"robot {i} cannot reach plate connector {names[i]} with any grip "
+                             f"roll: {why}")
+            return empty(LiftStatus.NO_CONSISTENT_IK,
+                         f"robot {i}: every waypoint is reachable but no grip follows the "
+                         f"plate's path continuously ({n_tried} grips tried: branch "
+                         f"jump or singular pose)")
+        chosen.append(found)
+    t_cont = time.perf_counter()
+
+    # 3. Timing: each leg on a smoothstep whose fastest servo runs at speed_fraction.
+    motion = settings.motion
+    dt = motion.dt
+    vmax = model.MAX_SPEED
+    offsets = np.concatenate([[0], np.cumsum([len(s) for s in samples])])
+    leg_steps: list[int] = []
+    for j, s in enumerate(samples):
+        a, b = int(offsets[j]), int(offsets[j + 1])
+        rate = 0.0
+        for _roll, path in chosen:
+            dq = np.abs(np.diff(path[a:b], axis=0)) / np.diff(s)[:, None]
+            rate = max(rate, float((dq / vmax).max()))
+        duration = 1.5 * rate / settings.speed_fraction
+        leg_steps.append(max(2, math.ceil(duration / dt - 1e-9)))
+    total_lift = sum(leg_steps)
+    if total_lift * dt > settings.max_duration_s:
+        raise ValueError(f"lift: expected to last at most max_duration_s = "
+                         f"{settings.max_duration_s} s, the plate's path needs "
+                         f"{total_lift * dt:.1f} s")
+
+    # 4. Servo steps: exact projection at every step, seeded by the continuation.
+    lift_q = []
+    lift_poses = []
+    lift_s_leg = []
+    for j, (_line, seg) in enumerate(legs):
+        n = leg_steps[j]
+        s_t = _smoothstep(np.arange(n + 1) / n)
+        poses = seg.poses(s_t)
+        a, b = int(offsets[j]), int(offsets[j + 1])
+        qs = []
+        for i, (roll, path) in enumerate(chosen):
+            seed = np.stack([np.interp(s_t, samples[j], path[a:b, c]) for c in range(6)], 1)
+            q, pe, ae = newton(arms[i], _grip_targets(plate, poses, names[i], roll), seed,
+                               settings)
+            if pe.max() > 1e-6 or ae.max() > 1e-6:
+                return empty(LiftStatus.NO_CONSISTENT_IK,
+                             f"robot {i}: the projection at a servo step of leg "
+                             f"{seg.name} did not converge ({pe.max():.2e} m)")
+            qs.append(q)
+        lift_q.append(np.stack(qs, axis=1)[(1 if j else 0):])
+        lift_poses.append(poses[(1 if j else 0):])
+        lift_s_leg.append(n)
+    if legs:
+        q_lift = np.concatenate(lift_q)
+        p_lift = np.concatenate(lift_poses)
+    else:
+        q_lift = np.stack([chosen[0][1][:1], chosen[1][1][:1]], axis=1)
+        p_lift = rest[None]
+
+    # Approach (to a point above the grip, then down), lock, lift, unlock, depart.
+    q_start = np.stack([np.asarray(r.q, dtype=np.float64) for r in robots])
+    grip_start, grip_end = q_lift[0], q_lift[-1]
+    rolls = (chosen[0][0], chosen[1][0])
+
+    def above(q_grip: FloatArray, pose: FloatArray) -> FloatArray:
+        out = np.empty((2, 6))
+        for i in range(2):
+            up = pose.copy()
+            path_t = []
+            for f in np.linspace(0.25, 1.0, 4):
+                up = pose.copy()
+                up[2, 3] += f * settings.approach_height
+                path_t.append(_grip_targets(plate, up[None], names[i], rolls[i])[0])
+            path = _continue(arms[i], np.stack(path_t), q_grip[i], settings)
+            if path is None:
+                raise _Refused(LiftStatus.NO_CONSISTENT_IK,
+                               f"robot {i}: no IK {settings.approach_height} m above its "
+                               f"grip (approach or departure)")
+            out[i] = path[-1]
+        return out
+
+    try:
+        pre_start = above(grip_start, p_lift[0])
+        post_end = above(grip_end, p_lift[-1])
+    except _Refused as exc:
+        return empty(exc.status, exc.reason)
+    start_frames = np.stack([arms[i].frames(q_start[i][None])[0][0] for i in range(2)])
+    grip_frames = np.stack([_grip_targets(plate, p_lift[:1], names[i], rolls[i])[0]
+                            for i in range(2)])
+    pe0, ae0 = frame_errors(start_frames, grip_frames)
+    holding = bool(((pe0 <= settings.grab_position) & (ae0 <= settings.grab_angle)).all())
+
+    def servo_move(a: FloatArray, b: FloatArray) -> FloatArray:
+        traj = simulate_moves(a, b, motion)
+        n = int(traj.n_samples.max())
+        return np.asarray(traj.q[:, :n].swapaxes(0, 1))  # (n, 2, 6), padded
+
+    blocks: list[FloatArray] = []
+    n_lock = math.ceil(model.LOCK_S / dt - 1e-9)
+    if holding:
+        blocks.append(grip_start[None])
+    else:
+        blocks.append(servo_move(q_start, pre_start))
+        blocks.append(servo_move(pre_start, grip_start))
+    blocks.append(np.repeat(grip_start[None], n_lock + 1, axis=0))
+    pos = 0
+    for j in range(len(legs)):
+        n = lift_s_leg[j]
+        blocks.append(q_lift[pos:pos + n + 1])
+        pos += n
+    blocks.append(np.repeat(grip_end[None], n_lock + 1, axis=0))
+    blocks.append(servo_move(grip_end, post_end))
+    q_plan = np.concatenate([blocks[0], *[b[1:] for b in blocks[1:]]])
+    total = len(q_plan)
+    phases: list[PhaseRecord] = []
+    idx = 0
+    for blk, (name, line) in zip(blocks, _phase_names(blocks, legs, holding), strict=True):
+        phases.append(PhaseRecord(name, idx, idx + len(blk) - 1, line))
+        idx += len(blk) - 1
+    lock = next(ph for ph in phases if ph.name == "lock")
+    unlock = next(ph for ph in phases if ph.name == "unlock")
+    grip_from, grip_to = lock.start, unlock.end
+    times = np.arange(total) * dt
+
+    # Plate pose at every step: lying, then the leg poses while held, then where it is put.
+    plate_poses = np.empty((total, 4, 4))
+    plate_poses[: lock.end + 1] = p_lift[0]
+    plate_poses[lock.end: lock.end + len(p_lift)] = p_lift
+    plate_poses[lock.end + len(p_lift):] = p_lift[-1]
+
+    # Servo goals and the servo law run on them.
+    goals = servo_goals(q_plan, motion)
+    # the approach/depart moves are servo moves to absolute goals: re-run them as such
+    for ph in phases:
+        if ph.name in ("approach", "descend", "depart"):
+            goals[ph.start:ph.end] = q_plan[ph.end]
+    q_exec = track_goals(q_plan[0], goals, motion)
+
+    # 5. Constraint error at every servo step and half-way, while gripping.
+    pos_err = np.zeros((total, 2))
+    ang_err = np.zeros((total, 2))
+    held = slice(grip_from, grip_to + 1)
+    mid_q = 0.5 * (q_exec[held][1:] + q_exec[held][:-1])
+    mid_p = _mid_poses(plate_poses[held])
+    max_pe = max_ae = 0.0
+    for i in range(2):
+        tg = _grip_targets(plate, plate_poses[held], names[i], rolls[i])
+        pe, ae = frame_errors(arms[i].frames(q_exec[held, i])[0], tg)
+        pos_err[held, i], ang_err[held, i] = pe, ae
+        max_pe, max_ae = max(max_pe, float(pe.max())), max(max_ae, float(ae.max()))
+        if len(mid_q):
+            tm = _grip_targets(plate, mid_p, names[i], rolls[i])
+            pm, am = frame_errors(arms[i].frames(mid_q[:, i])[0], tm)
+            max_pe, max_ae = max(max_pe, float(pm.max())), max(max_ae, float(am.max()))
+    t_track = time.perf_counter()
+    solve_s = t_track - t0
+    n_legs = max(1, len(legs))
+    grip_share = (t_cont - t_grip) / n_legs
+    per_leg = tuple(grip_share + (t_track - t_cont) * (leg_steps[j] / max(1, total_lift))
+                    for j in range(len(legs)))
+
+    status, reason = LiftStatus.OK, "both connectors stay on their plate connectors"
+    if max_pe > settings.grip_position_tolerance or max_ae > settings.grip_angle_tolerance:
+        status = LiftStatus.VIOLATION
+        reason = (f"the closed chain opens by {max_pe * 1e3:.3f} mm / "
+                  f"{math.degrees(max_ae):.3f}° under the motion law, over the grip tolerance "
+                  f"{settings.grip_position_tolerance * 1e3:g} mm / "
+                  f"{math.degrees(settings.grip_angle_tolerance):.3g}°: refused")
+
+    # 6. Clouds and collisions.
+    chunks: list[CloudChunk] = []
+    collisions: list[str] = []
+    if settings.clouds and status is LiftStatus.OK:
+        chunks, collisions = _clouds(room, plate, robots, arms, q_exec, plate_poses, phases,
+                                     (grip_from, grip_to), names, rolls, settings)
+        collisions += _plate_clearance(plate, arms, q_exec, plate_poses, phases,
+                                       (grip_from, grip_to))
+        if collisions:
+            status = LiftStatus.COLLISION
+            reason = collisions[0]
+    return LiftResult(
+        status=status, reason=reason, times=times, q=q_exec, goals=goals,
+        plate_poses=plate_poses, grip=(float(times[lock.end]), float(times[unlock.start])),
+        phases=tuple(phases), position_error=pos_err, angle_error=ang_err,
+        max_position_error=max_pe, max_angle_error=max_ae, key_poses=key,
+        connectors=(names[0], names[1]), grip_rolls=rolls, clouds=tuple(chunks),
+        collisions=tuple(collisions), program=text, solve_time_s=solve_s,
+        waypoint_times_s=per_leg)
+
+
+def _phase_names(blocks: list[FloatArray], legs: list[tuple[int, PlateSegment]],
+                 holding: bool) -> list[tuple[str, int | None]]:
+    names: list[tuple[str, int | None]] = (
+        [("grip", None)] if holding else [("approach", None), ("descend", None)])
+    names.append(("lock", None))
+    names += [(seg.name.split(" ")[0], line) for line, seg in legs]
+    names += [("unlock", None), ("depart", None)]
+    assert len(names) == len(blocks)
+    return names
+
+
+def _mid_poses(poses: FloatArray) -> FloatArray:
+    if len(poses) < 2:
+        return np.zeros((0, 4, 4))
+    out = np.empty((len(poses) - 1, 4, 4))
+    for k in range(len(out)):
+        out[k] = PlateSegment("", poses[k], poses[k + 1]).poses(np.array([0.5]))[0]
+    return out
+
+
+def plate_attachment(plate: LargePlate, arm: Arm, connector: str, roll: int) -> Attachment:
+    """The plate as a box carried by the chain's end connector (the kernel's connector 17 of
+    the forward chain serving the arm), for :func:`compute_clouds`."""
+    # plate frame in the gripping connector's frame, then in the chain's end frame
+    plate2grip = np.linalg.inv(plate.connector2plate(connector) @ grip2connector(roll))
+    plate2end = arm.m @ plate2grip
+    r = plate2end[:3, :3]
+    half = np.abs(r) @ plate.half_extents
+    centre = plate2end[:3, 3] + r @ np.array([-plate.thickness / 2, 0.0, 0.0])
+    return Attachment(model.END_CONNECTOR_INDEX, (float(half[0]), float(half[1]),
+                                                  float(half[2])),
+                      (float(centre[0]), float(centre[1]), float(centre[2])))
+
+
+def _chunks(total: int, phases: tuple[PhaseRecord, ...] | list[PhaseRecord], size: int
+            ) -> list[tuple[int, int]]:
+    out = []
+    for ph in phases:
+        a = ph.start
+        while a < ph.end:
+            b = min(ph.end, a + size)
+            out.append((a, b))
+            a = b
+    return out or [(0, max(0, total - 1))]
+
+
+def _clouds(room: Room, plate: LargePlate, robots: tuple[LiftRobot, LiftRobot],
+            arms: list[Arm], q: FloatArray, plate_poses: FloatArray,
+            phases: list[PhaseRecord], grip: tuple[int, int], names: list[str],
+            rolls: tuple[int, int], settings: LiftSettings
+            ) -> tuple[list[CloudChunk], list[str]]:
+    conn = settings.connection
+    # Each leg is one servo step, during which every joint turns at a constant speed: the
+    # law with P = 1/dt lands on the next sample in one step, linearly (as the servos do).
+    step_law = MotionSettings(p_gain=1.0 / settings.motion.dt, dt=settings.motion.dt,
+                              arrival_tolerance=1e-12)
+    cloud_settings = replace(settings.cloud, motion=step_law)
+    placements = [cloud2world(r.foothold) for r in robots]
+    att = (plate_attachment(plate, arms[0], names[0], rolls[0]),)
+    collisions: list[str] = []
+    chunks: list[CloudChunk] = []
+    lying_start = plate.boxes(plate_poses[0])
+    lying_end = plate.boxes(plate_poses[-1])
+    for a, b in _chunks(len(q), phases, settings.chunk_steps):
+        bodies = []
+        for i in range(2):
+            qc = arms[i].chain_q(q[a:b + 1, i])
+            legs = compute_clouds(qc[:-1], qc[1:], conn, cloud_settings)
+            boxes = np.unique(np.concatenate([c.boxes for c in legs]), axis=0)
+            for c in legs:
+                if c.self_collision is not None:
+                    collisions.append(f"robot {i} self-collides (submodules "
+                                      f"{c.self_collision.submodules}) at step {a}")
+                    break
+            bodies.append(placements[i].apply(boxes))
+        held = grip[0] <= a and b <= grip[1] and b > a
+        if held:
+            qc = arms[0].chain_q(q[a:b + 1, 0])
+            legs = compute_clouds(qc[:-1], qc[1:], conn, cloud_settings, att)
+            with_plate = placements[0].apply(np.unique(np.concatenate(
+                [c.boxes for c in legs]), axis=0))
+            plate_boxes = _minus(with_plate, bodies[0])
+        else:
+            plate_boxes = lying_start if a < grip[0] else lying_end
+            with_plate = bodies[0]
+        chunks.append(CloudChunk(a, b, (bodies[0], bodies[1]), plate_boxes))
+        for name, boxes in (("robot 0", bodies[0]), ("robot 1", bodies[1]),
+                            ("the plate", with_plate if held else np.zeros((0, 3), int))):
+            hit = _solid_hits(room, boxes)
+            if len(hit):
+                collisions.append(f"{name} enters solid box {hit[0].tolist()} of the room "
+                                  f"(steps {a}..{b})")
+        common = _intersect(bodies[0], bodies[1])
+        if len(common):
+            collisions.append(f"the robots meet in box {common[0].tolist()} (steps {a}..{b})")
+    return chunks, collisions
+
+
+def _solid_hits(room: Room, boxes: IntArray) -> IntArray:
+    if len(boxes) == 0:
+        return boxes
+    bad = ~room.contains(boxes) | room.is_solid(boxes)
+    out: IntArray = boxes[bad]
+    return out
+
+
+def _intersect(a: IntArray, b: IntArray) -> IntArray:
+    if len(a) == 0 or len(b) == 0:
+        return np.zeros((0, 3), dtype=np.int64)
+    sb = {tuple(x) for x in b.tolist()}
+    return np.array([x for x in a.tolist() if tuple(x) in sb], dtype=np.int64).reshape(-1, 3)
+
+
+def _minus(a: IntArray, b: IntArray) -> IntArray:
+    sb = {tuple(x) for x in b.tolist()}
+    return np.array([x for x in a.tolist() if tuple(x) not in sb], dtype=np.int64).reshape(-1, 3)
+
+
+def obb_gap(c1: FloatArray, r1: FloatArray, h1: FloatArray, c2: FloatArray, r2: FloatArray,
+            h2: FloatArray) -> FloatArray:
+    """A lower bound on the distance between oriented boxes (separating-axis test over the
+    15 axes; negative or 0 when they overlap): centres (N, 3), rotations (N, 3, 3) (columns =
+    axes), half extents (N, 3). Returns (N,)."""
+    a1 = r1.swapaxes(1, 2)
+    a2 = r2.swapaxes(1, 2)
+    cross = np.cross(a1[:, :, None, :], a2[:, None, :, :]).reshape(len(c1), 9, 3)
+    axes = np.concatenate([a1, a2, cross], axis=1)
+    norm = np.linalg.norm(axes, axis=2)
+    valid = norm > 1e-9
+    axes = axes / np.where(valid, norm, 1.0)[:, :, None]
+    d = np.abs(np.einsum("nad,nd->na", axes, c2 - c1))
+    e1 = np.einsum("nab,nb->na", np.abs(axes @ r1), h1)
+    e2 = np.einsum("nab,nb->na", np.abs(axes @ r2), h2)
+    gap = np.where(valid, d - e1 - e2, -np.inf)
+    out: FloatArray = gap.max(axis=1)
+    return out
+
+
+def _plate_clearance(plate: LargePlate, arms: list[Arm], q: FloatArray,
+                     plate_poses: FloatArray, phases: list[PhaseRecord],
+                     grip: tuple[int, int]) -> list[str]:
+    """Exact clearance of the plate to every submodule (each inside its cube and its ball)
+    of both robots but a robot's gripping element from its descent to its departure, with
+    the motion between samples bounded (a submodule point moves at most ``Σ|Δq|·4·BOX``, a
+    plate point at most ``|Δp| + |Δθ|·r``)."""
+    out: list[str] = []
+    half = plate.half_extents
+    radius = float(np.linalg.norm(half))
+    contact_from = next((ph.start for ph in phases if ph.name in ("descend", "grip")), 0)
+    t_n = len(q)
+    dp = np.linalg.norm(np.diff(plate_poses[:, :3, 3], axis=0), axis=1)
+    rel = np.einsum("tji,tjk->tik", plate_poses[:-1, :3, :3], plate_poses[1:, :3, :3])
+    dth = np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1))
+    centre_pl = plate_poses[:, :3, 3] - plate_poses[:, :3, 0] * plate.thickness / 2
+    for i in range(2):
+        _t, rot, centre = arms[i].frames(q[:, i])
+        base = arms[i].base
+        rot_w = base[:3, :3][None, None] @ rot  # (T, 8, 3, 3)
+        cen_w = np.einsum("ab,tkb->tka", base[:3, :3], centre) + base[:3, 3]
+        move = np.abs(np.diff(q[:, i], axis=0)).sum(axis=1) * 4 * BOX + dp + dth * radius
+        margin = np.zeros(t_n)
+        margin[:-1] = np.maximum(margin[:-1], move / 2)
+        margin[1:] = np.maximum(margin[1:], move / 2)
+        # ball gap
+        local = np.einsum("tji,tkj->tki", plate_poses[:, :3, :3], cen_w - centre_pl[:, None, :])
+        excess = np.maximum(np.abs(local) - half[None, None, :], 0.0)
+        ball = np.linalg.norm(excess, axis=2) - model.BALL_RADIUS  # (T, 8)
+        cube = obb_gap(cen_w.reshape(-1, 3), rot_w.reshape(-1, 3, 3),
+                       np.full((t_n * 8, 3), model.HALF_CUBE),
+                       np.repeat(centre_pl, 8, axis=0),
+                       np.repeat(plate_poses[:, :3, :3], 8, axis=0),
+                       np.tile(half, (t_n * 8, 1))).reshape(t_n, 8)
+        gap = np.maximum(ball, cube) - margin[:, None]
+        contact = np.zeros(gap.shape, dtype=bool)
+        contact[contact_from:, 6:] = True  # the chain's last element holds the plate
+        bad = (gap < 0) & ~contact
+        if bad.any():
+            t, k = np.argwhere(bad)[0]
+            out.append(f"robot {i}'s submodule {k if not arms[i].reversed else 7 - k} meets "
+                       f"the plate at step {t} (gap {gap[t, k] * 1e3:.2f} mm with the motion "
+                       f"bound)")
+    return out
+
+
+# --- JSON view ----------------------------------------------------------------------------
+
+
+def _r(a: npt.ArrayLike, digits: int = 9) -> object:
+    return (np.round(np.asarray(a, dtype=np.float64), digits) + 0.0).tolist()
+
+
+def lift_result_to_dict(result: LiftResult, units: str = "move",
+                        include_clouds: bool = True) -> dict[str, object]:
+    """The one JSON view of a lift (``POST /v1/lifts`` and ``roombots lift --json``)."""
+    q = result.q
+    q_out = model.move_from_rad(q) if units == "move" else q
+    return {
+        "status": result.status.value,
+        "reason": result.reason,
+        "units": units,
+        "trajectory": {"times": _r(result.times, 6), "q": _r(q_out, 9)},
+        "grip": None if result.grip is None else list(result.grip),
+        "plate_poses": _r(result.plate_poses, 9),
+        "key_poses": _r(result.key_poses, 9),
+        "max_constraint_error": {
+            "position_m": None if not math.isfinite(result.max_position_error)
+            else result.max_position_error,
+            "angle_rad": None if not math.isfinite(result.max_angle_error)
+            else result.max_angle_error},
+        "connectors": list(result.connectors),
+        "grip_rolls": list(result.grip_rolls),
+        "phases": [{"name": p.name, "t_start": round(float(p.start * model.DT), 6),
+                    "t_end": round(float(p.end * model.DT), 6), "line": p.line}
+                   for p in result.phases],
+        "clouds": [{"t_start": round(c.start * model.DT, 6), "t_end": round(c.end * model.DT, 6),
+                    "robots": [c.robots[0].tolist(), c.robots[1].tolist()],
+                    "plate": c.plate.tolist()} for c in result.clouds] if include_clouds else [],
+        "collisions": list(result.collisions),
+        "program": result.program,
+        "solve_time_s": result.solve_time_s,
+    }
