@@ -1,0 +1,182 @@
+"""The fine lattice and the online fallback (issue 13): the symmetries of fine keys against
+the kernel, a query the roadmap cannot solve and the fallback can (a roadmap built by hand
+whose every edge is blocked by one obstacle), ``limit_reached`` under a tiny budget,
+``no_path`` naming the lattice it exhausted, and the whole-path re-verification."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from roombots import model
+from roombots.clouds.api import compute_clouds
+from roombots.model.grid import Grid
+from roombots.planning import fine
+from roombots.planning.fallback import (
+    FALLBACK_RESOLUTION,
+    FallbackSettings,
+    FineClouds,
+    fallback_search,
+    verify_sweep,
+)
+from roombots.planning.milestones import rotate_boxes
+from roombots.planning.planner import PathStatus, astar
+from roombots.planning.roadmap import Roadmap, Row, roadmap_from_clouds
+
+GRID = Grid.centred((5, 5, 5))
+# Two shape positions (move units) whose two roadmap edges both sweep box (1, -1, -1).
+START = [1, 2, -1, -1, -1, 0]
+GOAL = [1, -1, 0, -1, -1, 0]
+OBSTACLE = (1, -1, -1)
+
+
+def sorted_rows(b: np.ndarray) -> list[list[int]]:
+    return sorted(np.asarray(b, dtype=np.int64).reshape(-1, 3).tolist())
+
+
+@pytest.fixture(scope="module")
+def two_milestones() -> Roadmap:
+    q = model.rad_from_move(np.array([START, GOAL], dtype=np.float64))
+    clouds = compute_clouds(q[[0, 1]], q[[1, 0]], "SRS")
+    return roadmap_from_clouds("SRS", GRID, q, [0, 1], [1, 0], clouds)
+
+
+def occupancy(*boxes: tuple[int, int, int]) -> np.ndarray:
+    return GRID.words_from_boxes(np.array(boxes, dtype=np.int64).reshape(-1, 3))
+
+
+# --- the lattice ---------------------------------------------------------------------
+
+
+def test_lattice_counts_and_shape_positions_are_nodes() -> None:
+    assert fine.N_NODES == 82_944 and len(fine.FINE_MOVES) == 72
+    assert len({tuple(m) for m in fine.FINE_MOVES.tolist()}) == 72
+    assert (np.abs(fine.FINE_MOVES).sum(axis=1) <= 2).all()
+    keys = fine.all_fine_keys()
+    assert len(keys) == 663_552 == len(np.unique(keys))
+    sample = keys[:: 997]
+    assert np.array_equal(fine.pack_keys(fine.unpack_keys(sample)), sample)
+    from roombots.model.shapes import shape_table
+
+    for q in shape_table("SRS").q_rad[::97]:
+        st = fine.steps_from_rad(q)
+        assert st is not None and (st % 2 == 0).all()
+    assert fine.steps_from_rad(np.full(6, 0.1)) is None
+
+
+@pytest.mark.parametrize("connection", ["SRS", "PAR"])
+def test_fine_key_symmetries_hold_against_compute_clouds(connection: str) -> None:
+    """The cloud of a move equals its fine key's cloud turned ``turns`` times (joint 0 by
+    multiples of 2π/3; joint 5's start modulo 2π/3), on random fine moves that exercise both."""
+    rng = np.random.default_rng(11)
+    n = 40
+    start = rng.integers(0, 8, (n, 6)) % fine.PERIOD
+    start[:, 0] = rng.integers(2, 6, n)  # joint 0 away from its canonical class
+    start[:, 5] = rng.integers(2, 6, n)
+    inc = fine.FINE_MOVES[rng.integers(0, 72, n)]
+    keys, turns = fine.fine_keys(start, inc)
+    assert (turns > 0).any()
+    a, b = fine.moves_from_fine_keys(keys)
+    canonical = compute_clouds(a, b, connection)
+    q0 = fine.rad_from_steps(start)
+    direct = compute_clouds(q0, q0 + fine.rad_from_steps(inc), connection)
+    for c, d, u in zip(canonical, direct, turns.tolist(), strict=True):
+        assert sorted_rows(rotate_boxes(c.boxes, u)) == sorted_rows(d.boxes)
+        assert (c.self_collision is None) == (d.self_collision is None)
+        assert c.duration_s == pytest.approx(d.duration_s)
+
+
+def test_move_durations_depend_on_increments_only() -> None:
+    d = fine.move_durations()
+    rng = np.random.default_rng(2)
+    start = fine.rad_from_steps(rng.integers(0, 8, (72, 6)))
+    got = compute_clouds(start, start + fine.rad_from_steps(fine.FINE_MOVES), "SRS")
+    assert np.allclose([c.duration_s for c in got], d)
+
+
+# --- the fallback ----------------------------------------------------------------------
+
+
+def test_roadmap_cannot_and_fallback_can(two_milestones: Roadmap) -> None:
+    rm = two_milestones
+    occ = occupancy(OBSTACLE)
+    for e in range(rm.n_edges):  # the obstacle blocks every roadmap edge
+        assert list(OBSTACLE) in GRID.boxes_from_words(rm.words[e]).tolist()
+    assert astar(rm, Row(0), Row(1), occ).status is PathStatus.NO_PATH
+    clouds = FineClouds("SRS")
+    res = fallback_search(rm, Row(0), Row(1), occ, clouds, "time",
+                          FallbackSettings(budget_s=30.0))
+    assert res.status is PathStatus.FOUND and res.verified and res.optimal
+    assert res.resolution == FALLBACK_RESOLUTION
+    assert np.allclose(res.q_path[0], rm.q_rad[0])
+    assert np.allclose(model.wrap_angle(res.q_path[-1] - rm.q_rad[1]), 0.0, atol=1e-9)
+    assert res.rows[0] == 0 and res.rows[-1] == 1
+    assert not res.stored_steps.all()  # it left the roadmap
+    assert res.clouds_computed > 0
+    # every step, recomputed by the kernel, is free and equals the cloud reported
+    legs = compute_clouds(res.q_path[:-1], res.q_path[1:], "SRS")
+    for leg, boxes, d in zip(legs, res.clouds, res.durations.tolist(), strict=True):
+        assert leg.self_collision is None
+        assert list(OBSTACLE) not in leg.boxes.tolist()
+        assert sorted_rows(leg.boxes) == sorted_rows(boxes)
+        assert leg.duration_s == pytest.approx(d)
+    assert res.cost == pytest.approx(float(res.durations.sum()))
+    # a second query reuses the cached clouds and finds the same path without computing
+    again = fallback_search(rm, Row(0), Row(1), occ, clouds, "time",
+                            FallbackSettings(budget_s=30.0))
+    assert again.found and again.clouds_computed == 0 and again.clouds_reused > 0
+    assert np.allclose(again.q_path, res.q_path)
+
+
+def test_free_roadmap_edge_is_used_when_cheapest(two_milestones: Roadmap) -> None:
+    """With no obstacle the stored edge (one move) is no worse than any lattice detour."""
+    rm = two_milestones
+    res = fallback_search(rm, Row(0), Row(1), occupancy(), FineClouds("SRS"), "hops",
+                          FallbackSettings(budget_s=30.0))
+    assert res.found and len(res.durations) == 1 and bool(res.stored_steps[0])
+
+
+def test_tiny_budget_is_limit_reached_not_no_path(two_milestones: Roadmap) -> None:
+    occ = occupancy(OBSTACLE)
+    res = fallback_search(two_milestones, Row(0), Row(1), occ, FineClouds("SRS"), "time",
+                          FallbackSettings(budget_s=1e-9))
+    assert res.status is PathStatus.LIMIT_REACHED and not res.found and not res.optimal
+    capped = fallback_search(two_milestones, Row(0), Row(1), occ, FineClouds("SRS"), "time",
+                             FallbackSettings(budget_s=30.0, max_expansions=1))
+    assert capped.status is PathStatus.LIMIT_REACHED and capped.expanded == 1
+
+
+def test_boxed_in_start_is_no_path_over_the_fine_lattice(two_milestones: Roadmap) -> None:
+    """Every box of the grid but the start's and goal's own element boxes is occupied: no move
+    of the lattice (nor of the roadmap) is free, and the search says which space it exhausted."""
+    rm = two_milestones
+    keep = {tuple(b) for b in rm.element_boxes.reshape(-1, 3).tolist()}
+    every = GRID.boxes_from_index(np.arange(GRID.n_bits))
+    boxes = np.array([b for b in every.tolist() if tuple(b) not in keep])
+    res = fallback_search(rm, Row(0), Row(1), GRID.words_from_boxes(boxes), FineClouds("SRS"),
+                          "time", FallbackSettings(budget_s=30.0))
+    assert res.status is PathStatus.NO_PATH and res.expanded == 1
+    assert "π/3" in res.resolution and "π/4" in res.resolution and "roadmap" in res.resolution
+
+
+def test_whole_path_sweep_rejects_a_colliding_path(two_milestones: Roadmap) -> None:
+    rm = two_milestones
+    res = fallback_search(rm, Row(0), Row(1), occupancy(OBSTACLE), FineClouds("SRS"), "time",
+                          FallbackSettings(budget_s=30.0))
+    assert res.found and verify_sweep(res.q_path, "SRS", occupancy(OBSTACLE), rm)
+    # a box that one step sweeps makes the same path fail its sweep
+    hit = tuple(int(v) for v in res.clouds[-1][-1])
+    assert not verify_sweep(res.q_path, "SRS", occupancy(OBSTACLE, hit), rm)
+    # the stored (blocked) roadmap edge fails it too
+    assert not verify_sweep(rm.q_rad[[0, 1]], "SRS", occupancy(OBSTACLE), rm)
+
+
+def test_bad_arguments_are_value_errors(two_milestones: Roadmap) -> None:
+    with pytest.raises(ValueError, match="budget_s"):
+        FallbackSettings(budget_s=0)
+    with pytest.raises(ValueError, match="start"):
+        fallback_search(two_milestones, Row(5), Row(1), occupancy(), FineClouds("SRS"))
+    with pytest.raises(ValueError, match="clouds"):
+        fallback_search(two_milestones, Row(0), Row(1), occupancy(), FineClouds("PAR"))
+    with pytest.raises(ValueError, match="increments"):
+        fine.fine_keys(np.zeros((1, 6)), np.full((1, 6), 2))
