@@ -165,7 +165,8 @@ def test_whole_path_sweep_rejects_a_colliding_path(two_milestones: Roadmap) -> N
                           FallbackSettings(budget_s=30.0))
     assert res.found and verify_sweep(res.q_path, "SRS", occupancy(OBSTACLE), rm)
     # a box that one step sweeps makes the same path fail its sweep
-    hit = tuple(int(v) for v in res.clouds[-1][-1])
+    x, y, z = (int(v) for v in res.clouds[-1][-1])
+    hit = (x, y, z)
     assert not verify_sweep(res.q_path, "SRS", occupancy(OBSTACLE, hit), rm)
     # the stored (blocked) roadmap edge fails it too
     assert not verify_sweep(rm.q_rad[[0, 1]], "SRS", occupancy(OBSTACLE), rm)
