@@ -40,6 +40,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--direct-pairs", nargs="*", type=str.upper, choices=names, default=None,
                    metavar="CONN", help="also build the direct clouds of every ordered pair of "
                    "shape positions (432² per type); no value: every type built")
+    p.add_argument("--resolution", choices=["roadmap", "fine"], default="roadmap",
+                   help="roadmap: the shape-position roadmap (default); fine: also the fine "
+                   "level (S every π/3, M every π/4, one- and two-joint moves: every fine "
+                   "key's cloud, 663,552 per type; --limit N: the first N start classes)")
     p.add_argument("--max-joint-change", type=float, default=None, metavar="DEG",
                    help="neighbours: largest change of a joint (degrees, default 120)")
     p.add_argument("--max-end-displacement", type=float, default=None, metavar="M",
@@ -144,6 +148,7 @@ def run_build(args: argparse.Namespace) -> int:
         "connections": args.connection, "workers": args.workers, "scheduler": args.scheduler,
         "direct_pairs": direct, "neighbours": neighbours, "limit": args.limit,
         "chunk_size": args.chunk_size, "cloud": cloud_settings(args),
+        "fine": args.resolution == "fine",
     }
     if args.no_progress or args.json:
         result = build_database(args.out, progress=None, **kwargs)

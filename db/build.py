@@ -45,11 +45,14 @@ from db import DEFAULT_DB_PATH, SCHEMA_PATH, SCHEMA_VERSION
 from db.errors import DatabaseError
 from db.format import checksum as _checksum
 from db.format import database_hash, verify_database
+from db.store import fine_checksum
 from roombots import model
 from roombots.clouds.api import DEFAULT_CLOUD, CloudSettings, compute_clouds
 from roombots.model.constants import Connection, FloatArray, IntArray
 from roombots.model.grid import U64, Grid
 from roombots.model.shapes import ShapeTable, shape_table
+from roombots.planning.fine import RESOLUTION_NAME as FINE_RESOLUTION
+from roombots.planning.fine import all_fine_keys, moves_from_fine_keys, unpack_keys
 from roombots.planning.milestones import (
     DEFAULT_NEIGHBOURS,
     NeighbourSettings,
@@ -80,6 +83,10 @@ class BuildSettings:
     """Moves per task (one batched cloud computation)."""
     eetl_chunk_size: int = 4096
     """Edges per EETL task."""
+    fine: tuple[Connection, ...] = ()
+    """Connection types whose fine level (:mod:`roombots.planning.fine`: every fine key's
+    cloud, ``--resolution fine``) is built too; ``limit`` bounds it to the first ``limit``
+    start classes (72 keys each)."""
 
     def __post_init__(self) -> None:
         if not self.connections:
@@ -90,6 +97,10 @@ class BuildSettings:
                     "direct_pairs: expected connections among "
                     f"{[x.value for x in self.connections]}, got {c.value}"
                 )
+        for c in self.fine:
+            if c not in self.connections:
+                raise ValueError("fine: expected connections among "
+                                 f"{[x.value for x in self.connections]}, got {c.value}")
         if self.limit is not None and self.limit < 1:
             raise ValueError(f"limit: expected a positive number of milestones, got {self.limit}")
         if self.chunk_size < 1 or self.eetl_chunk_size < 1:
@@ -108,6 +119,9 @@ class BuildSettings:
             "direct_pairs": [c.value for c in self.direct_pairs],
             "limit": self.limit,
             "symmetries": ["joint0", "joint5_start", "mirror"],
+            # only when asked: a build without the fine level keeps the key it always had
+            **({"fine": {"connections": [c.value for c in self.fine],
+                         "lattice": FINE_RESOLUTION}} if self.fine else {}),
         }
 
     def chunking(self) -> dict[str, int]:
@@ -282,6 +296,13 @@ def _tasks(plans: Sequence[_ConnectionPlan], tables: dict[str, IntArray],
         for n, lo in enumerate(range(0, len(keys), step)):
             out.append(Task(f"clouds/{conn}/{n:06d}", "clouds", conn, q_from[lo: lo + step],
                             q_to[lo: lo + step], settings.cloud))
+    for conn in settings.fine:
+        codes = fine_level_keys(settings.limit)
+        q_from, q_to = moves_from_fine_keys(unpack_keys(codes))
+        for n, lo in enumerate(range(0, len(codes), settings.chunk_size)):
+            hi = lo + settings.chunk_size
+            out.append(Task(f"fine/{conn.value}/{n:06d}", "clouds", conn.value, q_from[lo:hi],
+                            q_to[lo:hi], settings.cloud))
     step = settings.eetl_chunk_size
     for plan in plans:
         conn = plan.connection.value
@@ -291,6 +312,48 @@ def _tasks(plans: Sequence[_ConnectionPlan], tables: dict[str, IntArray],
             out.append(Task(f"eetl/{conn}/{n:06d}", "eetl", conn, qa[lo: lo + step],
                             qb[lo: lo + step], settings.cloud))
     return out
+
+
+def fine_level_keys(limit: int | None) -> IntArray:
+    """The packed fine keys a fine level holds, sorted (all 663,552, or the first ``limit``
+    start classes: ``72 * limit`` keys)."""
+    keys = all_fine_keys()
+    return keys if limit is None else keys[: 72 * limit]
+
+
+FINE_TABLE = (
+    "CREATE TABLE IF NOT EXISTS fine_clouds (connection TEXT NOT NULL, key INTEGER NOT NULL, "
+    "boxes BLOB NOT NULL, cloud_size INTEGER NOT NULL, self_collides INTEGER NOT NULL, "
+    "PRIMARY KEY (connection, key)) WITHOUT ROWID"
+)
+"""The fine level's table (docs/database.md, "The fine level"; only in a database built with
+``--resolution fine``, so the default database keeps its schema): one row per fine key, its
+cloud in the key's canonical frame as int8 triples (i, j, k)."""
+
+
+def _write_fine(con: sqlite3.Connection, settings: BuildSettings,
+                results: dict[str, bytes]) -> dict[str, Any]:
+    """The fine level's rows from the finished tasks; returns its meta entry."""
+    con.execute(FINE_TABLE)
+    codes = fine_level_keys(settings.limit)
+    counts: dict[str, dict[str, int]] = {}
+    for conn in settings.fine:
+        cl = _collect_clouds(results, conn.value, len(codes), prefix="fine")
+        sizes = np.diff(cl.offsets)
+        blobs = cl.boxes.astype(np.int8)
+        sc = cl.collision[:, 0] >= 0
+        con.executemany(
+            "INSERT INTO fine_clouds VALUES (?, ?, ?, ?, ?)",
+            ((conn.value, int(k), blobs[int(a):int(b)].tobytes(), int(n), int(x))
+             for k, a, b, n, x in zip(codes.tolist(), cl.offsets[:-1].tolist(),
+                                      cl.offsets[1:].tolist(), sizes.tolist(), sc.tolist(),
+                                      strict=True)))
+        counts[conn.value] = {"keys": len(codes), "self_colliding": int(sc.sum()),
+                              "boxes": int(sizes.sum())}
+    return {"connections": [c.value for c in settings.fine], "lattice": FINE_RESOLUTION,
+            "limit": settings.limit, "counts": counts, "checksum": fine_checksum(con),
+            "frame": "canonical: the fine key's move (roombots/planning/fine.py); a move's "
+                     "cloud is its key's turned by its joint-0 class"}
 
 
 # --- executors ---------------------------------------------------------------------------------
@@ -440,8 +503,9 @@ class _Clouds:
         return out
 
 
-def _collect_clouds(results: dict[str, bytes], conn: str, n_keys: int) -> _Clouds:
-    names = sorted(k for k in results if k.startswith(f"clouds/{conn}/"))
+def _collect_clouds(results: dict[str, bytes], conn: str, n_keys: int,
+                    prefix: str = "clouds") -> _Clouds:
+    names = sorted(k for k in results if k.startswith(f"{prefix}/{conn}/"))
     parts = [_decode(results[n]) for n in names]
     sizes = np.concatenate([p["sizes"] for p in parts]) if parts else np.zeros(0, np.int64)
     if len(sizes) != n_keys:
@@ -626,6 +690,8 @@ def _finalise(con: sqlite3.Connection, plans: list[_ConnectionPlan], settings: B
         "checksum": checksum,
         "build": build_info,
     }
+    if settings.fine and write is None:
+        meta["fine"] = _write_fine(con, settings, results)
     con.executemany("INSERT OR REPLACE INTO meta (key, value) VALUES (?, ?)",
                     [(k, json.dumps(v, sort_keys=True)) for k, v in meta.items()])
     con.execute("DELETE FROM meta WHERE key = 'build_chunking'")
@@ -649,6 +715,7 @@ def build_database(
     chunk_size: int = 256,
     first: Connection | str | None = None,
     on_first: Callable[[Path], None] | None = None,
+    fine: Sequence[Connection | str] | bool = False,
 ) -> BuildResult:
     """Build the database at ``out_path`` (see the module docstring).
 
@@ -671,6 +738,9 @@ def build_database(
             database is the same as without ``first`` (only the task order changes); the
             first-stage file is removed once ``out_path`` is written.
         on_first: see ``first``.
+        fine: also build the fine level (``--resolution fine``): ``True`` for every
+            connection built, or the connection types. The roadmap's tables and checksum
+            are those of the same build without it.
     """
     t0 = time.perf_counter()
     out = Path(out_path)
@@ -683,8 +753,11 @@ def build_database(
         direct = ()
     else:
         direct = tuple(Connection.parse(c) for c in direct_pairs)
+    fine_conns = (conns if fine is True else () if fine is False
+                  else tuple(Connection.parse(c) for c in fine))
     settings = BuildSettings(connections=conns, neighbours=neighbours, cloud=cloud,
-                             direct_pairs=direct, limit=limit, chunk_size=chunk_size)
+                             direct_pairs=direct, limit=limit, chunk_size=chunk_size,
+                             fine=fine_conns)
     n_workers = max(1, int(workers if workers is not None else (os.cpu_count() or 1)))
     out.parent.mkdir(parents=True, exist_ok=True)
     partial = partial_path(out)
@@ -745,7 +818,7 @@ def build_database(
                 con.commit()
                 results[name] = payload
                 done += sizes[name]
-                if name.startswith("clouds/"):
+                if name.startswith(("clouds/", "fine/")):
                     computed += sizes[name]
                 if progress is not None:
                     progress(done, total)
@@ -802,6 +875,8 @@ __all__ = [
     "Task",
     "build_database",
     "database_hash",
+    "fine_checksum",
+    "fine_level_keys",
     "first_stage_path",
     "partial_path",
     "run_task",

@@ -47,3 +47,7 @@ CREATE TABLE IF NOT EXISTS direct_clouds (
     self_collision TEXT,          -- NULL, or JSON {"submodules": [a, b], "time_s": t}
     PRIMARY KEY (connection, src, dst)
 ) WITHOUT ROWID;
+
+-- Optional (build-db --resolution fine): the fine level, table fine_clouds, created by
+-- db/build.py (FINE_TABLE) only in such a build, so that this schema and the default
+-- database stay as they were; format in docs/database.md, "The fine level".

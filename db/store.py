@@ -173,6 +173,7 @@ class Store:
             "limit": m["limit"],
             "checksum": m["checksum"],
             "build": m["build"],
+            **({"fine": m["fine"]} if "fine" in m else {}),
         }
 
     def _check_connection(self, connection: Connection | str) -> Connection:
@@ -315,8 +316,48 @@ class Store:
         return self.roadmap(connection).words[edge]
 
     def verify(self) -> None:
-        """Full check: integrity, row counts and the checksum of the cloud blobs (slower)."""
+        """Full check: integrity, row counts and the checksum of the cloud blobs (slower),
+        and of the fine level when there is one."""
         verify_database(self.path)
+        fine = self._meta.get("fine")
+        if fine is not None:
+            for conn in fine["connections"]:
+                n = self._query("SELECT COUNT(*) FROM fine_clouds WHERE connection = ?",
+                                (conn,))[0][0]
+                if n != fine["counts"][conn]["keys"]:
+                    raise DatabaseError(f"database {self.path}: fine_clouds of {conn}: "
+                                        f"expected {fine['counts'][conn]['keys']} rows, got {n}; "
+                                        f"{rebuild_hint(self.path)}")
+            if fine_checksum(self._con, self._lock) != fine["checksum"]:
+                raise DatabaseError(f"database {self.path}: the checksum of the fine level "
+                                    f"differs; {rebuild_hint(self.path)}")
+
+    # -- the fine level (built with --resolution fine) ------------------------------------------
+    def fine_levels(self) -> list[str]:
+        """Connection types whose fine level the database holds (usually none)."""
+        fine = self._meta.get("fine")
+        return list(fine["connections"]) if fine is not None else []
+
+    def fine_level(self, connection: Connection | str
+                   ) -> tuple[IntArray, IntArray, IntArray, npt.NDArray[np.bool_]] | None:
+        """The fine level of a connection type, or ``None`` when it was not built: packed fine
+        keys (K,) sorted, CSR offsets (K + 1,), the boxes (N, 3) in each key's canonical frame
+        and whether each move self-collides (K,) (one query, one ``np.frombuffer``)."""
+        conn = self._check_connection(connection)
+        if conn.value not in self.fine_levels():
+            return None
+        rows = self._query("SELECT key, cloud_size, self_collides, boxes FROM fine_clouds "
+                           "WHERE connection = ? ORDER BY key", (conn.value,))
+        if not rows:
+            return None
+        keys, sizes, sc, blobs = zip(*rows, strict=True)
+        codes = np.array(keys, dtype=np.int64)
+        offsets = np.concatenate([[0], np.cumsum(np.array(sizes, dtype=np.int64))])
+        boxes = np.frombuffer(b"".join(blobs), dtype=np.int8).reshape(-1, 3).astype(np.int64)
+        if len(boxes) != offsets[-1]:
+            raise DatabaseError(f"database {self.path}: fine_clouds of {conn.value}: box "
+                                f"counts differ from cloud_size; {rebuild_hint(self.path)}")
+        return codes, offsets.astype(np.int64), boxes, np.array(sc, dtype=bool)
 
     def close(self) -> None:
         """Close the SQLite connection (loaded roadmaps stay usable)."""
@@ -328,6 +369,25 @@ class Store:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def fine_checksum(con: sqlite3.Connection, lock: Any = None) -> str:
+    """SHA-256 (hex) over the fine level in (connection, key) order: connection (UTF-8), key
+    (8 bytes little-endian), the boxes blob and the self-collision flag (the builder writes
+    it to ``meta.fine.checksum``, :meth:`Store.verify` checks it)."""
+    import contextlib
+    import hashlib
+
+    h = hashlib.sha256()
+    with lock if lock is not None else contextlib.nullcontext():
+        for conn, key, blob, sc in con.execute(
+                "SELECT connection, key, boxes, self_collides FROM fine_clouds "
+                "ORDER BY connection, key"):
+            h.update(conn.encode())
+            h.update(int(key).to_bytes(8, "little", signed=True))
+            h.update(blob)
+            h.update(b"\x01" if sc else b"\x00")
+    return h.hexdigest()
 
 
 def _connect_ro(path: Path) -> sqlite3.Connection:
@@ -434,4 +494,4 @@ def _check(p: Path, con: sqlite3.Connection, cloud: CloudSettings | None,
     return meta, built_with
 
 
-__all__ = ["EdgeIndex", "Milestones", "Store", "open_store"]
+__all__ = ["EdgeIndex", "Milestones", "Store", "fine_checksum", "open_store"]

@@ -156,6 +156,8 @@ class Supervisor:
 
             for conn in sup.available:
                 prepare(sup.connection(conn).roadmap)
+            for name in getattr(sup.store, "fine_levels", lambda: [])():
+                sup.fine_clouds(Connection.parse(name))  # load a stored fine level now
         return sup
 
     def close(self) -> None:
