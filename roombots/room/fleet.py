@@ -1,0 +1,279 @@
+"""Planning one metamodule around the others in a shared room (issue 15).
+
+The walk planner of :mod:`roombots.room.walk` plans one metamodule in a room of solid boxes.
+Here the room a robot plans in is the room **plus** every other robot's current boxes (the
+four element boxes where it stands), every box reserved by another robot, and every lying
+plate: all solid (:func:`with_solid`; a site whose free box is taken is no site then).
+
+Outcome (:func:`propose`):
+
+- ``found``: the walk, each step with the room boxes it sweeps (``boxes``, flat keys) and the
+  robot after it (``after``: foothold, joints in move units, boxes);
+- ``wait``: no walk avoids the others' reservations, but one exists with the reserved boxes
+  free (robots' current boxes and plates still solid): decided by **re-planning with the
+  reserved boxes free**; ``waiting_for`` are the robots whose reservations that walk meets;
+- otherwise the walk planner's status (``no_path``, ``limit_reached``, ``invalid_start``,
+  ``invalid_goal``) with its reason.
+
+Pure: rooms, robots and reservations come in as values (a :class:`Fleet` of them, or the
+world database's snapshot, which has the same fields).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from roombots import model
+from roombots.clouds.api import DEFAULT_CLOUD, CloudSettings
+from roombots.model.constants import Connection, IntArray
+from roombots.planning.roadmap import Roadmap
+from roombots.room.footholds import Fixed, Foothold, check_site, element_boxes_world
+from roombots.room.reservations import box_keys, boxes_of_keys
+from roombots.room.room import Room
+from roombots.room.walk import (
+    LockStep,
+    MoveStep,
+    WalkGoal,
+    WalkResult,
+    WalkSettings,
+    WalkStart,
+    WalkStatus,
+    plan_walk,
+    walk_view,
+)
+
+
+@dataclass(frozen=True)
+class FleetSettings:
+    """Parameters of planning in a shared room (defaults beside them)."""
+
+    walk: WalkSettings = field(default_factory=lambda: WalkSettings(max_ms=5_000.0))
+    """The walk planner's bounds for one request."""
+    decide_wait: bool = True
+    """On no walk, re-plan with the others' reserved boxes free to tell ``wait`` from
+    ``no_path``."""
+
+
+DEFAULT_FLEET = FleetSettings()
+
+
+class RobotLike(Protocol):
+    id: int
+    connection: str
+    fixed: str
+    site: tuple[int, ...]
+    q: tuple[float, ...]
+    boxes: frozenset[int]
+
+
+class ReservationLike(Protocol):
+    robot: int
+    boxes: frozenset[int]
+
+
+def robot_boxes(fixed: Fixed | str, site: Sequence[int], q_move: npt.ArrayLike,
+                connection: Connection | str) -> IntArray:
+    """The room boxes of a robot's four elements standing at (fixed, site) with joints
+    ``q_move`` (move units), shape (4, 3)."""
+    f = Foothold(Fixed.parse(fixed), check_site(list(site)))  # type: ignore[arg-type]
+    q = model.rad_from_move(np.asarray(q_move, dtype=np.float64).reshape(6))
+    out: IntArray = element_boxes_world(f, q, connection)[0]
+    return out
+
+
+def with_solid(room: Room, keys: Iterable[int]) -> Room:
+    """``room`` with the boxes of flat ``keys`` solid as well (sites unchanged: a box made
+    solid here carries none, and a site whose free box is taken disappears)."""
+    k = np.fromiter(keys, dtype=np.int64)
+    if not len(k):
+        return room
+    solid = room.solid.copy()
+    nx, ny, _ = room.shape
+    solid[k % nx, (k // nx) % ny, k // (nx * ny)] = True
+    return Room(room.shape, solid, room.site_carrying, room.name)
+
+
+def parse_goal(goal: Mapping[str, Any], units: str = "move") -> WalkGoal:
+    """A walk goal from its JSON object ``{site: [6 or 7 integers], fixed?: C0X|C3X, q?:
+    [6]}`` (``q`` in ``units``)."""
+    if not isinstance(goal, Mapping):
+        raise ValueError(f"goal: expected an object {{site, fixed?, q?}}, got {goal!r}")
+    unknown = sorted(set(goal) - {"site", "fixed", "q"})
+    if unknown:
+        raise ValueError(f"goal: unknown fields {unknown}")
+    if "site" not in goal:
+        raise ValueError("goal.site: expected 6 or 7 integers, got nothing")
+    q = goal.get("q")
+    q_rad = None
+    if q is not None:
+        arr = np.asarray(q, dtype=np.float64)
+        if arr.shape != (6,):
+            raise ValueError(f"goal.q: expected 6 numbers, got {q!r}")
+        q_rad = model.rad_from_move(arr) if units == "move" else arr
+    return WalkGoal(tuple(goal["site"]), goal.get("fixed"), q_rad)
+
+
+def walk_steps(result: WalkResult, connection: Connection | str, shape: Sequence[int]
+               ) -> tuple[dict[str, Any], ...]:
+    """The steps of a found walk as JSON objects (the walk view's, move units), each with
+    ``boxes`` (the flat keys it sweeps) and ``after`` (``{fixed, site, q, boxes}``)."""
+    view = walk_view(result, "move")["steps"]
+    assert result.start is not None
+    fixed = result.start.fixed
+    site: tuple[int, ...] = tuple(result.start.site)
+    q = np.rint(model.move_from_rad(result.start.q_rad)).astype(np.float64)
+    locked: dict[Fixed, tuple[int, ...]] = {fixed: site}
+    out: list[dict[str, Any]] = []
+    for st, v in zip(result.steps, view, strict=True):
+        if isinstance(st, MoveStep):
+            q = np.asarray(st.q_move[-1], dtype=np.float64)
+            swept = sorted(box_keys(st.cloud, shape))
+        elif isinstance(st, LockStep):
+            locked[st.connector] = tuple(st.site)
+            swept = []
+        else:
+            del locked[st.connector]
+            fixed = st.connector.other
+            site = locked[fixed]
+            swept = []
+        boxes = robot_boxes(fixed, site, q, connection)
+        qv = (np.round(q, 12) + 0.0).tolist()
+        out.append({**v, "boxes": swept, "after": {
+            "fixed": fixed.value, "site": list(site), "q": qv,
+            "boxes": sorted(box_keys(boxes, shape))}})
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class FleetProposal:
+    """What :func:`propose` decides (the world database's ``Proposal`` has the same
+    fields)."""
+
+    status: str
+    steps: tuple[dict[str, Any], ...] = ()
+    waiting_for: tuple[int, ...] = ()
+    reason: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def propose(room: Room, me: RobotLike, others: Sequence[RobotLike],
+            reservations: Sequence[ReservationLike], plates: Iterable[frozenset[int]],
+            goal: WalkGoal, roadmap: Roadmap, settings: FleetSettings = DEFAULT_FLEET,
+            cloud_settings: CloudSettings = DEFAULT_CLOUD) -> FleetProposal:
+    """Plan ``me`` to ``goal`` around ``others`` (their current boxes), the others'
+    ``reservations`` and the lying ``plates`` (see the module docstring)."""
+    t0 = time.perf_counter()
+    current: set[int] = set()
+    for r in others:
+        if r.id != me.id:
+            current.update(r.boxes)
+    reserved: dict[int, frozenset[int]] = {}
+    for v in reservations:
+        if v.robot != me.id:
+            reserved[v.robot] = reserved.get(v.robot, frozenset()) | v.boxes
+    plate_keys: set[int] = set()
+    for p in plates:
+        plate_keys.update(p)
+    res_keys: set[int] = set().union(*reserved.values()) if reserved else set()
+    res_keys -= set(me.boxes)  # cannot happen when the invariant holds; never block oneself
+    start = WalkStart(Fixed.parse(me.fixed), tuple(me.site),  # type: ignore[arg-type]
+                      model.rad_from_move(np.asarray(me.q, dtype=np.float64)))
+    blocked = (current | res_keys | plate_keys) - set(me.boxes)
+    r1 = plan_walk(with_solid(room, blocked), start, goal, roadmap, settings.walk,
+                   cloud_settings)
+    extra: dict[str, Any] = {"plans": 1, "walk_ms": r1.elapsed_ms}
+    if r1.found:
+        steps = walk_steps(r1, roadmap.connection, room.shape)
+        extra.update(duration_s=r1.duration_s, planning_ms=(time.perf_counter() - t0) * 1e3)
+        return FleetProposal("found", steps, (), "", extra)
+    if (r1.status in (WalkStatus.NO_PATH, WalkStatus.INVALID_GOAL) and res_keys
+            and settings.decide_wait):
+        r2 = plan_walk(with_solid(room, (current | plate_keys) - set(me.boxes)), start, goal,
+                       roadmap, settings.walk, cloud_settings)
+        extra["plans"] = 2
+        if r2.found:
+            swept: set[int] = set()
+            for st in r2.steps:
+                if isinstance(st, MoveStep):
+                    swept.update(box_keys(st.cloud, room.shape))
+            waiting = tuple(sorted(rid for rid, keys in reserved.items() if keys & swept))
+            extra.update(planning_ms=(time.perf_counter() - t0) * 1e3)
+            if waiting:
+                return FleetProposal("wait", (), waiting, "the only walks found pass through "
+                                     f"boxes reserved by robots {list(waiting)}", extra)
+    extra.update(planning_ms=(time.perf_counter() - t0) * 1e3)
+    return FleetProposal(r1.status.value, (), (), r1.reason, extra)
+
+
+@dataclass
+class RoomCache:
+    """Rooms parsed from their JSON, kept per (name, version) (a few)."""
+
+    size: int = 16
+    _data: dict[tuple[str, int], Room] = field(default_factory=dict)
+
+    def get(self, name: str, version: int, room_json: Mapping[str, Any]) -> Room:
+        key = (name, version)
+        hit = self._data.get(key)
+        if hit is None:
+            if len(self._data) >= self.size:
+                self._data.pop(next(iter(self._data)))
+            hit = Room.from_json(dict(room_json))
+            self._data[key] = hit
+        return hit
+
+
+class SnapshotLike(Protocol):
+    room: str
+    room_json: dict[str, Any]
+    version: int
+
+    @property
+    def robots(self) -> Sequence[Any]: ...
+
+    @property
+    def reservations(self) -> Sequence[Any]: ...
+
+    def lying_plates(self) -> dict[int, frozenset[int]]: ...
+
+
+def snapshot_planner(goal: WalkGoal, roadmaps: Callable[[str], Roadmap],
+                     rooms: RoomCache, settings: FleetSettings = DEFAULT_FLEET,
+                     cloud_settings: CloudSettings = DEFAULT_CLOUD
+                     ) -> Callable[[Any, Any], FleetProposal]:
+    """A planner for ``db.world.World.request_walk``: (snapshot, robot) -> proposal."""
+
+    def plan(snap: SnapshotLike, me: RobotLike) -> FleetProposal:
+        room = rooms.get(snap.room, snap.version, snap.room_json)
+        return propose(room, me, list(snap.robots), list(snap.reservations),
+                       snap.lying_plates().values(), goal, roadmaps(me.connection), settings,
+                       cloud_settings)
+
+    return plan
+
+
+def keys_to_boxes(keys: Iterable[int], shape: Sequence[int]) -> list[list[int]]:
+    """Flat keys as box triples (JSON)."""
+    out: list[list[int]] = boxes_of_keys(keys, shape).tolist()
+    return out
+
+
+__all__ = [
+    "DEFAULT_FLEET",
+    "FleetProposal",
+    "FleetSettings",
+    "RoomCache",
+    "keys_to_boxes",
+    "parse_goal",
+    "propose",
+    "robot_boxes",
+    "snapshot_planner",
+    "walk_steps",
+    "with_solid",
+]
