@@ -441,3 +441,93 @@ ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
 
 class HealthOut(BaseModel):
     status: str
+
+
+class LiftPlateIn(Strict):
+    """A large plate lying on the floor under box ``at`` (see docs/lift.md)."""
+
+    size: Annotated[list[Annotated[float, Field(allow_inf_nan=False)]],
+                    Field(min_length=3, max_length=3)] = [0.44, 0.22, 0.0016]
+    at: Annotated[list[Annotated[float, Field(ge=-1e4, le=1e4, allow_inf_nan=False)]],
+                  Field(min_length=3, max_length=3)]
+    roll: Annotated[int, Field(ge=-1000, le=1000)] = 0
+
+
+class LiftRobotIn(Strict):
+    """A robot of the pair: foothold (fixed connector, site) and joints at the start."""
+
+    fixed: Literal["C0X", "C3X", "c0x", "c3x"] = "C0X"
+    site: Annotated[list[Coordinate], Field(min_length=7, max_length=7)]
+    q: JointVector = [0.0] * 6
+    connector: Literal["y-", "y+", "z-", "z+"] | None = None
+
+
+class LiftTargetIn(Strict):
+    """``{lift, carry?, turn?}`` (m, m, rad), ``{poses}`` (plate2world 4x4) or ``{program}``."""
+
+    lift: Annotated[float, Field(ge=-10, le=10, allow_inf_nan=False)] | None = None
+    carry: Annotated[list[Annotated[float, Field(ge=-10, le=10, allow_inf_nan=False)]],
+                     Field(min_length=2, max_length=2)] | None = None
+    turn: Annotated[float, Field(ge=-100, le=100, allow_inf_nan=False)] | None = None
+    poses: Annotated[list[list[list[float]]], Field(min_length=1, max_length=64)] | None = None
+    program: Annotated[str, Field(max_length=20000)] | None = None
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> LiftTargetIn:
+        kinds = [self.lift is not None, self.poses is not None, self.program is not None]
+        if sum(kinds) != 1:
+            raise ValueError("target: expected exactly one of lift, poses or program")
+        return self
+
+
+class LiftIn(Strict):
+    connection: ConnectionName = Connection.SRS
+    units: Units = "move"
+    room: dict[str, Any] = Field(description="the room {shape, solid, sites} (docs/room.md)")
+    plate: LiftPlateIn
+    robots: Annotated[list[LiftRobotIn], Field(min_length=2, max_length=2)]
+    target: LiftTargetIn
+    clouds: bool = True
+
+
+class LiftTrajectoryOut(BaseModel):
+    times: list[float]
+    q: list[list[list[float]]] = Field(description="[T][2][6] servo vectors, request units")
+
+
+class LiftErrorOut(BaseModel):
+    position_m: float | None
+    angle_rad: float | None
+
+
+class LiftPhaseOut(BaseModel):
+    name: str
+    t_start: float
+    t_end: float
+    line: int | None
+
+
+class LiftCloudOut(BaseModel):
+    t_start: float
+    t_end: float
+    robots: list[list[list[int]]]
+    plate: list[list[int]]
+
+
+class LiftOut(BaseModel):
+    status: Literal["ok", "out_of_reach", "no_consistent_ik", "collision",
+                    "violation_over_tolerance"]
+    reason: str
+    units: str
+    trajectory: LiftTrajectoryOut
+    grip: list[float] | None
+    plate_poses: list[list[list[float]]]
+    key_poses: list[list[list[float]]]
+    max_constraint_error: LiftErrorOut
+    connectors: list[str]
+    grip_rolls: list[int]
+    phases: list[LiftPhaseOut]
+    clouds: list[LiftCloudOut]
+    collisions: list[str]
+    program: str
+    solve_time_s: float

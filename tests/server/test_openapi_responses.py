@@ -49,6 +49,13 @@ REQUESTS: list[Request] = [
                                             "rotation": [[2, 0, 0], [0, 1, 0], [0, 0, 1]]}}}),
     ("POST", "/v1/programs", {"json": {"text": "lock 0 C0X\nmove 0 0 1 1 0 0\nstep 10\n"}}),
     ("POST", "/v1/programs", {"json": {"text": "fly 0 0\n"}}),
+    ("POST", "/v1/lifts", {"json": {
+        "room": {"shape": [13, 7, 6], "solid": [[i, j, 0] for i in range(13) for j in range(7)],
+                 "sites": [[i, j, 0] for i in range(13) for j in range(7)]},
+        "plate": {"at": [6.0, 3, 1]}, "clouds": False, "target": {"lift": 0.6},
+        "robots": [{"site": [3, 3, 1, 0, 0, -1, 1]}, {"site": [9, 3, 1, 0, 0, -1, 3]}]}}),
+    ("POST", "/v1/lifts", {"json": {"room": {"shape": [2, 2, 2]}, "plate": {"at": [0, 0, 1]},
+                                    "robots": [], "target": {"lift": 0.1}}}),
 ]
 
 

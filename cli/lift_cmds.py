@@ -1,0 +1,43 @@
+"""``roombots lift FILE.json [--json]``: a cooperative lift (issue 16) from the request object
+of ``POST /v1/lifts``; exit status 1 when the lift is refused (its status says why)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from cli.common import print_json
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add the lift subcommand."""
+    p = sub.add_parser("lift", help="two metamodules lift one large plate (docs/lift.md)",
+                       description="Plan, time and check a cooperative lift from a JSON file "
+                       "holding the body of POST /v1/lifts ('-' reads standard input).")
+    p.add_argument("file", help="request JSON file, or - for standard input")
+    p.add_argument("--json", action="store_true", help="print the answer as one JSON object")
+    p.set_defaults(handler=run_lift)
+
+
+def run_lift(args: argparse.Namespace) -> int:
+    from roombots.room.lift_view import plan_lift_json
+
+    text = sys.stdin.read() if args.file == "-" else Path(args.file).read_text()
+    try:
+        body = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{args.file}: expected a JSON object ({exc})") from None
+    if not isinstance(body, dict):
+        raise ValueError(f"{args.file}: expected a JSON object")
+    out = plan_lift_json(body)
+    if args.json:
+        print_json(out)
+    else:
+        err = out["max_constraint_error"]
+        assert isinstance(err, dict)
+        print(f"{out['status']}: {out['reason']}")
+        print(f"  max constraint error {err['position_m']} m, {err['angle_rad']} rad; "
+              f"grip {out['grip']}")
+    return 0 if out["status"] == "ok" else 1

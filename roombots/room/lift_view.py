@@ -1,0 +1,107 @@
+"""The JSON contract of a cooperative lift, shared by ``POST /v1/lifts`` and ``roombots lift``.
+
+Request: ``{connection, units, room: {shape, solid, sites}, plate: {size: [lx, ly, t], at: [x,
+y, z], roll?}, robots: [{fixed, site, q, connector?}, {...}], target: {lift: h, carry?: [dx,
+dy], turn?: rad} | {poses: [4x4, ...]} | {program: text}, clouds?: bool}``; the answer is
+:func:`roombots.room.lift.lift_result_to_dict`. Every field error is a ``ValueError`` naming it.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from roombots import model
+from roombots.clouds.api import DEFAULT_CLOUD, CloudSettings
+from roombots.model.constants import Connection
+from roombots.programs.instructions import ProgramError
+from roombots.room.footholds import Foothold
+from roombots.room.lift import LiftRobot, LiftSettings, lift_result_to_dict, plan_lift
+from roombots.room.lift_plate import LargePlate, check_pose
+from roombots.room.lift_program import task_program
+from roombots.room.room import Room
+
+MAX_POSES = 64
+"""Largest number of plate poses of a ``{poses}`` target."""
+
+
+def _pose_program(poses: object, plate: LargePlate) -> str:
+    if not isinstance(poses, list) or not 1 <= len(poses) <= MAX_POSES:
+        raise ValueError(f"target.poses: expected 1..{MAX_POSES} 4x4 matrices, got "
+                         f"{len(poses) if isinstance(poses, list) else type(poses).__name__}")
+    lines = []
+    prev = plate.rest2world()
+    for i, p in enumerate(poses):
+        t = check_pose(p, f"target.poses[{i}]")
+        if abs(t[:3, 0] @ [0.0, 0.0, 1.0] - 1.0) > 1e-6:
+            raise ValueError(f"target.poses[{i}]: expected the plate's normal (first column) "
+                             f"to point up (a pose reachable by lift, carry and turn)")
+        d = t[:3, 3] - prev[:3, 3]
+        yaw = math.atan2(prev[0, 1] * t[1, 1] - prev[1, 1] * t[0, 1],
+                         prev[0, 1] * t[0, 1] + prev[1, 1] * t[1, 1])
+        if abs(d[2]) > 1e-12:
+            lines.append(f"lift {d[2]:.12g}")
+        if abs(d[0]) + abs(d[1]) > 1e-12:
+            lines.append(f"carry {d[0]:.12g} {d[1]:.12g}")
+        if abs(yaw) > 1e-12:
+            lines.append(f"turn {math.degrees(yaw):.12g}")
+        prev = t
+    return "\n".join(lines) + "\n"
+
+
+def plan_lift_json(body: dict[str, Any], cloud: CloudSettings = DEFAULT_CLOUD,
+                   max_duration_s: float = 120.0) -> dict[str, object]:
+    """Run a lift request (see the module docstring) and return its JSON view."""
+    units = body.get("units", "move")
+    if units not in ("move", "rad"):
+        raise ValueError(f"units: expected 'move' or 'rad', got {units!r}")
+    conn = Connection.parse(body.get("connection", model.DEFAULT_CONNECTION.value))
+    room = Room.from_json(body.get("room"))
+    p = body.get("plate")
+    if not isinstance(p, dict):
+        raise ValueError("plate: expected an object {size, at, roll?}")
+    plate = LargePlate(tuple(p.get("size", (0.44, 0.22, 0.0016))), tuple(p.get("at", ())),
+                       p.get("roll", 0))
+    rs = body.get("robots")
+    if not isinstance(rs, list) or len(rs) != 2:
+        raise ValueError(f"robots: expected 2 robots, got "
+                         f"{len(rs) if isinstance(rs, list) else type(rs).__name__}")
+    robots = []
+    for i, r in enumerate(rs):
+        if not isinstance(r, dict):
+            raise ValueError(f"robots[{i}]: expected an object {{fixed, site, q}}")
+        try:
+            foothold = Foothold.on(room, r.get("fixed", "C0X"), r.get("site"))
+        except ValueError as exc:
+            raise ValueError(f"robots[{i}].{exc}") from None
+        q = np.asarray(r.get("q", [0.0] * 6), dtype=np.float64)
+        if q.shape != (6,) or not np.isfinite(q).all() or np.abs(q).max() > 1e4:
+            raise ValueError(f"robots[{i}].q: expected 6 finite joint values, got "
+                             f"{np.asarray(r.get('q')).tolist()}")
+        q_rad = model.rad_from_move(q) if units == "move" else q
+        robots.append(LiftRobot(foothold, tuple(float(v) for v in q_rad), r.get("connector")))
+    target = body.get("target")
+    if not isinstance(target, dict):
+        raise ValueError("target: expected {lift, carry?, turn?}, {poses} or {program}")
+    if "program" in target:
+        program = str(target["program"])
+    elif "poses" in target:
+        program = _pose_program(target["poses"], plate)
+    else:
+        h = target.get("lift")
+        if not isinstance(h, int | float) or not math.isfinite(h) or abs(h) > 10:
+            raise ValueError(f"target.lift: expected a height in m (|h| <= 10), got {h!r}")
+        carry = target.get("carry")
+        turn = target.get("turn")
+        program = task_program(float(h), None if carry is None else (float(carry[0]),
+                                                                     float(carry[1])),
+                               None if turn is None else float(turn))
+    settings = LiftSettings(connection=conn, cloud=cloud, clouds=bool(body.get("clouds", True)),
+                            max_duration_s=max_duration_s)
+    try:
+        result = plan_lift(room, plate, (robots[0], robots[1]), program, settings)
+    except ProgramError as exc:
+        raise ValueError(f"target.program: {exc}") from None
+    return lift_result_to_dict(result, units)

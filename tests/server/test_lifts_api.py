@@ -1,0 +1,86 @@
+"""``POST /v1/lifts`` through real HTTP: a lift that works, the statuses that say why one is
+impossible, 422s naming the field, and the same object as ``roombots lift --json``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+
+from cli import main as cli_main
+from roombots import model
+from tests.roombots.room.test_lift import ROOM, grip_q
+
+
+def body(target: dict[str, object], units: str = "rad", **extra: object) -> dict[str, object]:
+    a, b = grip_q()
+    q = [list(a), list(b)]
+    if units == "move":
+        q = [model.move_from_rad(np.array(v)).tolist() for v in q]
+    return {"connection": "SRS", "units": units, "room": ROOM.to_json(),
+            "plate": {"size": [0.44, 0.22, 0.0016], "at": [6.0, 3, 1]},
+            "robots": [{"fixed": "C0X", "site": [3, 3, 1, 0, 0, -1, 1], "q": q[0]},
+                       {"fixed": "C0X", "site": [9, 3, 1, 0, 0, -1, 3], "q": q[1]}],
+            "target": target, **extra}
+
+
+def test_a_lift_is_answered_with_both_servo_vectors_at_every_step(client: httpx.Client) -> None:
+    r = client.post("/v1/lifts", json=body({"lift": 0.1, "carry": [0, 0.03]}))
+    assert r.status_code == 200, r.text[:500]
+    out = r.json()
+    assert out["status"] == "ok", out["reason"]
+    times, q = out["trajectory"]["times"], out["trajectory"]["q"]
+    assert len(q) == len(times) == len(out["plate_poses"])
+    assert np.asarray(q).shape[1:] == (2, 6)
+    assert np.allclose(np.diff(times), 0.016)
+    assert out["grip"][0] < out["grip"][1]
+    assert out["max_constraint_error"]["position_m"] <= 1e-3
+    assert out["program"] == "lift 0.1\ncarry 0 0.03\nput\n"
+    assert out["clouds"] and all(len(c["robots"]) == 2 for c in out["clouds"])
+
+
+def test_statuses_say_why_a_lift_is_impossible(client: httpx.Client) -> None:
+    r = client.post("/v1/lifts", json=body({"lift": 0.6}, clouds=False))
+    assert r.status_code == 200
+    assert r.json()["status"] == "out_of_reach"
+    strict = body({"lift": 0.1}, clouds=False)
+    r = client.post("/v1/lifts", json=strict)
+    assert r.json()["status"] == "ok"
+
+
+@pytest.mark.parametrize(("change", "field"), [
+    ({"plate": {"size": [0.1, 0.22, 0.0016], "at": [6.0, 3, 1]}}, "plate.size"),
+    ({"target": {"program": "lift 0.1\nfly 2\n"}}, "target.program: line 2"),
+    ({"target": {"lift": 0.1, "program": "put"}}, "target"),
+])
+def test_bad_fields_are_422s_naming_them(client: httpx.Client, change: dict[str, object],
+                                         field: str) -> None:
+    b = body({"lift": 0.1}, clouds=False)
+    b.update(change)
+    r = client.post("/v1/lifts", json=b)
+    assert r.status_code == 422, r.text[:300]
+    assert field in json.dumps(r.json()["detail"])
+
+
+def test_a_site_not_of_the_room_is_a_422(client: httpx.Client) -> None:
+    b = body({"lift": 0.1}, clouds=False)
+    b["robots"][0]["site"] = [3, 3, 0, 0, 0, -1, 1]  # type: ignore[index]
+    r = client.post("/v1/lifts", json=b)
+    assert r.status_code == 422
+    assert "robots[0].site" in r.json()["detail"]
+
+
+def test_cli_prints_the_same_object(client: httpx.Client, tmp_path: Path,
+                                    capsys: pytest.CaptureFixture[str]) -> None:
+    b = body({"lift": 0.05}, units="move", clouds=False)
+    f = tmp_path / "lift.json"
+    f.write_text(json.dumps(b))
+    assert cli_main(["lift", str(f), "--json"]) == 0
+    cli = json.loads(capsys.readouterr().out)
+    http = client.post("/v1/lifts", json=b).json()
+    for k in ("status", "trajectory", "grip", "plate_poses", "max_constraint_error", "program"):
+        assert cli[k] == http[k] if k != "max_constraint_error" else \
+            cli[k]["position_m"] == pytest.approx(http[k]["position_m"], abs=1e-12)
