@@ -88,7 +88,7 @@ def bench_in_process(rm: Roadmap, n: int, seed: int, db: Path) -> dict[str, Any]
             "connection": rm.connection.value,
             "start": model.move_from_rad(rm.q_rad[s]).tolist(),
             "goal": model.move_from_rad(rm.q_rad[g]).tolist(),
-            "occupancy": {"bits": grid.hex_from_words(o)}})
+            "occupancy": {"bits": grid.hex_from_words(o)}, "resolution": "roadmap"})
         out = plan_json(sup, body)
         to_json(out)
         return str(out["status"]), int(out["edges_checked"])
@@ -420,9 +420,11 @@ def http_bodies(rm: Roadmap, n: int, seed: int) -> tuple[list[dict[str, Any]],
         b = a + model.move_from_rad(model.wrap_angle(rm.q_rad[rm.dst[e]] - rm.q_rad[rm.src[e]]))
         checks.append({"from": np.round(a, 9).tolist(), "to": np.round(b, 9).tolist(),
                        "occupancy": {"boxes": boxes}})
+        # The roadmap's answer (the hot path of issue 12); ``auto`` would add the fine
+        # fallback (up to ROOMBOTS_FALLBACK_MS) to every query the roadmap cannot solve.
         paths.append({"start": np.round(model.move_from_rad(rm.q_rad[s]), 9).tolist(),
                       "goal": np.round(model.move_from_rad(rm.q_rad[g]), 9).tolist(),
-                      "occupancy": {"boxes": boxes}})
+                      "occupancy": {"boxes": boxes}, "resolution": "roadmap"})
     return checks, paths
 
 

@@ -1,6 +1,6 @@
-"""A front door for the hot routes: a well-formed request to ``POST /v1/check`` or
-``POST /v1/path`` skips FastAPI's per-request machinery; every other request, and every
-request it is not sure about, goes through FastAPI exactly as before.
+"""A front door for the hot routes: a well-formed request to ``POST /v1/check``,
+``POST /v1/path`` or ``GET /v1/cloud`` skips FastAPI's per-request machinery; every other
+request, and every request it is not sure about, goes through FastAPI exactly as before.
 
 :class:`HotPathMiddleware` is the outermost of the app's own (pure ASGI) middleware. For a
 hot route (:data:`HOT_ROUTES`) it serves the request itself when
@@ -20,9 +20,17 @@ the routes are pure but for their caches, so FastAPI's run gives the same answer
 error response of :mod:`server.errors`.
 
 Which endpoints qualify is read from FastAPI's own description of each route (its
-``Dependant``): one JSON body parameter whose model has a fast decoder and the supervisor
-dependency, nothing else. A route that changes shape (a query parameter, another
-dependency) silently leaves the front door and is served by FastAPI alone.
+``Dependant``): the supervisor dependency and either one JSON body parameter whose model has
+a fast decoder, or only query parameters of the simple kinds :func:`query_param` mirrors
+(an enum or ``Literal`` of strings, a string with a maximum length, an integer from 0 to a
+maximum), nothing else. A route that changes shape (another parameter, another dependency)
+silently leaves the front door and is served by FastAPI alone.
+
+A query (:func:`decode_query`) is served here only when every part is ``name=value`` with a
+parameter's name, at most once each, and the value is made of letters, digits and ``_.,-``
+(nothing percent- or plus-encoded) and valid for its parameter (an integer without sign or
+leading zero); anything else (an unknown or repeated name, an empty value, an encoded
+character) goes to FastAPI, which decides as before.
 
 Cost (``benchmarks/server.py``): FastAPI's request handling (routing, the body limit
 wrappers, dependency solving, ``json.loads`` + pydantic validation, the error and exit-stack
@@ -34,13 +42,18 @@ from __future__ import annotations
 import hmac
 import inspect
 import time
-from collections.abc import Awaitable, Callable
+import types
+import typing
+from collections.abc import Awaitable, Callable, Mapping
 from dataclasses import dataclass
+from enum import Enum
 from typing import Any
 
+from annotated_types import Ge, Le, MaxLen
 from fastapi import FastAPI
 from fastapi.routing import APIRoute, iter_route_contexts
 from pydantic import BaseModel
+from pydantic_core import PydanticUndefined
 from starlette.responses import Response
 
 from server.deps import get_supervisor
@@ -48,45 +61,146 @@ from server.fastbody import DECODERS
 from server.middleware import ASGIApp, Message, Metrics, Receive, Scope, Send
 
 HOT_ROUTES: frozenset[tuple[str, str]] = frozenset({("POST", "/v1/check"),
-                                                    ("POST", "/v1/path")})
+                                                    ("POST", "/v1/path"),
+                                                    ("GET", "/v1/cloud")})
 """(method, path) of the routes the front door may serve."""
 
 _JSON = b"application/json"
 
 
 @dataclass(frozen=True)
+class QueryParam:
+    """How the front door reads one query parameter (exactly one of ``choices``,
+    ``max_length``, ``int_max`` is set)."""
+
+    name: str
+    """The endpoint's argument."""
+    default: Any
+    """Its value when absent (``PydanticUndefined``: required, FastAPI answers)."""
+    choices: Mapping[str, Any] | None = None
+    """An enum or ``Literal``: text -> value."""
+    max_length: int | None = None
+    """A string of at most this many characters."""
+    int_max: int | None = None
+    """An integer from 0 to this."""
+
+
+def _optional(annotation: Any) -> Any:
+    """``X`` of ``X | None`` (or ``X`` itself)."""
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(annotation) if a is not type(None)]
+        return args[0] if len(args) == 1 else None
+    return annotation
+
+
+def query_param(field: Any) -> QueryParam | None:
+    """The front door's reading of a FastAPI query parameter (``ModelField``), or ``None``
+    when it is not one of the simple kinds the module docstring lists."""
+    info = field.field_info
+    ann, meta, default = info.annotation, list(info.metadata), info.default
+    if isinstance(ann, type) and issubclass(ann, Enum) and not meta:
+        if all(isinstance(m.value, str) for m in ann):
+            return QueryParam(field.name, default, choices={m.value: m for m in ann})
+        return None
+    if typing.get_origin(ann) is typing.Literal and not meta:
+        values = typing.get_args(ann)
+        if all(isinstance(v, str) and v for v in values):
+            return QueryParam(field.name, default, choices={v: v for v in values})
+        return None
+    base = _optional(ann)
+    if base is str and len(meta) == 1 and isinstance(meta[0], MaxLen):
+        return QueryParam(field.name, default, max_length=meta[0].max_length)
+    if base is int and len(meta) == 2:
+        ge = next((m.ge for m in meta if isinstance(m, Ge)), None)
+        le = next((m.le for m in meta if isinstance(m, Le)), None)
+        if ge == 0 and isinstance(le, int):
+            return QueryParam(field.name, default, int_max=le)
+    return None
+
+
+_SAFE = frozenset(b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_.,-")
+"""Bytes a query value may have on the front door (none that URL decoding changes)."""
+
+
+def decode_query(params: Mapping[bytes, QueryParam], query: bytes) -> dict[str, Any] | None:
+    """The endpoint's arguments from a query string, or ``None`` for anything the front door
+    leaves to FastAPI (see the module docstring)."""
+    values: dict[str, Any] = {}
+    if query:
+        for part in query.split(b"&"):
+            key, _, raw = part.partition(b"=")
+            p = params.get(key)
+            if p is None or not raw or p.name in values or not _SAFE.issuperset(raw):
+                return None
+            text = raw.decode("ascii")
+            if p.choices is not None:
+                value = p.choices.get(text)
+                if value is None:
+                    return None
+            elif p.max_length is not None:
+                if len(text) > p.max_length:
+                    return None
+                value = text
+            else:
+                assert p.int_max is not None
+                if not text.isdigit() or (text[0] == "0" and len(text) > 1):
+                    return None
+                value = int(text)
+                if value > p.int_max:
+                    return None
+            values[p.name] = value
+    for p in params.values():
+        if p.name not in values:
+            if p.default is PydanticUndefined:
+                return None
+            values[p.name] = p.default
+    return values
+
+
+@dataclass(frozen=True)
 class HotRoute:
-    """One route the front door serves: its endpoint and how to call it."""
+    """One route the front door serves: its endpoint and how to call it (a JSON body
+    ``model`` passed as ``body_name``, or the ``query`` parameters by name)."""
 
     template: str
     endpoint: Callable[..., Awaitable[Any]]
-    model: type[BaseModel]
-    body_name: str
     supervisor_name: str
+    model: type[BaseModel] | None = None
+    body_name: str = ""
+    query: Mapping[bytes, QueryParam] | None = None
 
 
 def hot_route(route: APIRoute, path: str) -> HotRoute | None:
     """The front door's view of ``route`` (mounted at ``path``), or ``None`` if the route
-    does not qualify (its endpoint takes anything but one JSON body with a fast decoder and
-    the supervisor, or is not ``async``)."""
+    does not qualify (its endpoint takes anything but the supervisor and either one JSON
+    body with a fast decoder or simple query parameters, or is not ``async``)."""
     d = route.dependant
-    if d.path_params or d.query_params or d.header_params or d.cookie_params:
-        return None
-    if len(d.body_params) != 1 or len(d.dependencies) != 1:
+    if d.path_params or d.header_params or d.cookie_params or len(d.dependencies) != 1:
         return None
     if (d.request_param_name or d.websocket_param_name or d.http_connection_param_name
             or d.response_param_name or d.background_tasks_param_name
             or d.security_scopes_param_name):
         return None
-    body, dep = d.body_params[0], d.dependencies[0]
-    model = body.field_info.annotation
+    dep = d.dependencies[0]
     if not inspect.iscoroutinefunction(route.endpoint):
         return None  # FastAPI runs a plain function in its thread pool
-    if model not in DECODERS or dep.call is not get_supervisor or dep.name is None:
+    if dep.call is not get_supervisor or dep.name is None:
         return None
-    if getattr(body.field_info, "embed", False):
+    if d.query_params:
+        if d.body_params:
+            return None
+        query = {p.alias.encode(): query_param(p) for p in d.query_params}
+        if any(q is None for q in query.values()):
+            return None
+        return HotRoute(path, route.endpoint, dep.name,
+                        query={k: q for k, q in query.items() if q is not None})
+    if len(d.body_params) != 1:
         return None
-    return HotRoute(path, route.endpoint, model, body.name, dep.name)
+    body = d.body_params[0]
+    model = body.field_info.annotation
+    if model not in DECODERS or getattr(body.field_info, "embed", False):
+        return None
+    return HotRoute(path, route.endpoint, dep.name, model, body.name)
 
 
 class HotPathMiddleware:
@@ -149,13 +263,28 @@ class HotPathMiddleware:
                     auth = value
             elif key == b"transfer-encoding":
                 return receive
-        if content_type != _JSON or length < 0 or length > settings.max_body_bytes:
-            return receive
         if token is not None and (
                 auth is None or not hmac.compare_digest(auth, f"Bearer {token}".encode())):
             return receive
         sup = state.supervisor
         if sup is None:
+            return receive
+        if hot.query is not None:  # a query route: no body
+            if length not in (-1, 0):
+                return receive
+            args = decode_query(hot.query, scope["query_string"])
+            if args is None:
+                return receive
+            args[hot.supervisor_name] = sup
+            try:
+                response = await hot.endpoint(**args)
+            except Exception:  # FastAPI runs it again and answers with the error handlers
+                return receive
+            if not isinstance(response, Response):
+                return receive
+            await self._respond(hot, response, scope, receive, send, t0)
+            return None
+        if content_type != _JSON or length < 0 or length > settings.max_body_bytes:
             return receive
         # The body (uvicorn has already framed it by Content-Length).
         messages: list[Message] = []
@@ -171,6 +300,7 @@ class HotPathMiddleware:
         raw = chunks[0] if len(chunks) == 1 else b"".join(chunks)
         if len(raw) > settings.max_body_bytes:
             return _replay(messages, receive)
+        assert hot.model is not None
         model = DECODERS[hot.model](raw)
         if model is None:
             return _replay(messages, receive)
@@ -181,12 +311,17 @@ class HotPathMiddleware:
             return _replay(messages, receive)
         if not isinstance(response, Response):
             return _replay(messages, receive)
+        await self._respond(hot, response, scope, receive, send, t0)
+        return None
+
+    async def _respond(self, hot: HotRoute, response: Response, scope: Scope,
+                       receive: Receive, send: Send, t0: float) -> None:
+        """Send ``response`` and count it under the route's template."""
         await response(scope, receive, send)
         self.served += 1
-        metrics: Metrics = state.metrics
+        metrics: Metrics = scope["app"].state.metrics
         metrics.record(scope["method"], hot.template, response.status_code,
                        time.perf_counter() - t0)
-        return None
 
 
 def _replay(messages: list[Message], receive: Receive) -> Receive:

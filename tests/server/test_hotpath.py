@@ -1,5 +1,6 @@
 """The hot path: the msgspec mirrors of the hot request models, the front door that serves
-/v1/check and /v1/path without FastAPI's machinery, and the one-write HTTP protocol.
+/v1/check, /v1/path and /v1/cloud without FastAPI's machinery, and the one-write HTTP
+protocol.
 
 The contract is that nothing a client sees changes: the mirrors accept only what pydantic
 accepts (with the same values), and the front door answers byte for byte what FastAPI
@@ -21,6 +22,7 @@ from typing import Any
 import numpy as np
 import pytest
 import uvicorn
+from fastapi.routing import iter_route_contexts
 from fastapi.testclient import TestClient
 from pydantic import BaseModel, ValidationError
 
@@ -201,6 +203,103 @@ def test_front_door_needs_the_token(db_path: Path) -> None:
         assert r.status_code == 401
         r = client.post("/v1/check", json=CHECK, headers={"authorization": "Bearer tok"})
         assert r.status_code == 200
+
+
+def _cloud_queries(db_path: Path) -> tuple[list[str], list[str]]:
+    """(queries the front door serves, near-misses it must leave to FastAPI)."""
+    with open_store(db_path) as store:
+        rm = store.roadmap("SRS")
+        ids = store.milestones("SRS").ids
+    served = []
+    for e in range(0, rm.n_edges, max(1, rm.n_edges // 12)):
+        a, b = int(ids[rm.src[e]]), int(ids[rm.dst[e]])
+        served += [f"from_id={a}&to_id={b}", f"connection=SRS&units=rad&to_id={b}&from_id={a}"]
+    a, b = int(ids[rm.src[0]]), int(ids[rm.dst[0]])
+    served += [f"from_id={a}&to=0,0,1,0,0,0", "from=0,0,0,0,0,0&to=0,0,1,1,0,0",
+               "from=0,0,0,0,0,0&to=0,0,1,1,0,0&units=rad",
+               f"from_id={a}&to_id={a}", f"from_id={b}&to_id={a}"]
+    leave = [f"from_id=0{a}&to_id={b}", f"from_id=%3{a}&to_id={b}", f"from_id=+{a}&to_id={b}",
+             f"from_id={a}&to_id={b}&extra=1", f"from_id={a}&from_id={a}&to_id={b}",
+             f"from_id={a}&to_id={b}&", f"&from_id={a}&to_id={b}", f"from_id={a}&&to_id={b}",
+             f"from_id=&to_id={b}", f"from_id&to_id={b}", f"from_id={a}&to_id={b}&units=deg",
+             f"connection=srs&from_id={a}&to_id={b}", f"from_id={a}.0&to_id={b}",
+             f"from_id=-{a}&to_id={b}", f"from_id=2147483649&to_id={b}",
+             f"from_id={a}&to_id={b}&connection=", "from=0,0,0,0,0,0&to=0+0,1,1,0,0",
+             "from=0,0,0,0,0,0&to=0%2C0,1,1,0,0", "from=" + "0," * 120 + f"0&to_id={b}",
+             f"from_id={a}%26to_id={b}", f"from_id={a};to_id={b}"]
+    # refused by the front door, answered (an error or not) by FastAPI:
+    leave += [f"from_id={a}", "", f"from=0,0,0,0,0,0&from_id={a}&to_id={b}",
+              "from_id=2147483648&to_id=0", "from=0,0,x,0,0,0&to=0,0,0,0,0,0",
+              f"from_id={a}&to=0,0,9,0,0,0"]
+    return served, leave
+
+
+def test_front_door_serves_cloud_queries_as_fastapi(
+        app_client: tuple[TestClient, HotPathMiddleware], db_path: Path) -> None:
+    """GET /v1/cloud through the front door and through FastAPI (the same query with an
+    unknown parameter, which FastAPI ignores and the front door leaves to it): the same
+    status, headers and bytes; near-miss queries are left to FastAPI."""
+    client, door = app_client
+    served, leave = _cloud_queries(db_path)
+    for q in served:
+        before = door.served
+        fast = client.get(f"/v1/cloud?{q}")
+        assert door.served == before + 1, q
+        again = client.get(f"/v1/cloud?{q}")  # a stored cloud: its kept bytes
+        slow = client.get(f"/v1/cloud?{q}&zz=1")
+        assert door.served == before + 2, q
+        assert fast.status_code == slow.status_code == 200, (q, fast.text)
+        assert fast.headers == slow.headers == again.headers, q
+        assert fast.content == slow.content == again.content, q
+    for q in leave:
+        before = door.served
+        r = client.get(f"/v1/cloud?{q}")
+        assert door.served == before, q
+        assert r.status_code in (200, 422), (q, r.text)
+    assert 'route="/v1/cloud",status="200"' in client.get("/metrics").text.replace(
+        'method="GET",', "")
+
+
+def test_cloud_bytes_are_fastapis_response_model(
+        app_client: tuple[TestClient, HotPathMiddleware], db_path: Path) -> None:
+    """The route's bytes (kept or not) are what FastAPI makes of its response model."""
+    client, _ = app_client
+    app: Any = client.app
+    route: Any = next(c.original_route for c in iter_route_contexts(app.router.routes)
+                 if c.path == "/v1/cloud")
+    served, _ = _cloud_queries(db_path)
+    for q in served:
+        for _ in range(2):
+            r = client.get(f"/v1/cloud?{q}")
+            value, errors = route.response_field.validate(r.json(), {}, loc=("response",))
+            assert not errors
+            assert r.content == route.response_field.serialize_json(value, by_alias=True), q
+
+
+def test_kept_cloud_bytes_follow_the_served_roadmap(
+        app_client: tuple[TestClient, HotPathMiddleware], db_path: Path) -> None:
+    """``Supervisor.use`` (another ConnectionData) makes the kept bytes of the old one
+    unused: the next answer is built again, then kept for the new one."""
+    from server.routes.cloud import STORED
+    from server.state import ConnectionData
+
+    client, _ = app_client
+    app: Any = client.app
+    sup = app.state.supervisor
+    old = sup.connection(model.Connection.SRS)
+    q = _cloud_queries(db_path)[0][0]
+    a, b = (int(v.split("=")[1]) for v in q.split("&"))
+    key = (model.Connection.SRS, "move", a, b)
+    first = client.get(f"/v1/cloud?{q}").content
+    assert STORED.get(sup, key, old) == first
+    new = ConnectionData.of(old.roadmap, old.milestones)
+    sup.use(model.Connection.SRS, new)
+    try:
+        assert STORED.get(sup, key, new) is None
+        assert client.get(f"/v1/cloud?{q}").content == first
+        assert STORED.get(sup, key, new) == first
+    finally:
+        sup.use(model.Connection.SRS, old)
 
 
 def test_one_write_transport_joins_head_and_body() -> None:
