@@ -54,6 +54,7 @@ import math
 import time
 import weakref
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any, Final
 
 import numba
@@ -126,6 +127,12 @@ class WalkSettings:
     """Dock with the approach of report 2.3 (``moveVC``) where it is free in the room."""
     verify: bool = True
     """Re-verify every step in the room before returning (a failure is a bug: it raises)."""
+    weights: tuple[float, ...] = (1.0, 3.0, 8.0)
+    """The search runs in phases: A* with these heuristic weights in turn (key g + w·h; 1.0
+    is optimal, w > 1 finds a walk within w times the least cost, ``optimal`` False), each
+    started afresh (the prepared footholds are kept) when the one before stops at its ..."""
+    phase_expansions: tuple[int, ...] = (400, 3_000)
+    """... budget of states; the last phase has what is left of ``max_expansions``."""
 
     def __post_init__(self) -> None:
         if not (isinstance(self.max_expansions, int) and self.max_expansions >= 1):
@@ -133,6 +140,12 @@ class WalkSettings:
                              f"{self.max_expansions!r}")
         if not (math.isfinite(self.max_ms) and self.max_ms > 0):
             raise ValueError(f"max_ms: expected a finite number > 0, got {self.max_ms!r}")
+        if not self.weights or not all(math.isfinite(w) and w >= 1.0 for w in self.weights):
+            raise ValueError(f"weights: expected finite numbers >= 1, got {self.weights!r}")
+        if len(self.phase_expansions) < len(self.weights) - 1 or any(
+                n < 1 for n in self.phase_expansions):
+            raise ValueError(f"phase_expansions: expected {len(self.weights) - 1} budgets "
+                             f">= 1, got {self.phase_expansions!r}")
 
 
 DEFAULT_WALK = WalkSettings()
@@ -552,6 +565,8 @@ class _Search:
         self.goal = goal
         self.goal_rows = goal_rows
         self.goal_pos = _site_position(goal.site)
+        self.graph = _room_graph(room, roadmap)
+        self.graph_h = _graph_bound(self.graph, goal, self.t.min_duration)
 
     def prepare(self, f: Foothold) -> _FootholdData:
         fd = self.cache.get(f)
@@ -579,12 +594,15 @@ class _Search:
         sites = np.ascontiguousarray(
             np.concatenate([box, SIDES[side], roll[:, None]], axis=1)[hit])
         rows = rows[hit]
+        succ_fid = (self.graph.site_id[sites[:, 0], sites[:, 1], sites[:, 2], side[hit]] * 4
+                    + sites[:, 6]) * 2 + (1 - e)
         other = f.fixed.other
         states = [(other, tuple(v), r) for v, r in
                   zip(sites.tolist(), t.rev_row[rows].tolist(), strict=True)]
         site_pos = (sites[:, :3] + 0.5 * sites[:, 3:6]) * BOX
-        dock_h = heuristic_many(site_pos, _site_position(f.site), self.goal_pos, t.reach,
-                                t.min_duration, t.end_speed, False)
+        dock_h = np.maximum(heuristic_many(site_pos, _site_position(f.site), self.goal_pos,
+                                           t.reach, t.min_duration, t.end_speed, False),
+                            self.graph_h[succ_fid])
         goal = self.goal
         n = len(goal.site)
         dock_goal = (sites[:, :n] == np.asarray(goal.site)[None]).all(axis=1)
@@ -667,6 +685,115 @@ def heuristic_many(fixed_pos: FloatArray, free_pos: FloatArray, goal_pos: FloatA
     return out
 
 
+# --- The relaxed foothold graph (a lower bound per foothold) -------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class _RoomGraph:
+    """Every foothold of a room and the swaps between them that the geometry allows,
+    ignoring collisions and the milestones' reachability (a relaxation of the walk).
+
+    Foothold ids: ``(site index * 4 + roll) * 2 + end`` (end 0: C0X held, 1: C3X held) over
+    ``room.sites()``. An edge ``u -> v``: some milestone held at ``u`` has its free connector
+    on ``v``'s site with ``v``'s roll (``v`` holds the other end)."""
+
+    sites: IntArray  # (S, 6)
+    site_id: IntArray  # (nx, ny, nz, 6) index into sites, or -1
+    src: IntArray  # (G,)
+    dst: IntArray  # (G,)
+
+    @property
+    def n_footholds(self) -> int:
+        return len(self.sites) * 8
+
+    def fid(self, f: Foothold) -> int:
+        sid = int(self.site_id[(*f.site[:3], _side_index(f.site[3:6]))])
+        return (sid * 4 + f.site[6]) * 2 + _end_index(f.fixed)
+
+
+@lru_cache(maxsize=8)
+def _room_graph(room: Room, roadmap: Roadmap) -> _RoomGraph:
+    t = tables(roadmap)
+    sites = room.sites()
+    site_id = np.full((*room.shape, 6), -1, dtype=np.int64)
+    if len(sites):
+        si = (SIDES[None] == sites[:, None, 3:6]).all(axis=2).argmax(axis=1)
+        site_id[sites[:, 0], sites[:, 1], sites[:, 2], si] = np.arange(len(sites))
+    srcs: list[IntArray] = []
+    dsts: list[IntArray] = []
+    n_f = len(sites) * 8
+    fid = np.arange(n_f)
+    sid_of, roll_of, end_of = fid // 8, (fid // 2) % 4, fid % 2
+    # A foothold's placement: the rotation depends on (end, side, roll) only, the shift is
+    # the site's box (docs/room.md), so 48 reference placements give them all.
+    rot_table = np.zeros((2, 6, 4), dtype=np.int64)
+    for e, fixed in enumerate((Fixed.C0X, Fixed.C3X)):
+        for si, side in enumerate(SIDES.tolist()):
+            for r in range(4):
+                p = cloud2world(Foothold(fixed, (0, 0, 0, *side, r)))
+                assert p.shift == (0, 0, 0)
+                rot_table[e, si, r] = p.rotation_index
+    site_side = (SIDES[None] == sites[:, None, 3:6]).all(axis=2).argmax(axis=1)
+    rot_of = rot_table[end_of, site_side[sid_of], roll_of]
+    shift_of = sites[sid_of, :3]
+    shape = np.asarray(room.shape)
+    for e in (0, 1):
+        keys = np.unique(np.concatenate(
+            [t.dock_box[e], t.dock_side[e][:, None], t.dock_roll[e][:, None]],
+            axis=1)[t.dock_ok[e]], axis=0)  # (K, 5) distinct free-connector keys
+        for ri in range(24):
+            us = np.nonzero((end_of == e) & (rot_of == ri))[0]
+            if not len(us):
+                continue
+            rot = CUBE_ROTATIONS[ri]
+            box = (keys[:, :3] @ rot.T)[None] + shift_of[us][:, None, :]  # (U, K, 3)
+            side = np.broadcast_to(_ROT_SIDE[ri][keys[:, 3]], box.shape[:2])
+            r2 = np.broadcast_to(_ROT_ROLL[ri, keys[:, 3], keys[:, 4]], box.shape[:2])
+            inside = ((box >= 0) & (box < shape)).all(axis=2)
+            ui, ki = np.nonzero(inside)
+            b = box[ui, ki]
+            target = site_id[b[:, 0], b[:, 1], b[:, 2], side[ui, ki]]
+            ok = (target >= 0) & (target != sid_of[us][ui])
+            srcs.append(us[ui[ok]])
+            dsts.append((target[ok] * 4 + r2[ui, ki][ok]) * 2 + (1 - e))
+    src = np.concatenate([np.zeros(0, dtype=np.int64), *srcs])
+    dst = np.concatenate([np.zeros(0, dtype=np.int64), *dsts])
+    pairs = np.unique(src * max(n_f, 1) + dst)
+    return _RoomGraph(sites, site_id, pairs // max(n_f, 1), pairs % max(n_f, 1))
+
+
+def _graph_bound(graph: _RoomGraph, goal: WalkGoal, min_move_s: float) -> FloatArray:
+    """For every foothold id, a lower bound of the time to the goal (inf: unreachable even
+    in the relaxed graph), shape (n_footholds,): a reversed Dijkstra from the footholds
+    that hold the goal site; a swap costs at least ``2 LOCK_S`` and one move, the last lock
+    ``LOCK_S`` and one move."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    n = graph.n_footholds
+    fid = np.arange(n)
+    site = graph.sites[fid // 8]
+    roll = (fid // 2) % 4
+    full = np.concatenate([site, roll[:, None]], axis=1)
+    k = len(goal.site)
+    is_goal = (full[:, :k] == np.asarray(goal.site)[None]).all(axis=1)
+    if goal.fixed is not None:
+        is_goal &= (fid % 2) == _end_index(goal.fixed)
+    if not is_goal.any():
+        return np.full(n, np.inf)
+    lock_s = model.LOCK_S
+    w = np.where(is_goal[graph.dst], lock_s + min_move_s, 2 * lock_s + min_move_s)
+    # reversed edges plus a virtual source n joined to every goal foothold at cost 0
+    gi = np.nonzero(is_goal)[0]
+    rows = np.concatenate([graph.dst, np.full(len(gi), n)])
+    cols = np.concatenate([graph.src, gi])
+    data = np.concatenate([w, np.full(len(gi), 1e-300)])
+    mat = csr_matrix((data, (rows, cols)), shape=(n + 1, n + 1))
+    dist = dijkstra(mat, directed=True, indices=n, min_only=False)
+    out: FloatArray = np.maximum(0.0, np.asarray(dist[:n]) - 1e-300) * (1 - 1e-9)
+    return out
+
+
 # --- The planner --------------------------------------------------------------------------
 
 
@@ -735,24 +862,68 @@ def plan_walk(
         bad = boxes[room.is_solid(boxes)]
         return _result(WalkStatus.INVALID_START, t0, f"start.q: the start pose meets solid "
                        f"room boxes {bad.tolist()}", 1, 1, search.clouds_checked, start)
-    lock_s = model.LOCK_S
-    h0 = walk_heuristic(_site_position(f0.site), search.free_position(f0, int(row0)),
-                        search.goal_pos, t.reach, t.min_duration, t.end_speed, True)
+    h0 = max(walk_heuristic(_site_position(f0.site), search.free_position(f0, int(row0)),
+                            search.goal_pos, t.reach, t.min_duration, t.end_speed, True),
+             float(search.graph_h[search.graph.fid(f0)]) - t.min_duration)
+    if not math.isfinite(h0):
+        return _result(WalkStatus.NO_PATH, t0, "no walk reaches the goal: no chain of "
+                       "footholds joins the start to the goal site, even ignoring collisions",
+                       0, 1, search.clouds_checked, start)
 
     def at_goal_foothold(f: Foothold) -> bool:
         return goal.matches_site(f.site) and (goal.fixed is None or goal.fixed is f.fixed)
 
     s0: State = (f0.fixed, f0.site, int(row0))
-    # parent: state -> (previous state, docking row) ; goal entries carry their own record
+    deadline = t0 + settings.max_ms / 1e3
+    budget = settings.max_expansions
+    expanded = 0
+    for n, weight in enumerate(settings.weights):
+        last = n == len(settings.weights) - 1
+        cap = budget - expanded if last else min(settings.phase_expansions[n],
+                                                 budget - expanded)
+        out = _astar(search, s0, h0, weight, cap, deadline)
+        expanded += out.expanded
+        if not out.limited or time.perf_counter() > deadline or expanded >= budget:
+            break
+    prepared = len(search.cache)
+    if out.limited or out.record is None:
+        status = WalkStatus.LIMIT_REACHED if out.limited else WalkStatus.NO_PATH
+        reason = (f"stopped after {expanded} states and "
+                  f"{(time.perf_counter() - t0) * 1e3:.0f} ms (max_expansions="
+                  f"{settings.max_expansions}, max_ms={settings.max_ms:g})"
+                  if out.limited else "no walk reaches the goal")
+        return _result(status, t0, reason, expanded, prepared, search.clouds_checked, start)
+    return _build(search, start, goal, out.record, out.cost, out.parent, settings,
+                  cloud_settings, t0, expanded, weight == 1.0)
+
+
+@dataclass
+class _Outcome:
+    record: tuple[State, int, str] | None  # (state, row, "lock" | "move" | "here")
+    cost: float
+    parent: dict[State, tuple[State, int] | None]
+    expanded: int
+    limited: bool
+
+
+def _astar(search: _Search, s0: State, h0: float, weight: float, max_expansions: int,
+           deadline: float) -> _Outcome:
+    """A* (``weight`` 1: optimal; > 1: weighted, the cost within ``weight`` times the least)
+    over (foothold, arrival milestone) states from ``s0``."""
+    goal, goal_rows = search.goal, search.goal_rows
+    lock_s = model.LOCK_S
+
+    def at_goal_foothold(f: Foothold) -> bool:
+        return goal.matches_site(f.site) and (goal.fixed is None or goal.fixed is f.fixed)
+
     g_cost: dict[State, float] = {s0: 0.0}
     parent: dict[State, tuple[State, int] | None] = {s0: None}
     closed: set[State] = set()
     counter = 0
-    heap: list[tuple[float, int, int, Any]] = [(h0, 0, counter, s0)]
+    heap: list[tuple[float, int, int, Any]] = [(weight * h0, 0, counter, s0)]
     goal_best = math.inf
-    goal_record: tuple[State, int, str] | None = None  # (state, row, "lock" | "move" | "here")
+    goal_record: tuple[State, int, str] | None = None
     expanded = 0
-    deadline = t0 + settings.max_ms / 1e3
     limited = False
     while heap:
         _, is_goal, _, item = heapq.heappop(heap)
@@ -761,7 +932,7 @@ def plan_walk(
         s: State = item
         if s in closed:
             continue
-        if expanded >= settings.max_expansions or time.perf_counter() > deadline:
+        if expanded >= max_expansions or time.perf_counter() > deadline:
             limited = True
             break
         closed.add(s)
@@ -799,6 +970,7 @@ def plan_walk(
                 heapq.heappush(heap, (c, 1, counter, None))
         c2s = g + dd + 2 * lock_s
         f2s = c2s + fd.dock_h
+        keys = c2s + weight * fd.dock_h
         for i in np.nonzero(reach_ok & (f2s < goal_best))[0].tolist():
             s2 = fd.dock_states[i]
             c2 = float(c2s[i])
@@ -807,17 +979,8 @@ def plan_walk(
                 parent[s2] = (s, int(fd.dock_rows[i]))
                 closed.discard(s2)  # reopened: the heuristic is admissible, not consistent
                 counter += 1
-                heapq.heappush(heap, (float(f2s[i]), 0, counter, s2))
-    prepared = len(search.cache)
-    if limited or goal_record is None:
-        status = WalkStatus.LIMIT_REACHED if limited else WalkStatus.NO_PATH
-        reason = (f"stopped after {expanded} states and "
-                  f"{(time.perf_counter() - t0) * 1e3:.0f} ms (max_expansions="
-                  f"{settings.max_expansions}, max_ms={settings.max_ms:g})"
-                  if limited else "no walk reaches the goal")
-        return _result(status, t0, reason, expanded, prepared, search.clouds_checked, start)
-    return _build(search, start, goal, goal_record, goal_best, parent, settings,
-                  cloud_settings, t0, expanded)
+                heapq.heappush(heap, (float(keys[i]), 0, counter, s2))
+    return _Outcome(goal_record, goal_best, parent, expanded, limited)
 
 
 # --- Turning the search into steps, a program, and checking it ---------------------------
@@ -867,7 +1030,8 @@ def _move_line(keyword: str, q_move: npt.ArrayLike) -> str:
 def _build(search: _Search, start: WalkStart, goal: WalkGoal,
            record: tuple[State, int, str], cost: float,
            parent: dict[State, tuple[State, int] | None], settings: WalkSettings,
-           cloud_settings: CloudSettings, t0: float, expanded: int) -> WalkResult:
+           cloud_settings: CloudSettings, t0: float, expanded: int,
+           optimal: bool) -> WalkResult:
     rm, t, room = search.rm, search.t, search.room
     conn = rm.connection
     final_state, final_row, how = record
@@ -964,7 +1128,7 @@ def _build(search: _Search, start: WalkStart, goal: WalkGoal,
     program2world = _program2world(start, conn)
     result = WalkResult(
         WalkStatus.FOUND, tuple(steps), "\n".join(lines) + "\n", duration, cost, expanded,
-        len(search.cache), search.clouds_checked, 0.0, True, False, "", start,
+        len(search.cache), search.clouds_checked, 0.0, optimal, False, "", start,
         program2world, model.rad_from_move(q_cur.astype(np.float64)),
         model.rad_from_move(q_start_move.astype(np.float64)))
     if settings.verify:

@@ -22,6 +22,7 @@ import heapq
 import math
 import time
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -94,7 +95,8 @@ def _local(room: Room, f: Foothold, rm: Roadmap) -> _Local:
         blocked |= rm.self_collides
     p = cloud2world(f)
     world = p.apply(rm.element_boxes.reshape(-1, 3)).reshape(-1, 4, 3)
-    valid = ~room.is_solid(world.reshape(-1, 3)).reshape(-1, 4).any(axis=1)
+    valid: BoolArray = np.asarray(
+        ~room.is_solid(world.reshape(-1, 3)).reshape(-1, 4).any(axis=1), dtype=np.bool_)
     ok = ~blocked & valid[rm.dst]
     dst, dur = rm.dst[ok], np.asarray(rm.duration)[ok]
     src = rm.src[ok]
@@ -155,7 +157,7 @@ def baseline_walk(room: Room, start: WalkStart, goal: WalkGoal, roadmap: Roadmap
         settled += 1
         if time.perf_counter() - t0 > max_s:
             return BaselineResult("limit_reached", math.inf, settled, time.perf_counter() - t0)
-        f, row = state  # type: ignore[misc]
+        f, row = cast(tuple[Foothold, int], state)
         loc = local(f)
         succ: list[tuple[float, object]] = []
         # the goal: held on it (and at its joints)
