@@ -361,12 +361,12 @@ def fallback_search(
         rm_cost = np.asarray(roadmap.duration, dtype=np.float64)
         # a lower bound of any edge's duration per step of each joint
         per_step = fine.STEP / model.MAX_SPEED
-        alpha = min(fine.time_lower_bound_factor(), _roadmap_alpha(roadmap))
+        alpha = min(fine.time_lower_bound_factor(), _roadmap_bounds(roadmap)[0])
         h_scale: FloatArray = np.asarray(alpha * per_step, dtype=np.float64)
     elif cost == "hops":
         move_cost = np.ones(len(durations))
         rm_cost = np.ones(roadmap.n_edges)
-        h_scale = np.asarray(1.0 / _max_steps_per_hop(roadmap), dtype=np.float64)
+        h_scale = np.asarray(1.0 / _roadmap_bounds(roadmap)[1], dtype=np.float64)
     else:
         move_cost = np.ones(len(durations))
         rm_cost = np.ones(roadmap.n_edges)  # pushed with the least possible volume
@@ -504,7 +504,21 @@ def _lattice_of(roadmap: Roadmap) -> tuple[list[IntArray | None], dict[int, int]
     return hit
 
 
+_ALPHA: weakref.WeakKeyDictionary[Roadmap, tuple[float, FloatArray]] = (
+    weakref.WeakKeyDictionary())
+
+
+def _roadmap_bounds(roadmap: Roadmap) -> tuple[float, FloatArray]:
+    """(:func:`_roadmap_alpha`, :func:`_max_steps_per_hop`) of a roadmap, computed once."""
+    hit = _ALPHA.get(roadmap)
+    if hit is None:
+        hit = (_roadmap_alpha(roadmap), _max_steps_per_hop(roadmap))
+        _ALPHA[roadmap] = hit
+    return hit
+
+
 def _roadmap_alpha(roadmap: Roadmap) -> float:
+    """min over the roadmap's edges of duration / max_j(|Δq_j| / vmax_j) (<= 1)."""
     if roadmap.n_edges == 0:
         return 1.0
     span = np.abs(model.wrap_angle(roadmap.q_rad[roadmap.dst] - roadmap.q_rad[roadmap.src]))
