@@ -29,6 +29,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                        "start with no database, build the default one first. Settings not "
                        "given here come from ROOMBOTS_* environment variables.")
     p.add_argument("--db", default=str(d.db), help="database file (default %(default)s)")
+    p.add_argument("--world", default=None, metavar="PATH",
+                   help="the world database (rooms, robots, reservations; writable; default "
+                   "ROOMBOTS_WORLD_DB or world.sqlite beside the database)")
     p.add_argument("--host", default=d.host, help="address to bind (default %(default)s)")
     p.add_argument("--port", type=int, default=d.port, help="API port (default %(default)s)")
     p.add_argument("--viewer-port", type=int, default=d.viewer_port,
@@ -158,6 +161,8 @@ def run_serve(args: argparse.Namespace) -> int:
         first_start = False
     overrides = {"db": str(db), "host": args.host, "port": args.port,
                  "viewer_port": args.viewer_port, "workers": args.workers}
+    if getattr(args, "world", None):
+        overrides["world_db"] = str(Path(args.world).resolve())
     for key, value in overrides.items():  # so that worker processes see the same settings
         os.environ[f"ROOMBOTS_{key.upper()}"] = str(value)
     settings = ServerSettings()

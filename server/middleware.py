@@ -21,6 +21,9 @@ ASGIApp = Callable[[Scope, Receive, Send], Awaitable[None]]
 
 OPEN_PATHS = frozenset({"/healthz"})
 """Paths that never need the token."""
+SELF_CHECKED_PREFIX = "/v1/rooms/"
+"""Routes that check their own tokens (per-robot tokens, admin operations needing
+ROOMBOTS_TOKEN: server/routes/rooms.py)."""
 
 
 async def _send_json(send: Send, status: int, body: dict[str, Any],
@@ -45,7 +48,9 @@ class GuardMiddleware:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        if self.token is not None and scope.get("path") not in OPEN_PATHS:
+        path = scope.get("path") or ""
+        if (self.token is not None and path not in OPEN_PATHS
+                and not path.startswith(SELF_CHECKED_PREFIX)):
             given = b""
             for key, value in scope.get("headers") or ():
                 if key == b"authorization":

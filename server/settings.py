@@ -53,3 +53,12 @@ class ServerSettings(BaseSettings):
         default=200.0, gt=0, le=600_000,
         description="time budget (ms) of the online fine-lattice fallback of one /v1/path")
     preload: bool = Field(default=True, description="load every connection's roadmap at start-up")
+    world_db: Path | None = Field(
+        default=None, description="the world database (rooms, robots, reservations; writable); "
+        "default: world.sqlite beside the cloud database, or the user data directory")
+    lease_s: float = Field(
+        default=30.0, gt=0, le=86_400,
+        description="a reservation's lease (s): without progress it expires, the robot is stale")
+    room_walk_ms: float = Field(
+        default=5_000.0, gt=0, le=600_000,
+        description="time budget (ms) of one walk plan of POST /v1/rooms/{room}/robots/{id}/walk")

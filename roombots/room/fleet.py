@@ -10,8 +10,9 @@ Outcome (:func:`propose`):
 - ``found``: the walk, each step with the room boxes it sweeps (``boxes``, flat keys) and the
   robot after it (``after``: foothold, joints in move units, boxes);
 - ``wait``: no walk avoids the others' reservations, but one exists with the reserved boxes
-  free (robots' current boxes and plates still solid): decided by **re-planning with the
-  reserved boxes free**; ``waiting_for`` are the robots whose reservations that walk meets;
+  free: decided by **re-planning with the reserved boxes free** (a reserving robot's current
+  boxes are part of its reservation and free too; robots holding no reservation and plates
+  stay solid); ``waiting_for`` are the robots whose reservations that walk meets;
 - otherwise the walk planner's status (``no_path``, ``limit_reached``, ``invalid_start``,
   ``invalid_goal``) with its reason.
 
@@ -173,6 +174,11 @@ def propose(room: Room, me: RobotLike, others: Sequence[RobotLike],
     for r in others:
         if r.id != me.id:
             current.update(r.boxes)
+    reserving = {v.robot for v in reservations}
+    parked: set[int] = set()  # robots holding no reservation: their boxes stay solid
+    for r in others:
+        if r.id != me.id and r.id not in reserving:
+            parked.update(r.boxes)
     reserved: dict[int, frozenset[int]] = {}
     for v in reservations:
         if v.robot != me.id:
@@ -194,7 +200,7 @@ def propose(room: Room, me: RobotLike, others: Sequence[RobotLike],
         return FleetProposal("found", steps, (), "", extra)
     if (r1.status in (WalkStatus.NO_PATH, WalkStatus.INVALID_GOAL) and res_keys
             and settings.decide_wait):
-        r2 = plan_walk(with_solid(room, (current | plate_keys) - set(me.boxes)), start, goal,
+        r2 = plan_walk(with_solid(room, (parked | plate_keys) - set(me.boxes)), start, goal,
                        roadmap, settings.walk, cloud_settings)
         extra["plans"] = 2
         if r2.found:

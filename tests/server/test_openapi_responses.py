@@ -56,6 +56,29 @@ REQUESTS: list[Request] = [
         "robots": [{"site": [3, 3, 1, 0, 0, -1, 1]}, {"site": [9, 3, 1, 0, 0, -1, 3]}]}}),
     ("POST", "/v1/lifts", {"json": {"room": {"shape": [2, 2, 2]}, "plate": {"at": [0, 0, 1]},
                                     "robots": [], "target": {"lift": 0.1}}}),
+    ("POST", "/v1/walk", {"json": {
+        "room": {"shape": [4, 3, 5], "solid": [[i, j, 0] for i in range(4) for j in range(3)],
+                 "sites": [[i, j, 0] for i in range(4) for j in range(3)]},
+        "start": {"site": [0, 1, 1, 0, 0, -1, 0], "q": [0, 0, 1, 1, 0, 0]},
+        "goal": {"site": [3, 1, 1, 0, 0, -1]}}}),
+    ("POST", "/v1/walk", {"json": {"room": {"shape": [4, 3, 5], "solid": []},
+                                   "start": {"site": [0, 1, 1, 0, 0, -1, 0], "q": [0] * 6},
+                                   "goal": {"site": [3, 1, 1, 0, 0, -1]}}}),
+    # /v1/rooms (issue 15): the world database beside the tiny database, no token set
+    ("PUT", "/v1/rooms/{room}", {"json": {"shape": [4, 4, 3], "solid": [[i, j, 0] for i in
+                                                                         range(4) for j in
+                                                                         range(4)],
+                                          "sites": [[i, j, 0] for i in range(4)
+                                                    for j in range(4)]}}),
+    ("PUT", "/v1/rooms/{room}", {"json": {"shape": [999, 1, 1], "solid": []}}),
+    ("GET", "/v1/rooms/{room}", {}),
+    ("GET", "/v1/rooms/{room}/events", {"params": {"format": "json"}}),
+    ("POST", "/v1/rooms/{room}/robots", {"json": {"name": "r", "site": [9, 9, 9, 0, 0, -1, 0]}}),
+    ("POST", "/v1/rooms/{room}/robots/{robot}/walk", {"json": {"goal": {"site": [1] * 6}}}),
+    ("POST", "/v1/rooms/{room}/robots/{robot}/progress", {"json": {"step": 0,
+                                                                   "status": "done"}}),
+    ("POST", "/v1/rooms/{room}/robots/{robot}/clear", {}),
+    ("POST", "/v1/rooms/{room}/plates", {"json": {"name": "p", "boxes": [[1, 1, 1]]}}),
 ]
 
 
@@ -95,7 +118,8 @@ def test_every_route_declares_a_response_model(openapi: dict[str, Any]) -> None:
                          ids=[f"{m} {p} {i}" for i, (m, p, _) in enumerate(REQUESTS)])
 def test_real_response_matches_openapi(client: httpx.Client, openapi: dict[str, Any],
                                        method: str, path: str, kwargs: dict[str, Any]) -> None:
-    r = client.request(method, path, **kwargs)
+    url = path.replace("{room}", "openapi").replace("{robot}", "1")  # templated routes
+    r = client.request(method, url, **kwargs)
     assert r.status_code < 500, r.text
     schema = declared_schema(openapi, method, path, r.status_code)
     jsonschema.validate(r.json(), {**schema, "components": openapi["components"]},
