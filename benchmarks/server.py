@@ -119,6 +119,64 @@ def bench_in_process(rm: Roadmap, n: int, seed: int, db: Path) -> dict[str, Any]
     return out
 
 
+def bench_asgi(db: Path, rm: Roadmap, n: int, seed: int) -> dict[str, Any]:
+    """CPU time (µs) per request of the ASGI app in process, without HTTP: the app called
+    with an HTTP scope, a ``receive`` giving the body and a ``send`` keeping the messages,
+    on the bodies of the HTTP runs (the best of 3 passes of ``n`` requests per route; CPU
+    time, not wall: other work on the machine costs wall time, not this process's CPU)."""
+    from server.app import create_app
+    from server.settings import ServerSettings
+
+    checks, paths = http_bodies(rm, 200, seed)
+    targets = cloud_targets(db, rm, 200, seed)
+    reqs: dict[str, list[tuple[str, bytes, bytes | None]]] = {
+            "check": [("/v1/check", b"", json.dumps(b).encode()) for b in checks],
+            "path": [("/v1/path", b"", json.dumps(b).encode()) for b in paths],
+            "cloud": [(t.split("?")[0], t.split("?")[1].encode(), None) for t in targets]}
+    app = create_app(ServerSettings(db=db))
+
+    async def call(path: str, query: bytes, body: bytes | None) -> int:
+        headers = [(b"host", b"127.0.0.1")]
+        if body is not None:
+            headers += [(b"content-type", b"application/json"),
+                        (b"content-length", str(len(body)).encode())]
+        scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1",
+                 "method": "GET" if body is None else "POST", "scheme": "http",
+                 "path": path, "raw_path": path.encode(), "query_string": query,
+                 "root_path": "", "headers": headers, "client": ("127.0.0.1", 1),
+                 "server": ("127.0.0.1", 80), "state": {}}
+        status = 0
+
+        async def receive() -> Any:
+            return {"type": "http.request", "body": body or b"", "more_body": False}
+
+        async def send(message: Any) -> None:
+            nonlocal status
+            if message["type"] == "http.response.start":
+                status = int(message["status"])
+
+        await app(scope, receive, send)
+        return status
+
+    async def run() -> dict[str, Any]:
+        out: dict[str, Any] = {"requests_per_pass": n}
+        async with app.router.lifespan_context(app):
+            for name, rs in reqs.items():
+                for r in rs:  # warm up: every body once (numba, per-edge caches)
+                    if await call(*r) != 200:
+                        raise RuntimeError(f"{name}: not a 200 in process")
+                best = float("inf")
+                for _ in range(3):
+                    t0 = time.process_time()
+                    for i in range(n):
+                        await call(*rs[i % len(rs)])
+                    best = min(best, (time.process_time() - t0) / n * 1e6)
+                out[name] = best
+        return out
+
+    return asyncio.run(run())
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -560,6 +618,58 @@ Changes (each measured before/after, see the commit messages):
 After: the endpoint itself (occupancy bitset from boxes, two milestone lookups, the AND and
 the response dict) is the largest part of the ASGI time of a check; the rest is uvicorn's
 per-request Python (parsing callbacks, the request task) and the kernel's loopback TCP.
+
+### Second pass
+
+Profiled first (cProfile and per-piece timings of the /v1/check endpoint in process; py-spy
+on a 1-worker server under the closed-loop check load): the endpoint was ~96 µs of a
+~160 µs ASGI check, of which the occupancy bitset from 10-60 boxes ~19 µs (a dozen numpy
+calls on tiny arrays), the cloud lookup ~18 µs (two joint-vector lookups, the edge and its
+wrapped step), ``check_move`` ~19 µs (most benchmark moves collide: the colliding boxes are
+searched, ``contains`` computed twice), the two joint vectors shown ~12 µs. /v1/cloud was
+~300 µs (FastAPI's query parameters, routing, response model validation and dump). Under
+load, the worker's samples: 28 % the ``write`` syscall of the response (the kernel's
+loopback TCP), ~34 % the check endpoint, 7 % the msgspec decoding and model building, 4 %
+uvicorn's parsing callbacks; FastAPI's outer middleware (error, telemetry, body limit)
+~3 %.
+
+Changes (same bytes, same errors; tests compare the front door with FastAPI byte for byte):
+
+- ``Grid.words_from_box_list``: the occupancy boxes of a request summed into the bitset in
+  plain Python ints (19 -> 7 µs for 35 boxes); ``words_from_hex`` without ``unpackbits``;
+  the grid's constant arrays built once; ``bit_index`` / ``contains`` in one pass.
+- ``occupied_boxes``: inside test and bit index in one pass, the occupancy's bits picked
+  with one ``unpackbits`` (``check_move`` 19 -> 9 µs on the benchmark's mostly colliding
+  moves).
+- ``MilestoneIndex.row_of_q``: answers memoised by the exact bytes of the float64 vector
+  (at most 65,536, then it starts again): 3.5 -> 0.6 µs, two per check and per path.
+- The check's joint vectors shown in one call for the whole path.
+- ``GET /v1/cloud`` through the front door: its query parameters read from the route's own
+  FastAPI description (enum / Literal, bounded string, integer 0..max) and decoded only in
+  plain form (anything encoded, repeated, unknown or empty goes to FastAPI, which decides as
+  before); the route returns the bytes FastAPI makes of ``CloudOut`` and keeps those of a
+  stored cloud asked by milestone ids (per supervisor and served roadmap, at most 4,096).
+- The benchmark's /v1/path bodies pin ``resolution: "roadmap"``: since issue 13's default
+  ``auto``, a query the roadmap cannot solve runs the fine fallback (up to
+  ``ROOMBOTS_FALLBACK_MS``), which is not the hot path measured here.
+
+ASGI app in process, CPU µs per request (the (a2) measurement; before = the code of the
+first pass with the benchmark bodies above, run alternately with after on the same loaded
+machine, load average 4.5-5.4):
+
+| route | before (run 1, run 2) | after (run 1, run 2) |
+|---|---|---|
+| /v1/check | 173.5, 165.7 | 134.8, 128.2 |
+| /v1/path | 487.5, 452.2 | 463.0, 412.2 |
+| /v1/cloud | 322.1, 296.6 | 21.3, 21.9 |
+
+Left: /v1/path is now mostly the planner's own kernels (the edge mask over all 86,610
+edges, ~300 µs of a ~410 µs request, and the milestone validity), outside the server;
+per check the cloud lookup's edge search and wrapped step (``Supervisor.edge_move``,
+~9 µs), the msgspec decoding + model building (~12 µs) and FastAPI's outer middleware
+(~10 µs: the front door is inside the error, telemetry and body-limit layers) remain; per
+response the kernel's loopback write (~28 % of a worker's samples) is the largest single
+part and does not shrink with Python changes.
 """
 
 
@@ -581,6 +691,15 @@ def markdown(res: dict[str, Any]) -> str:
         r = a[name]
         lines.append(f"| {name} | {r['p50_ms']:.3f} | {r['p99_ms']:.3f} | {r['mean_ms']:.3f} | "
                      f"{r['edges_checked_mean']:.0f} | {r['statuses']} |")
+    g = res.get("asgi")
+    if g:
+        lines += ["", "## (a2) ASGI app in process", "",
+                  "CPU time per request of the whole ASGI app (front door, middleware, FastAPI "
+                  "where it answers, the endpoint, the response) called in process with a fake "
+                  "receive/send, on the bodies of the HTTP runs (best of 3 passes of "
+                  f"{g['requests_per_pass']} requests; CPU time, not wall).", "",
+                  "| route | CPU per request (µs) |", "|---|---|",
+                  *(f"| /v1/{name} | {g[name]:.1f} |" for name in ROUTES if name in g)]
     h = res.get("http")
     if h:
         lines += ["", "## (b) Over HTTP", "",
@@ -652,6 +771,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--runs", type=int, default=3,
                    help="consecutive HTTP runs, each on a fresh server (default %(default)s)")
+    p.add_argument("--asgi-only", action="store_true",
+                   help="only print the ASGI app's CPU per request in process (writes nothing)")
     args = p.parse_args(argv)
     if args.quick:
         args.queries, args.requests, args.max_seconds, args.runs = 200, 600, 10.0, 1
@@ -662,13 +783,20 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     with open_store(db) as store:
         rm = store.roadmap(args.connection)
+    asgi_n = 300 if args.quick else 2000
+    if args.asgi_only:
+        print(json.dumps(bench_asgi(db, rm, asgi_n, args.seed)))
+        return 0
     res: dict[str, Any] = {
         "db": str(db), "quick": bool(args.quick),
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
                    f"Python {platform.python_version()}",
         "in_process": bench_in_process(rm, args.queries, args.seed, db),
+        "asgi": bench_asgi(db, rm, asgi_n, args.seed),
     }
+    print("ASGI app in process, CPU per request (µs):", {
+        k: round(v, 1) for k, v in res["asgi"].items() if k in ROUTES})
     a = res["in_process"]
     for name in ("astar_mask", "astar_lazy", "greedy_report", "server_astar"):
         r = a[name]
