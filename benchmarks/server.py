@@ -649,7 +649,7 @@ Changes (same bytes, same errors; tests compare the front door with FastAPI byte
   plain form (anything encoded, repeated, unknown or empty goes to FastAPI, which decides as
   before); the route returns the bytes FastAPI makes of ``CloudOut`` and keeps those of a
   stored cloud asked by milestone ids (per supervisor and served roadmap, at most 4,096).
-- The benchmark's /v1/path bodies pin ``resolution: "roadmap"``: since issue 13's default
+- The benchmark's /v1/path bodies pin ``resolution: "roadmap"``: since the new default
   ``auto``, a query the roadmap cannot solve runs the fine fallback (up to
   ``ROOMBOTS_FALLBACK_MS``), which is not the hot path measured here.
 
