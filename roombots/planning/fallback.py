@@ -379,7 +379,6 @@ def fallback_search(
     Entry = tuple[float, int, float, int, int, int, int, bool]
     heap: list[Entry] = []
     tie = 0
-    best_g: dict[int, float] = {}
     closed: dict[int, tuple[int, int, int, float]] = {}  # code -> (parent, kind, index, g)
     steps_of: dict[int, IntArray] = {}
     s_code = int(fine.node_code(s_steps))
@@ -397,10 +396,8 @@ def fallback_search(
             return
         if evaluated:
             best_eval[code] = g
-        else:
-            if g >= best_g.get(code, math.inf):
-                return
-            best_g[code] = g
+        # An unevaluated entry is never pruned by another unevaluated one: that one's edge
+        # (another parent) may turn out blocked.
         tie += 1
         heapq.heappush(heap, (g + _heuristic(ctx, steps_of[code]), tie, g, code, parent, kind,
                               index, evaluated))
@@ -448,9 +445,8 @@ def fallback_search(
             if blocked[k] or c in closed:
                 continue
             ng = g + float(move_cost[k])
-            if ng >= best_eval.get(c, math.inf) or ng >= best_g.get(c, math.inf):
+            if ng >= best_eval.get(c, math.inf):
                 continue
-            best_g[c] = ng
             if c not in steps_of:
                 steps_of[c] = succ[k]
             tie += 1

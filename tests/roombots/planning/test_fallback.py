@@ -181,3 +181,67 @@ def test_bad_arguments_are_value_errors(two_milestones: Roadmap) -> None:
         fallback_search(two_milestones, Row(0), Row(1), occupancy(), FineClouds("PAR"))
     with pytest.raises(ValueError, match="increments"):
         fine.fine_keys(np.zeros((1, 6)), np.full((1, 6), 2))
+
+
+def _eager_dijkstra(rm: Roadmap, occupied: set[tuple[int, int, int]]) -> tuple[float, int]:
+    """This test's own exhaustive search over the lattice's fine moves (every move of a node
+    computed at once, no cache, no keys): (least servo time to the goal or inf, nodes settled).
+    A move whose end pose has an element centre in an occupied box is not free (that element
+    enters the box), so its cloud is not needed."""
+    import heapq
+
+    from roombots.model.kinematics import forward_kinematics
+
+    s = fine.steps_from_rad(rm.q_rad[0])
+    g = fine.steps_from_rad(rm.q_rad[1])
+    assert s is not None and g is not None
+    goal = tuple(g.tolist())
+    dur = fine.move_durations()
+    dist = {tuple(s.tolist()): 0.0}
+    heap = [(0.0, tuple(s.tolist()))]
+    done: set[tuple[int, ...]] = set()
+    while heap:
+        d, n = heapq.heappop(heap)
+        if n in done:
+            continue
+        done.add(n)
+        if n == goal:
+            return d, len(done)
+        here = np.array(n)
+        succ = (here[None, :] + fine.FINE_MOVES) % fine.PERIOD
+        centres = forward_kinematics(fine.rad_from_steps(succ), "SRS").element_centres_root
+        boxes = np.rint(centres / model.BOX).astype(np.int64)
+        ok = [k for k in range(72) if not any(tuple(b) in occupied for b in boxes[k].tolist())]
+        if not ok:
+            continue
+        qa = fine.rad_from_steps(np.repeat(here[None, :], len(ok), axis=0))
+        for k, c in zip(ok, compute_clouds(qa, qa + fine.rad_from_steps(fine.FINE_MOVES[ok]),
+                                           "SRS"), strict=True):
+            if c.self_collision is not None or occupied & {tuple(b) for b in c.boxes.tolist()}:
+                continue
+            m = tuple(succ[k].tolist())
+            if d + dur[k] < dist.get(m, np.inf):
+                dist[m] = d + dur[k]
+                heapq.heappush(heap, (d + dur[k], m))
+    return float("inf"), len(done)
+
+
+def test_fallback_exhausts_the_same_component_as_an_exhaustive_search(
+        two_milestones: Roadmap) -> None:
+    """Everything occupied but the boxes the two roadmap edges sweep, and the obstacle: the
+    fallback answers no_path after expanding exactly the component that an eager exhaustive
+    Dijkstra written here settles (no node lost to lazy evaluation or pruning). (With the face
+    neighbours of those boxes free too, both find the least servo time 1.792 s: checked once
+    by hand, ~30 s of kernel time, too slow for the suite.)"""
+    rm = two_milestones
+    swept = {tuple(b) for e in range(rm.n_edges)
+             for b in GRID.boxes_from_words(rm.words[e]).tolist()}
+    every = GRID.boxes_from_index(np.arange(GRID.n_bits)).tolist()
+    occupied: set[tuple[int, int, int]] = {
+        (b[0], b[1], b[2]) for b in every if tuple(b) not in swept} | {OBSTACLE}
+    occ = GRID.words_from_boxes(np.array(sorted(occupied)))
+    res = fallback_search(rm, Row(0), Row(1), occ, FineClouds("SRS"), "time",
+                          FallbackSettings(budget_s=60.0))
+    best, settled = _eager_dijkstra(rm, occupied)
+    assert res.status is PathStatus.NO_PATH and best == float("inf")
+    assert res.expanded == settled > 1
