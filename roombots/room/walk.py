@@ -762,6 +762,13 @@ def _room_graph(room: Room, roadmap: Roadmap) -> _RoomGraph:
     return _RoomGraph(sites, site_id, pairs // max(n_f, 1), pairs % max(n_f, 1))
 
 
+def prepare_room(room: Room, roadmap: Roadmap) -> int:
+    """Build (and cache, per room and roadmap) the relaxed foothold graph now, instead of on
+    the room's first query; returns its number of footholds."""
+    tables(roadmap)
+    return _room_graph(room, roadmap).n_footholds
+
+
 def _graph_bound(graph: _RoomGraph, goal: WalkGoal, min_move_s: float) -> FloatArray:
     """For every foothold id, a lower bound of the time to the goal (inf: unreachable even
     in the relaxed graph), shape (n_footholds,): a reversed Dijkstra from the footholds
@@ -1342,6 +1349,7 @@ __all__ = [
     "WalkStatus",
     "frame_site_keys",
     "plan_walk",
+    "prepare_room",
     "run_walk_program",
     "shell_boxes",
     "tables",
