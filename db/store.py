@@ -339,9 +339,10 @@ class Store:
         return list(fine["connections"]) if fine is not None else []
 
     def fine_level(self, connection: Connection | str
-                   ) -> tuple[IntArray, IntArray, IntArray, npt.NDArray[np.bool_]] | None:
+                   ) -> tuple[IntArray, IntArray, npt.NDArray[np.int8],
+                              npt.NDArray[np.bool_]] | None:
         """The fine level of a connection type, or ``None`` when it was not built: packed fine
-        keys (K,) sorted, CSR offsets (K + 1,), the boxes (N, 3) in each key's canonical frame
+        keys (K,) sorted, CSR offsets (K + 1,), the boxes (N, 3) int8 in each key's canonical frame
         and whether each move self-collides (K,) (one query, one ``np.frombuffer``)."""
         conn = self._check_connection(connection)
         if conn.value not in self.fine_levels():
@@ -353,7 +354,7 @@ class Store:
         keys, sizes, sc, blobs = zip(*rows, strict=True)
         codes = np.array(keys, dtype=np.int64)
         offsets = np.concatenate([[0], np.cumsum(np.array(sizes, dtype=np.int64))])
-        boxes = np.frombuffer(b"".join(blobs), dtype=np.int8).reshape(-1, 3).astype(np.int64)
+        boxes = np.frombuffer(b"".join(blobs), dtype=np.int8).reshape(-1, 3)
         if len(boxes) != offsets[-1]:
             raise DatabaseError(f"database {self.path}: fine_clouds of {conn.value}: box "
                                 f"counts differ from cloud_size; {rebuild_hint(self.path)}")

@@ -111,17 +111,20 @@ class FineClouds:
         self._lock = threading.Lock()
         self._codes: IntArray = np.zeros(0, dtype=np.int64)
         self._offsets: IntArray = np.zeros(1, dtype=np.int64)
-        self._boxes: IntArray = np.zeros((0, 3), dtype=np.int64)
+        self._boxes: npt.NDArray[np.integer] = np.zeros((0, 3), dtype=np.int8)
         self._self: npt.NDArray[np.bool_] = np.zeros(0, dtype=bool)
         self.computed = 0
 
     def load(self, codes: npt.ArrayLike, offsets: npt.ArrayLike, boxes: npt.ArrayLike,
              self_collides: npt.ArrayLike) -> None:
         """Use stored clouds: sorted packed keys (K,), CSR offsets (K + 1,) into ``boxes``
-        (N, 3) (canonical frame), and whether each move self-collides (K,)."""
+        (N, 3) (canonical frame; any integer dtype, kept as given: int8 from the store), and
+        whether each move self-collides (K,)."""
         c = np.asarray(codes, dtype=np.int64)
         o = np.asarray(offsets, dtype=np.int64)
-        b = np.asarray(boxes, dtype=np.int64).reshape(-1, 3)
+        b = np.asarray(boxes).reshape(-1, 3)
+        if not np.issubdtype(b.dtype, np.integer):
+            raise ValueError(f"fine level: expected integer boxes, got dtype {b.dtype}")
         s = np.asarray(self_collides, dtype=bool)
         if o.shape != (len(c) + 1,) or s.shape != (len(c),) or (len(o) and o[-1] != len(b)):
             raise ValueError("fine level: expected codes (K,), offsets (K+1,) ending at the "
@@ -144,7 +147,7 @@ class FineClouds:
             i = int(np.searchsorted(self._codes, code))
             if i < len(self._codes) and int(self._codes[i]) == code:
                 lo, hi = int(self._offsets[i]), int(self._offsets[i + 1])
-                return FineCloud(self._boxes[lo:hi], bool(self._self[i]))
+                return FineCloud(self._boxes[lo:hi].astype(np.int64), bool(self._self[i]))
         with self._lock:
             hit = self._cache.get(code)
             if hit is not None:
