@@ -251,8 +251,17 @@ class _Occupied:
         """Whether a canonical cloud (M, 3), turned ``turns`` times, meets the occupancy."""
         if not len(boxes):
             return False
-        b = np.clip(boxes + self.pad + 1, 0, 2 * self.pad + 2)
+        b = boxes + (self.pad + 1)
+        if int(b.min()) < 0 or int(b.max()) > 2 * self.pad + 2:  # beyond: never occupied
+            b = np.clip(b, 0, 2 * self.pad + 2)
         return bool(self.turned[turns][b[:, 0], b[:, 1], b[:, 2]].any())
+
+    def hits_many(self, boxes: IntArray) -> npt.NDArray[np.bool_]:
+        """Whether each of N sets of boxes (N, K, 3) (root frame) meets the occupancy, (N,)."""
+        b = boxes + (self.pad + 1)
+        if int(b.min()) < 0 or int(b.max()) > 2 * self.pad + 2:
+            b = np.clip(b, 0, 2 * self.pad + 2)
+        return np.asarray(self.turned[0][b[..., 0], b[..., 1], b[..., 2]].any(axis=-1))
 
     def hits_root(self, boxes: IntArray) -> IntArray:
         """The occupied boxes of a root-frame cloud (M, 3), shape (K, 3)."""
@@ -278,7 +287,6 @@ class _Ctx:
     goal_steps: IntArray
     goal_code: int
     h_scale: FloatArray  # (6,) per-joint weight of the heuristic
-    blocked: dict[int, bool] = field(default_factory=dict)
     checked: int = 0
     computed: int = 0
     reused: int = 0
@@ -295,25 +303,46 @@ def _heuristic(ctx: _Ctx, steps: IntArray) -> float:
     return float((d * ctx.h_scale).max())
 
 
-def _nodes_blocked(ctx: _Ctx, steps: IntArray) -> npt.NDArray[np.bool_]:
-    """Whether each node (N, 6) has an element centre in an occupied box (cached)."""
-    codes = fine.node_code(steps).tolist()
-    out = np.zeros(len(codes), dtype=bool)
-    todo = [i for i, c in enumerate(codes) if c not in ctx.blocked]
-    if todo and len(ctx.occ.boxes):
-        centres = forward_kinematics(fine.rad_from_steps(steps[todo]),
-                                     ctx.roadmap.connection).element_centres_root
-        boxes = np.rint(centres / model.BOX).astype(np.int64)  # (T, 4, 3)
-        b = np.clip(boxes + ctx.occ.pad + 1, 0, 2 * ctx.occ.pad + 2)
-        hit = ctx.occ.turned[0][b[..., 0], b[..., 1], b[..., 2]].any(axis=1)
-        for i, hv in zip(todo, hit.tolist(), strict=True):
-            ctx.blocked[codes[i]] = bool(hv)
-    elif todo:
-        for i in todo:
-            ctx.blocked[codes[i]] = False
-    for i, c in enumerate(codes):
-        out[i] = ctx.blocked[c]
-    return out
+class _NodeBoxes:
+    """The element boxes (box of each element centre) of the lattice's nodes of one
+    connection type, computed by forward kinematics on first need and kept (shared by every
+    query): shape (82,944, 4, 3) int8 and a known mask."""
+
+    def __init__(self, connection: Connection) -> None:
+        self.connection = connection
+        self.boxes = np.zeros((fine.N_NODES, 4, 3), dtype=np.int8)
+        self.known = np.zeros(fine.N_NODES, dtype=bool)
+
+    def of(self, codes: IntArray, steps: IntArray) -> IntArray:
+        """Element boxes of nodes ``codes`` (N,) with steps (N, 6), shape (N, 4, 3) int64."""
+        todo = ~self.known[codes]
+        if todo.any():
+            centres = forward_kinematics(fine.rad_from_steps(steps[todo]),
+                                         self.connection).element_centres_root
+            self.boxes[codes[todo]] = np.rint(centres / model.BOX).astype(np.int8)
+            self.known[codes[todo]] = True
+        return self.boxes[codes].astype(np.int64)
+
+
+_NODE_BOXES: dict[Connection, _NodeBoxes] = {}
+_NODE_LOCK = threading.Lock()
+
+
+def _node_boxes(connection: Connection) -> _NodeBoxes:
+    with _NODE_LOCK:
+        nb = _NODE_BOXES.get(connection)
+        if nb is None:
+            nb = _NodeBoxes(connection)
+            _NODE_BOXES[connection] = nb
+        return nb
+
+
+def _nodes_blocked(ctx: _Ctx, steps: IntArray, codes: IntArray) -> npt.NDArray[np.bool_]:
+    """Whether each node (N, 6) (codes (N,)) has an element centre in an occupied box."""
+    if not len(ctx.occ.boxes):
+        return np.zeros(len(codes), dtype=bool)
+    boxes = _node_boxes(ctx.roadmap.connection).of(codes, steps)  # (N, 4, 3)
+    return ctx.occ.hits_many(boxes)
 
 
 def fallback_search(
@@ -439,8 +468,9 @@ def fallback_search(
             break
         here = steps_of[code]
         succ = np.mod(here[None, :] + fine.FINE_MOVES, fine.PERIOD)
-        blocked = _nodes_blocked(ctx, succ)
-        succ_codes = fine.node_code(succ).tolist()
+        succ_arr = fine.node_code(succ)
+        blocked = _nodes_blocked(ctx, succ, succ_arr).tolist()
+        succ_codes = succ_arr.tolist()
         d = np.abs(_wrap_steps(ctx.goal_steps[None, :] - succ))
         hs = (d * ctx.h_scale[None, :]).max(axis=1).tolist()
         for k in range(len(fine.FINE_MOVES)):
