@@ -358,6 +358,12 @@ class LiftResult:
     solve_time_s: float
     waypoint_times_s: tuple[float, ...]
     """Solve time per plate waypoint (leg): the grip search's share plus the leg's own."""
+    grip_search_s: float = 0.0
+    """Of ``solve_time_s``: the grip search (candidates and their continuation along the
+    plate's path)."""
+    servo_s: float = 0.0
+    """Of ``solve_time_s``: timing, the projection at every servo step, the servo law and
+    the constraint check (after the grip search)."""
 
     @property
     def ok(self) -> bool:
@@ -387,20 +393,44 @@ def _grip_targets(plate: LargePlate, poses: FloatArray, connector: str, roll: in
     return c
 
 
+CONTINUATION_BLOCK: int = 8
+"""Samples of the plate's path projected at once by the continuation (then one at a time
+where a block fails)."""
+
+
 def _continue(arm: Arm, targets: FloatArray, q_start: FloatArray, settings: LiftSettings
               ) -> FloatArray | None:
     """Continuation along targets (K, 4, 4) from ``q_start`` (6,): q (K, 6) or ``None``."""
     out = np.empty((len(targets), 6))
     q_prev = q_start
     q_prev2: FloatArray | None = None
-    for k in range(len(targets)):
-        seed = q_prev if q_prev2 is None else 2 * q_prev - q_prev2
-        q, pe, ae = newton(arm, targets[k:k + 1], seed[None], settings)
-        if (pe[0] > 1e3 * settings.newton_tolerance or ae[0] > 1e3 * settings.newton_tolerance
-                or np.abs(q[0] - q_prev).max() > settings.max_joint_jump):
-            return None
-        out[k] = q[0]
-        q_prev2, q_prev = q_prev, q[0]
+    limit = 1e3 * settings.newton_tolerance
+    k = 0
+    while k < len(targets):
+        # A block of the next samples at once, each seeded by the linear predictor; kept if
+        # every sample converges and no step between consecutive samples (from q_prev) is a
+        # branch jump, the same acceptance as one sample at a time (the fallback).
+        n = min(CONTINUATION_BLOCK, len(targets) - k)
+        if n > 1:
+            vel = np.zeros(6) if q_prev2 is None else q_prev - q_prev2
+            seed = q_prev[None] + np.arange(1, n + 1)[:, None] * vel[None]
+            q, pe, ae = newton(arm, targets[k:k + n], seed, settings)
+            steps = np.abs(np.diff(np.concatenate([q_prev[None], q]), axis=0)).max(axis=1)
+            if (pe <= limit).all() and (ae <= limit).all() and \
+                    (steps <= settings.max_joint_jump).all():
+                out[k:k + n] = q
+                q_prev2, q_prev = (q[-2] if n > 1 else q_prev), q[-1]
+                k += n
+                continue
+        for _ in range(n):
+            seed1 = q_prev if q_prev2 is None else 2 * q_prev - q_prev2
+            q, pe, ae = newton(arm, targets[k:k + 1], seed1[None], settings)
+            if (pe[0] > limit or ae[0] > limit
+                    or np.abs(q[0] - q_prev).max() > settings.max_joint_jump):
+                return None
+            out[k] = q[0]
+            q_prev2, q_prev = q_prev, q[0]
+            k += 1
     _t, _rot, centre = arm.frames(out)
     el = centre[:, ::2]
     for a, b in ((0, 2), (0, 3), (1, 3)):  # non-adjacent elements closer than a box overlap
@@ -729,7 +759,7 @@ def plan_lift(
         max_position_error=max_pe, max_angle_error=max_ae, key_poses=key,
         connectors=(names[0], names[1]), grip_rolls=rolls, clouds=tuple(chunks),
         collisions=tuple(collisions), program=text, solve_time_s=solve_s,
-        waypoint_times_s=per_leg)
+        waypoint_times_s=per_leg, grip_search_s=t_cont - t_grip, servo_s=t_track - t_cont)
 
 
 def _phase_names(blocks: list[FloatArray], legs: list[tuple[int, PlateSegment]],
@@ -744,11 +774,25 @@ def _phase_names(blocks: list[FloatArray], legs: list[tuple[int, PlateSegment]],
 
 
 def _mid_poses(poses: FloatArray) -> FloatArray:
+    """Poses (T-1, 4, 4) half-way between consecutive poses (T, 4, 4): the origin's midpoint
+    and half the shortest rotation between the frames (as :meth:`PlateSegment.poses` at
+    s = 1/2), vectorised."""
     if len(poses) < 2:
         return np.zeros((0, 4, 4))
-    out = np.empty((len(poses) - 1, 4, 4))
-    for k in range(len(out)):
-        out[k] = PlateSegment("", poses[k], poses[k + 1]).poses(np.array([0.5]))[0]
+    a, b = poses[:-1], poses[1:]
+    rel = a[:, :3, :3].swapaxes(1, 2) @ b[:, :3, :3]
+    half = 0.5 * rotvec(rel)
+    angle = np.linalg.norm(half, axis=1)
+    k = half / np.where(angle > 1e-300, angle, 1.0)[:, None]
+    kx = np.zeros((len(k), 3, 3))
+    kx[:, 0, 1], kx[:, 0, 2], kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    kx[:, 1, 0], kx[:, 2, 0], kx[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
+    s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
+    r_half = np.eye(3)[None] + s * kx + (1.0 - c) * (kx @ kx)
+    out = np.zeros((len(a), 4, 4))
+    out[:, :3, :3] = a[:, :3, :3] @ r_half
+    out[:, :3, 3] = 0.5 * (a[:, :3, 3] + b[:, :3, 3])
+    out[:, 3, 3] = 1.0
     return out
 
 
