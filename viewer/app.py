@@ -32,6 +32,7 @@ from viewer.animation import (
 from viewer.client import (
     CloudReply,
     GridInfo,
+    LiftReply,
     Milestone,
     PathReply,
     ProgramReply,
@@ -89,6 +90,80 @@ def plate_demo() -> PlateDemo:
                      "the hand-over of roombots.programs.handover")
 
 
+LIFT_DEMO_PROGRAM = """lift 0.2
+turn -8
+lift -0.14
+carry 0 0.03
+put
+"""
+"""The cooperative lift demo (issue 16): the largest lift, turn and carry the fixed footholds
+allow together (docs/lift.md, "What the geometry allows")."""
+LIFT_DEMO_GRIP_ABOVE: tuple[float, ...] = (-0.582339001, 1.443815421, 1.337634435,
+                                           -2.495153643, 0.127230015, -0.570949614)
+"""Both robots' start joints (rad): their free end connectors 4 cm above their plate
+connectors (symmetric stance: the same joints); they come down, lock, lift, unlock, depart."""
+
+
+@dataclass(frozen=True)
+class LiftDemo:
+    """The cooperative lift demo: the ``POST /v1/lifts`` request (room frame) and where the
+    room is drawn: room box ``origin`` (3,) at the viewer's box (0, 0, -1) + (0, 0, 1), i.e.
+    the room's floor row on the viewer's floor row ``k = -1``.
+
+    Attributes:
+        body: the request, units rad.
+        origin: room box drawn at the viewer's box (0, 0, 0), shape (3,).
+        roots: each robot's root frame in the room (4, 4), shape (2, 4, 4).
+        plate_size: (lx, ly, t) in m.
+    """
+
+    body: dict[str, Any]
+    origin: IntArray
+    roots: FloatArray
+    plate_size: tuple[float, float, float]
+
+    def room2viewer(self) -> FloatArray:
+        """(4, 4): room coordinates to the viewer's world (a translation by whole boxes)."""
+        t = np.eye(4)
+        t[:3, 3] = -self.origin * model.BOX
+        return t
+
+
+def lift_demo() -> LiftDemo:
+    """Two metamodules on C0X floor sites 1.5 boxes beyond the connectors of a 0.44 × 0.22
+    plate lying under room box (6, 3, 1) (docs/lift.md's working set-up)."""
+    from roombots.room import builders
+    from roombots.room.footholds import Foothold, cloud2world
+    from roombots.room.room import Room
+
+    room = builders.floor(Room.empty((13, 7, 6)))
+    sites = ((3, 3, 1, 0, 0, -1, 1), (9, 3, 1, 0, 0, -1, 3))
+    roots = np.stack([cloud2world(Foothold.on(room, "C0X", s)).matrix() for s in sites])
+    size = (0.44, 0.22, 0.0016)
+    body: dict[str, Any] = {
+        "connection": "SRS", "units": "rad", "room": room.to_json(),
+        "plate": {"size": list(size), "at": [6.0, 3, 1]},
+        "robots": [{"fixed": "C0X", "site": list(s), "q": list(LIFT_DEMO_GRIP_ABOVE)}
+                   for s in sites],
+        "target": {"program": LIFT_DEMO_PROGRAM},
+    }
+    return LiftDemo(body, np.array([6, 3, 1], dtype=np.int64), roots, size)
+
+
+def timeline_from_lift(reply: LiftReply, origin: npt.ArrayLike) -> Timeline:
+    """Robot 0's joints over the lift's servo steps (robot 1's and the plate's are read from
+    the reply by sample), one step per cloud chunk whose cloud is both robots' and the
+    plate's boxes moved by ``-origin`` (3,) into the viewer's boxes."""
+    o = np.asarray(origin, dtype=np.int64)
+    starts = np.array([c.t_start for c in reply.clouds], dtype=np.float64)
+    clouds = tuple(np.concatenate([c.robots[0], c.robots[1], c.plate]).reshape(-1, 3) - o
+                   for c in reply.clouds)
+    step = (np.searchsorted(starts, reply.times, side="right") - 1).clip(0) if len(starts) \
+        else np.zeros(len(reply.times), dtype=np.int64)
+    return Timeline(times=reply.times, q=reply.q[:, 0], step=step.astype(np.int64),
+                    step_starts=starts, step_clouds=clouds, label="lift")
+
+
 @dataclass(frozen=True)
 class ViewerSettings:
     """Defaults of the viewer."""
@@ -114,6 +189,7 @@ class ViewerState:
     last_path: PathReply | None = None
     last_cloud: CloudReply | None = None
     last_program: ProgramReply | None = None
+    last_lift: LiftReply | None = None
     last_error: str | None = None
     requests: int = 0
     status: str = "connecting"
@@ -132,6 +208,8 @@ class ViewerApp:
         self.state = ViewerState()
         self._busy = threading.Lock()
         self._names: dict[str, tuple[float, ...]] = {}
+        self._lift: tuple[LiftDemo, LiftReply] | None = None
+        self._lift_robot: int | None = None
         self.scene: RobotScene | None = None
         self.player = Player(self._on_frame)
         self._build_gui()
@@ -190,6 +268,11 @@ class ViewerApp:
                 "Plate demo", hint="Report 2.5: lift a plate from the floor with the virtual "
                 "connector approach, carry it over and put it down (runs /v1/programs).",
             )
+            self.lift_btn = gui.add_button(
+                "Cooperative lift", hint="Issue 16: two metamodules pick up a 0.44 m plate, "
+                "lift it 20 cm, turn it, carry it and put it down, clouds shown (runs "
+                "/v1/lifts).",
+            )
 
         self.reconnect_btn.on_click(lambda _: self._run(self.reload))
         self.connection_dd.on_update(lambda _: self._run(self._change_connection))
@@ -203,6 +286,7 @@ class ViewerApp:
         self.cloud_btn.on_click(lambda _: self._run(self.show_cloud))
         self.program_btn.on_click(lambda _: self._run(self.run_program))
         self.plate_btn.on_click(lambda _: self._run(self.plate_demo))
+        self.lift_btn.on_click(lambda _: self._run(self.lift_demo))
         self.playback.on_click(
             lambda ev: self.player.play() if ev.target.value == "Play" else self.player.pause()
         )
@@ -498,6 +582,46 @@ class ViewerApp:
         self.result_md.content += f"\n\n*Plate demo: {demo.note}.*"
         return reply
 
+    def lift_demo(self) -> LiftReply:
+        """``/v1/lifts`` of :func:`lift_demo`: draw the second metamodule and the large plate,
+        animate both robots and the plate, and show the clouds chunk by chunk."""
+        demo = lift_demo()
+        self.result_md.content = "*Planning the cooperative lift …*"
+        reply = self.client.lift(demo.body)
+        self.state.last_lift = reply
+        self.state.last_error = None
+        pe = "—" if reply.max_position_error is None else f"{reply.max_position_error * 1e3:.4f}"
+        ae = "—" if reply.max_angle_error is None else \
+            f"{np.degrees(reply.max_angle_error):.4f}"
+        self.result_md.content = (
+            f"**Cooperative lift: {reply.status}** — {reply.reason}; "
+            f"{len(reply.times)} servo steps, {len(reply.clouds)} cloud chunks, constraint "
+            f"error ≤ {pe} mm / {ae}°\n\n`" + " / ".join(reply.program.split("\n")).strip(" /")
+            + "`")
+        if self.scene is None or not len(reply.times):
+            return reply
+        self._lift = (demo, reply)
+        if self._lift_robot is None or self._lift_robot >= len(self.scene.robots):
+            self._lift_robot = self.scene.add_metamodule("SRS")
+        self.scene.set_cloud(None)
+        self._play(timeline_from_lift(reply, demo.origin))
+        return reply
+
+    def _show_lift(self, t: float) -> None:
+        assert self.scene is not None and self._lift is not None
+        demo, reply = self._lift
+        k = int(np.searchsorted(reply.times, t + 1e-9, side="right")) - 1
+        k = min(max(k, 0), len(reply.times) - 1)
+        shift = demo.room2viewer()
+        self.scene.set_pose(0, reply.q[k, 0], backward=False, root2world=shift @ demo.roots[0])
+        if self._lift_robot is not None:
+            self.scene.set_pose(self._lift_robot, reply.q[k, 1], backward=False,
+                                root2world=shift @ demo.roots[1])
+        if "lift" not in self.scene.plates:
+            self.scene.add_large_plate("lift", demo.plate_size, shift @ reply.plate_poses[k])
+        else:
+            self.scene.set_plate_pose("lift", shift @ reply.plate_poses[k])
+
     # --- animation -----------------------------------------------------------
     def _play(self, timeline: Timeline) -> None:
         if self.scene is not None:
@@ -510,7 +634,9 @@ class ViewerApp:
         if self.scene is None:
             return
         tl = self.player.timeline
-        if tl is not None and tl.label == "program":
+        if tl is not None and tl.label == "lift" and self._lift is not None:
+            self._show_lift(t)
+        elif tl is not None and tl.label == "program":
             backward, root2world = tl.root_at(t)
             self.scene.set_pose(0, q, backward=backward,
                                 root2world=np.eye(4) if root2world is None else root2world)

@@ -310,6 +310,81 @@ class SupervisorClient:
             issues=tuple(data.get("issues") or []),
         )
 
+    def lift(self, body: dict[str, Any]) -> LiftReply:
+        """``POST /v1/lifts`` (docs/api.md, "Lifts"): a cooperative lift of a large plate by
+        two metamodules; ``body`` is the request, its ``units`` forced to rad."""
+        data = self._request("POST", "/v1/lifts", body={**body, "units": "rad"})
+        return lift_reply(data)
+
+
+@dataclass(frozen=True)
+class LiftCloud:
+    """One chunk of a lift's clouds (room boxes): both robots' bodies and the plate."""
+
+    t_start: float
+    t_end: float
+    robots: tuple[IntArray, IntArray]
+    plate: IntArray
+
+
+@dataclass(frozen=True)
+class LiftReply:
+    """``POST /v1/lifts`` (joints in rad, room frame).
+
+    Attributes:
+        status: ``ok``, ``out_of_reach``, ``no_consistent_ik``, ``collision``,
+            ``violation_over_tolerance``; ``reason`` says why.
+        times: servo step times (s), shape (T,).
+        q: both robots' joints at every step, shape (T, 2, 6).
+        plate_poses: the plate's pose at every step, shape (T, 4, 4).
+        grip: the interval (s) during which both connectors hold the plate, or ``None``.
+        max_position_error / max_angle_error: the constraint error over the motion (m, rad).
+    """
+
+    status: str
+    reason: str
+    times: FloatArray
+    q: FloatArray
+    plate_poses: FloatArray
+    grip: tuple[float, float] | None
+    max_position_error: float | None
+    max_angle_error: float | None
+    clouds: tuple[LiftCloud, ...]
+    phases: tuple[dict[str, Any], ...]
+    program: str
+
+
+def lift_reply(data: dict[str, Any]) -> LiftReply:
+    """Parse the JSON of ``POST /v1/lifts`` (units rad) into a :class:`LiftReply`."""
+    what = "POST /v1/lifts"
+    traj = data.get("trajectory") or {}
+    times = np.asarray(traj.get("times") or [], dtype=np.float64).reshape(-1)
+    q = np.asarray(traj.get("q") or [], dtype=np.float64).reshape(-1, 2, 6)
+    poses = np.asarray(data.get("plate_poses") or [], dtype=np.float64).reshape(-1, 4, 4)
+    if not len(times) == len(q) == len(poses):
+        raise SupervisorError(f"{what}: expected as many times, joint pairs and plate poses, "
+                              f"got {len(times)}, {len(q)} and {len(poses)}")
+    clouds = []
+    for c in data.get("clouds") or []:
+        rb = c.get("robots") or [[], []]
+        if len(rb) != 2:
+            raise SupervisorError(f"{what}: expected 2 robot clouds per chunk, got {len(rb)}")
+        clouds.append(LiftCloud(float(c["t_start"]), float(c["t_end"]),
+                                (_boxes_array(rb[0], f"{what}: clouds[].robots[0]"),
+                                 _boxes_array(rb[1], f"{what}: clouds[].robots[1]")),
+                                _boxes_array(c.get("plate"), f"{what}: clouds[].plate")))
+    grip = data.get("grip")
+    err = data.get("max_constraint_error") or {}
+    return LiftReply(
+        status=str(data.get("status", "")), reason=str(data.get("reason", "")),
+        times=times, q=q, plate_poses=poses,
+        grip=None if grip is None else (float(grip[0]), float(grip[1])),
+        max_position_error=None if err.get("position_m") is None else float(err["position_m"]),
+        max_angle_error=None if err.get("angle_rad") is None else float(err["angle_rad"]),
+        clouds=tuple(clouds), phases=tuple(data.get("phases") or []),
+        program=str(data.get("program", "")),
+    )
+
 
 def _roots(value: Any, n: int) -> IntArray | None:
     if value is None:

@@ -136,6 +136,8 @@ class Plate:
     handle: Any
     plate2world: FloatArray
     carrier: tuple[int, int] | None = None
+    thickness: float = model.PLATE_SIZE[2]
+    """Slab thickness (m): the frame's origin is on the top face."""
 
 
 class RobotScene:
@@ -363,6 +365,28 @@ class RobotScene:
             self._place_plate(plate, pose)
             return plate
 
+    def add_large_plate(self, name: str, size: tuple[float, float, float],
+                        plate2world: npt.ArrayLike) -> Plate:
+        """A large plate (issue 16) ``size = (lx, ly, t)`` (m) at ``plate2world`` (4, 4): the
+        frame of :mod:`roombots.room.lift_plate` (origin at the centre of the top face, x the
+        top face's normal, y along ``lx``, z along ``ly``)."""
+        pose = np.asarray(plate2world, dtype=np.float64)
+        if pose.shape != (4, 4):
+            raise ValueError(f"plate2world: expected shape (4, 4), got {pose.shape}")
+        lx, ly, t = (float(v) for v in size)
+        if not all(v > 0 and np.isfinite(v) for v in (lx, ly, t)):
+            raise ValueError(f"size: expected 3 positive sizes (lx, ly, t), got {size}")
+        with self._lock:
+            if name in self.plates:
+                self.plates[name].handle.remove()
+            handle = self.server.scene.add_box(
+                f"/plates/{name}", color=self.settings.plate_colour, dimensions=(t, lx, ly),
+            )
+            plate = Plate(name, handle, pose, thickness=t)
+            self.plates[name] = plate
+            self._place_plate(plate, pose)
+            return plate
+
     def clear_plates(self) -> None:
         """Remove every plate."""
         with self._lock:
@@ -393,7 +417,7 @@ class RobotScene:
     def _place_plate(self, plate: Plate, plate2world: FloatArray) -> None:
         plate.plate2world = plate2world
         rot = plate2world[:3, :3]
-        centre = plate2world[:3, 3] - rot[:, 0] * (model.PLATE_SIZE[2] / 2.0)
+        centre = plate2world[:3, 3] - rot[:, 0] * (plate.thickness / 2.0)
         plate.handle.wxyz = wxyz_from_matrix(rot)
         plate.handle.position = centre
 
