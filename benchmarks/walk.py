@@ -32,6 +32,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMB
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import math  # noqa: E402
 import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -57,7 +58,7 @@ from roombots.room.walk import (  # noqa: E402
     prepare_room,
     run_walk_program,
 )
-from roombots.room.walk_baseline import baseline_walk  # noqa: E402
+from roombots.room.walk_baseline import BaselineResult, baseline_walk  # noqa: E402
 
 PEER = {"wall-5x5x4": 15.2, "bridge-8x6x4": 560.0, "furniture-8x8x4": 297.0,
         "furniture-10x10x10": 1009.0}
@@ -101,7 +102,8 @@ def run_room(name: str, store: Any, n: int, seed: int, baseline_s: float,
     rows: list[dict[str, Any]] = []
     for k, (start, goal) in enumerate(pairs):
         res = plan_walk(room, start, goal, roadmap, cloud_settings=store.cloud_settings)
-        base = baseline_walk(room, start, goal, roadmap, max_s=baseline_s)
+        base = (baseline_walk(room, start, goal, roadmap, max_s=baseline_s) if baseline_s > 0
+                else BaselineResult("skipped", math.inf, 0, 0.0))
         row: dict[str, Any] = {
             "start": {"fixed": start.fixed.value, "site": list(start.site),
                       "q_move": np.rint(model.move_from_rad(start.q_rad)).tolist()},
@@ -205,6 +207,16 @@ def markdown(out: dict[str, Any]) -> str:
             f"{f(s['time_ms_p50'])} | {f(s['time_ms_p99'])} | {f(s['found_time_ms_p50'])} | "
             f"{f(s['walk_s_p50'], 1)} / {f(s['walk_s_max'], 1)} | {s['run_problems']} | "
             f"{'–' if s['peer_s'] is None else s['peer_s']} |")
+    rechecked = [r["summary"] for r in out["rooms"] if "recheck" in r["summary"]]
+    if rechecked:
+        lines += ["", "Re-check of the pairs the planner did not solve and the capped baseline "
+                  "could not decide, with a larger cap (a baseline `found` there would be a "
+                  "mismatch, and is counted in the table):", ""]
+        for s in rechecked:
+            c = s["recheck"]
+            lines.append(f"- {s['room']}: {c['pairs']} pairs, baseline ({c['cap_s']:g} s): "
+                         f"{c['found']} found, {c['no_path']} no_path, {c['limit_reached']} "
+                         f"still capped")
     lines += [
         "",
         "- **mismatches**: pairs the baseline solved and the planner did not (the planner must "
@@ -228,11 +240,37 @@ def markdown(out: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def recheck(path: Path, db: str, cap: float) -> int:
+    out = json.loads(path.read_text())
+    store = open_store(db)
+    roadmap = store.roadmap("SRS")
+    for r in out["rooms"]:
+        room = preset(r["summary"]["room"])
+        counts = {"pairs": 0, "found": 0, "no_path": 0, "limit_reached": 0}
+        for q in r["queries"]:
+            if q["status"] == "found" or q["baseline"] != "limit_reached":
+                continue
+            start = WalkStart(Fixed(q["start"]["fixed"]), tuple(q["start"]["site"]),
+                              model.rad_from_move(np.asarray(q["start"]["q_move"], float)))
+            base = baseline_walk(room, start, WalkGoal(tuple(q["goal"])), roadmap, max_s=cap)
+            q["baseline_recheck"] = {"status": base.status, "cap_s": cap,
+                                     "elapsed_s": base.elapsed_s}
+            counts["pairs"] += 1
+            counts[base.status] = counts.get(base.status, 0) + 1
+            print(f"  {room.name}: planner {q['status']}, baseline ({cap:g} s) {base.status}",
+                  flush=True)
+        r["summary"]["recheck"] = {"cap_s": cap, **counts}
+        r["summary"]["mismatches"] += counts["found"]
+    path.write_text(json.dumps(out, indent=1) + "\n")
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--pairs", type=int, default=100)
     ap.add_argument("--seed", type=int, default=14)
-    ap.add_argument("--baseline-s", type=float, default=20.0)
+    ap.add_argument("--baseline-s", type=float, default=20.0,
+                    help="the baseline's time cap per pair (0: no baseline)")
     ap.add_argument("--rooms", nargs="+", default=list(PRESETS), choices=list(PRESETS))
     ap.add_argument("--db", default=str(REPO / "db" / "roombots.sqlite"))
     ap.add_argument("--out", default=str(REPO / "benchmarks" / "out" / "walk.json"))
@@ -240,7 +278,13 @@ def main() -> int:
     ap.add_argument("--merge", nargs="+", metavar="JSON",
                     help="only merge the rooms of these outputs (runs split over processes) "
                     "into --out and --md")
+    ap.add_argument("--recheck", metavar="JSON",
+                    help="only re-run the baseline with --baseline-s on the pairs of this "
+                    "output that the planner did not solve and the baseline was capped on "
+                    "(are they mismatches?), and write the output back")
     args = ap.parse_args()
+    if args.recheck:
+        return recheck(Path(args.recheck), args.db, args.baseline_s)
     if args.merge:
         parts = [json.loads(Path(p).read_text()) for p in args.merge]
         merged = dict(parts[0])

@@ -74,6 +74,7 @@ from roombots.programs.docking import (
     ApproachStatus,
     Chain,
     Goal,
+    docking_angle,
     plan_approach,
 )
 from roombots.room.footholds import (
@@ -1010,11 +1011,19 @@ def _approach(conn: Connection, backward: bool, a_move: IntArray, b_move: IntArr
         return hit
     q0 = model.rad_from_move(a_move.astype(np.float64))
     qf = model.rad_from_move(b_move.astype(np.float64))
+    chain = Chain(conn, backward)
+    # The rule of 2.4 first, as plan_approach decides it (the direct move's docking angle onto
+    # the final frame): under the threshold the runner goes direct, the roadmap's own edge.
+    direct = docking_angle(np.stack([q0, qf]), chain.free_frames(qf)[0], chain,
+                           DEFAULT_DOCKING, cloud_settings.motion)
+    if direct.angle < DEFAULT_DOCKING.vc_threshold:
+        out: tuple[str, FloatArray, list[Any]] = ("direct", np.stack([q0, qf]), [])
+        _APPROACH_CACHE[key] = out
+        return out
     plan = plan_approach(q0, Goal(q_final=qf), ApproachMethod.VC_RULE,
-                         Chain(conn, backward), DEFAULT_DOCKING, cloud_settings.motion,
-                         measure=False)
+                         chain, DEFAULT_DOCKING, cloud_settings.motion, measure=False)
     if plan.status is not ApproachStatus.OK:
-        out: tuple[str, FloatArray, list[Any]] = ("fallback", plan.waypoints, [])
+        out = ("fallback", plan.waypoints, [])
     else:
         wp = plan.waypoints
         cq = wp[:, ::-1].copy() if backward else wp
@@ -1096,7 +1105,12 @@ def _build(search: _Search, start: WalkStart, goal: WalkGoal,
                 used, wp, acl = _approach(conn, backward, np.rint(q_path_move[-2]).astype(
                     np.int64), np.rint(q_path_move[-1]).astype(np.int64), cloud_settings)
                 search.clouds_checked += len(acl)
-                if used != "fallback":
+                if used == "direct":  # the rule goes direct: the roadmap's edge, checked
+                    approach = used
+                    b = q_path_move[-1]
+                    move_lines[-1] = (_move_line("movebwVC", b[::-1]) if backward
+                                      else _move_line("moveVC", b))
+                elif used != "fallback":
                     boxes = [p.apply(c.boxes) for c in acl]
                     free = all(not room.is_solid(b).any() for b in boxes) and all(
                         c.self_collision is None for c in acl)
