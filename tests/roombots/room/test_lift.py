@@ -166,3 +166,37 @@ def test_bad_input_is_a_value_error() -> None:
     with pytest.raises(ValueError, match="max_duration_s"):
         plan_lift(ROOM, PLATE, robots(), "lift 0.1\nput\n",
                   LiftSettings(clouds=False, max_duration_s=0.5))
+
+
+def test_half_way_poses_and_block_continuation_equal_the_one_at_a_time_versions() -> None:
+    import roombots.room.lift as L
+    from roombots import model
+    from roombots.room.lift_plate import PlateSegment
+
+    # half-way poses: the vectorised form equals the segment's own interpolation at s = 1/2
+    rest = PLATE.rest2world()
+    legs = L.program_segments(parse_lift_program("lift 0.1\ncarry 0.02 -0.01\nturn 30\nput\n"),
+                              rest)
+    poses = np.concatenate([seg.poses(np.linspace(0, 1, 7)) for _l, seg in legs])
+    ref = np.stack([PlateSegment("", poses[k], poses[k + 1]).poses(np.array([0.5]))[0]
+                    for k in range(len(poses) - 1)])
+    assert np.abs(L._mid_poses(poses) - ref).max() < 1e-12
+    # continuation in blocks == one sample at a time (same branch, to the Newton tolerance)
+    arm = L.Arm(FEET[0], model.DEFAULT_CONNECTION)
+    a, _b = grip_q()
+    r = lift("lift 0.1\ncarry 0 0.03\nput\n", clouds=False)
+    targets = L._grip_targets(PLATE, np.concatenate(
+        [seg.poses(np.linspace(0, 1, 21)) for _l, seg in
+         L.program_segments(parse_lift_program("lift 0.1\nput\n"), rest)]),
+        r.connectors[0], r.grip_rolls[0])
+    block = L._continue(arm, targets, np.asarray(a), LiftSettings())
+    old = L.CONTINUATION_BLOCK
+    try:
+        L.CONTINUATION_BLOCK = 1
+        single = L._continue(arm, targets, np.asarray(a), LiftSettings())
+    finally:
+        L.CONTINUATION_BLOCK = old
+    assert block is not None and single is not None
+    assert np.abs(block - single).max() < 1e-6
+    pe, ae = frame_errors(arm.frames(block)[0], targets)
+    assert pe.max() < 1e-6 and ae.max() < 1e-6
