@@ -627,6 +627,12 @@ class ViewerApp:
         if self.scene is not None:
             self.scene.set_step_clouds(list(timeline.step_clouds))
             self.scene.clear_plates()
+            # the lift's second robot stands in for the goal ghost (robot 1) while it plays
+            lifting = timeline.label == "lift"
+            if len(self.scene.robots) > 1:
+                self.scene.robots[1].frame.visible = not lifting
+            if self._lift_robot is not None and self._lift_robot < len(self.scene.robots):
+                self.scene.robots[self._lift_robot].frame.visible = lifting
         self.time_slider.max = max(timeline.duration, 0.01)
         self.player.load(timeline, play=True)
 
