@@ -372,3 +372,49 @@ def _response(c: socket.socket) -> tuple[int, bytes]:
     while len(rest) < length:
         rest += c.recv(65536)
     return int(head[9:12]), rest
+
+
+def test_box_list_bitset_equals_the_numpy_one() -> None:
+    """``Grid.words_from_box_list`` (the occupancy of a request, in plain Python): the same
+    bitset as ``words_from_boxes`` and the same error for anything off."""
+    from roombots.model.grid import Grid
+
+    rng = np.random.default_rng(7)
+    for grid in (Grid.centred((4, 4, 4)), Grid((-1, 2, 0), (3, 5, 2)), Grid((0, 0, 0), (8, 8, 1))):
+        for n in (0, 1, 10, 60, 300):
+            boxes = rng.integers(np.array(grid.lo), np.array(grid.hi) + 1, size=(n, 3)).tolist()
+            fast, slow = grid.words_from_box_list(boxes), grid.words_from_boxes(boxes)
+            assert fast.dtype == slow.dtype and fast.tolist() == slow.tolist()
+            assert fast.flags.writeable
+            assert grid.words_from_hex(grid.hex_from_words(fast)).tolist() == slow.tolist()
+        outside = [list(grid.lo), [grid.hi[0] + 1, grid.lo[1], grid.lo[2]]]
+        for bad in (outside, [[1.5, 0, 0]], [[0, 0]], [[0, 0, 0, 0]], [1, 2, 3]):
+            try:
+                want: Any = grid.words_from_boxes(bad).tolist()
+            except ValueError as e:
+                want = str(e)
+            try:
+                got: Any = grid.words_from_box_list(bad).tolist()  # type: ignore[arg-type]
+            except ValueError as e:
+                got = str(e)
+            assert got == want, bad
+
+
+def test_row_of_q_memo_answers_as_the_index(db_path: Path) -> None:
+    """``MilestoneIndex.row_of_q`` memoised by the vector's bytes: the same answers, asked
+    once or again, for milestones, near-misses, turns of 2π and other dtypes."""
+    from roombots.planning.lookup import default_index
+
+    with open_store(db_path) as store:
+        rm = store.roadmap("SRS")
+    index = default_index(rm)
+    rng = np.random.default_rng(11)
+    qs = [rm.q_rad[r].copy() for r in range(rm.n_milestones)]
+    qs += [q + rng.normal(0, 1e-7, 6) for q in qs[:20]] + [q + 2 * np.pi for q in qs[:20]]
+    qs += [q + 1e-3 for q in qs[:20]]
+    for q in qs:
+        want = index._row_of_q(q)
+        assert index.row_of_q(q) == want and index.row_of_q(q) == want
+        assert index.row_of_q(q.astype(np.float32).astype(np.float64)) == index._row_of_q(
+            q.astype(np.float32).astype(np.float64))
+    assert any(index.row_of_q(q) is None for q in qs)
