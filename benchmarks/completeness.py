@@ -293,7 +293,26 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--build-limit", type=int, default=128)
     ap.add_argument("--build-json", type=Path,
                     default=ROOT / "benchmarks" / "out" / "fine_build.json")
+    ap.add_argument("--weight", type=float, default=FallbackSettings().weight,
+                    help="the fallback's weight (1: optimal A*)")
+    ap.add_argument("--reference-from", type=Path, default=None,
+                    help="reuse the reference's outcomes of an earlier run of the same "
+                    "queries (same seed, count and obstacles; the reference does not depend "
+                    "on the product's code)")
+    ap.add_argument("--compare-with", type=Path, default=None,
+                    help="also show the planner rows of another run's JSON (e.g. weight 1)")
+    ap.add_argument("--render", action="store_true",
+                    help="only write --md again from --out (and --build-json)")
     args = ap.parse_args(argv)
+    compare = (json.loads(args.compare_with.read_text())["summary"]
+               if args.compare_with is not None else None)
+    if args.render:
+        summary = json.loads(args.out.read_text())["summary"]
+        text = markdown(summary, compare)
+        if args.build_json.exists():
+            text += build_markdown(json.loads(args.build_json.read_text()))
+        args.md.write_text(text)
+        return summary
     if args.measure_build:
         args.build_json.parent.mkdir(parents=True, exist_ok=True)
         return measure_build(args.fine_db, args.build_limit, args.build_json)
@@ -302,7 +321,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     rm = store.roadmap(args.connection)
     prepare(rm)
     queries = make_queries(rm, args.queries, args.min_obstacles, args.max_obstacles, args.seed)
-    budget = FallbackSettings(budget_s=args.budget_ms / 1e3)
+    budget = FallbackSettings(budget_s=args.budget_ms / 1e3, weight=args.weight)
+    earlier: dict[int, dict[str, Any]] = {}
+    if args.reference_from is not None:
+        old = json.loads(args.reference_from.read_text())
+        o = old["summary"]
+        if (o["seed"], o["queries"]) != (args.seed, args.queries):
+            raise SystemExit("--reference-from: another seed or number of queries")
+        earlier = {r["query"]: r for r in old["rows"]}
     levels: dict[str, FineClouds] = {"computed": FineClouds(args.connection, store.cloud_settings)}
     fine_load: dict[str, Any] = {}
     if args.fine_db is not None:
@@ -343,14 +369,21 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                     assert sweep_free(f.q_path, rm.connection, occupied), (
                         f"query {k}: fallback path collides")
                     row[f"fine_{name}_duration"] = float(f.durations.sum())
-            t0 = time.perf_counter()
-            st, qpath, dur = ref.search(qu.start, qu.goal, occupied, qu.words, args.ref_cap)
-            row["reference"] = st
-            row["reference_s"] = time.perf_counter() - t0
-            if st == "solved":
-                assert sweep_free(np.array(qpath), rm.connection, occupied), (
-                    f"query {k}: reference path collides")
-                row["reference_duration"] = dur
+            if earlier:
+                old_row = earlier[k]
+                assert old_row["roadmap"] == "no_path", f"query {k}: not the same queries"
+                for key in ("reference", "reference_s", "reference_duration"):
+                    if key in old_row:
+                        row[key] = old_row[key]
+            else:
+                t0 = time.perf_counter()
+                st, qpath, dur = ref.search(qu.start, qu.goal, occupied, qu.words, args.ref_cap)
+                row["reference"] = st
+                row["reference_s"] = time.perf_counter() - t0
+                if st == "solved":
+                    assert sweep_free(np.array(qpath), rm.connection, occupied), (
+                        f"query {k}: reference path collides")
+                    row["reference_duration"] = dur
         rows.append(row)
         print(json.dumps(row), flush=True)
     wall = time.perf_counter() - t_run
@@ -359,6 +392,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     solvable = [r for r in no_path if r["reference"] == "solved"]
     summary: dict[str, Any] = {
         "queries": len(rows), "seed": args.seed, "budget_ms": args.budget_ms,
+        "weight": args.weight, "reference_reused": args.reference_from is not None,
         "ref_cap_s": args.ref_cap, "wall_s": wall, "cpus": os.cpu_count(),
         "load_average": os.getloadavg(),
         "roadmap": {s: sum(r["roadmap"] == s for r in rows) for s in
@@ -395,7 +429,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"summary": summary, "rows": rows}, indent=1))
-    text = markdown(summary)
+    text = markdown(summary, compare)
     if args.build_json.exists():
         text += build_markdown(json.loads(args.build_json.read_text()))
     args.md.write_text(text)
@@ -403,7 +437,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     return summary
 
 
-def markdown(s: dict[str, Any]) -> str:
+def markdown(s: dict[str, Any], compare: dict[str, Any] | None = None) -> str:
     rd = s["roadmap"]
     ref = s["reference_on_no_path"]
     n_np = rd.get("no_path", 0)
@@ -413,6 +447,7 @@ def markdown(s: dict[str, Any]) -> str:
         "`benchmarks/completeness.py` (written by it), "
         f"{s['queries']} cluttered queries of `benchmarks/planning.py`'s generator (SRS, "
         f"10..60 obstacle boxes, seed {s['seed']}), fallback budget {s['budget_ms']:.0f} ms, "
+        f"fallback weight {s.get('weight', 1.0):g}, "
         f"reference cap {s['ref_cap_s']:.0f} s per query; {s['cpus']} CPUs shared with other "
         f"work (load average at the end {s['load_average'][0]:.1f}); run took "
         f"{s['wall_s']:.0f} s. Every path of every planner was swept again with "
@@ -432,17 +467,22 @@ def markdown(s: dict[str, Any]) -> str:
         "Reference (independent best-first search over S every π/3, M every π/4, one- and "
         "two-joint moves plus the roadmap's edges, kernel clouds, cap "
         f"{s['ref_cap_s']:.0f} s): **{ref['solved']} solved**, {ref['infeasible']} proved "
-        f"infeasible on that lattice, {ref['undecided']} undecided at the cap.",
+        f"infeasible on that lattice, {ref['undecided']} undecided at the cap"
+        + (" (its outcomes from the first run of the same queries, `--reference-from`)."
+           if s.get("reference_reused") else "."),
         "",
         "| new planner (roadmap, then the fallback) | found | found / reference-solved | "
         "no_path (proved) | limit_reached | p50 ms | p90 ms | p50 ms found | "
         "p50 clouds computed | servo time vs reference (p50, max) |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for name, v in s["levels"].items():
+    runs = [(s, name, v) for name, v in s["levels"].items()]
+    if compare is not None:
+        runs += [(compare, name, v) for name, v in compare["levels"].items()]
+    for run, name, v in runs:
         o = v["outcomes"]
         label = {"computed": "clouds computed online (shared cache)",
-                 "stored": "stored fine level"}[name]
+                 "stored": "stored fine level"}[name] + f", weight {run.get('weight', 1.0):g}"
         share = (f"{v['found_of_reference_solved']} / {v['reference_solved']}"
                  if v["reference_solved"] else "–")
         lines.append(

@@ -63,6 +63,14 @@ class FallbackSettings:
     """Bound on nodes expanded (a safety net: the lattice has 82,944 nodes)."""
     use_roadmap_edges: bool = True
     """Also follow the roadmap's stored edges out of milestone nodes."""
+    weight: float = 2.0
+    """1: A* with a consistent heuristic (the per-joint max of the joint distances to the
+    goal, as a lower bound of the cost): the path found is optimal. > 1: weighted best-first
+    search, f = g + weight · (the sum over the joints of that lower bound): it dives towards
+    the goal and finds paths with far fewer expansions, not optimal (``optimal`` false). A
+    ``no_path`` is exhaustive either way. Default 2: on the completeness benchmark it finds
+    12 of the 13 paths the reference finds within 200 ms, weight 1 finds 1
+    (``docs/results/completeness.md``)."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.budget_s) and self.budget_s > 0):
@@ -72,6 +80,8 @@ class FallbackSettings:
             raise ValueError(f"batch: expected 1..4096, got {self.batch}")
         if not self.max_expansions >= 1:
             raise ValueError(f"max_expansions: expected >= 1, got {self.max_expansions}")
+        if not (math.isfinite(self.weight) and self.weight >= 1.0):
+            raise ValueError(f"weight: expected a number >= 1, got {self.weight}")
 
 
 DEFAULT_FALLBACK = FallbackSettings()
@@ -287,6 +297,7 @@ class _Ctx:
     goal_steps: IntArray
     goal_code: int
     h_scale: FloatArray  # (6,) per-joint weight of the heuristic
+    weight: float = 1.0  # 1: max over joints (consistent); > 1: weight * sum over joints
     checked: int = 0
     computed: int = 0
     reused: int = 0
@@ -299,8 +310,15 @@ def _wrap_steps(d: IntArray) -> IntArray:
 
 
 def _heuristic(ctx: _Ctx, steps: IntArray) -> float:
-    d = np.abs(_wrap_steps(ctx.goal_steps - steps))
-    return float((d * ctx.h_scale).max())
+    return float(_heuristics(ctx, steps[None, :])[0])
+
+
+def _heuristics(ctx: _Ctx, steps: IntArray) -> FloatArray:
+    """The heuristic of nodes (N, 6), shape (N,)."""
+    d = np.abs(_wrap_steps(ctx.goal_steps[None, :] - steps)) * ctx.h_scale[None, :]
+    if ctx.weight == 1.0:
+        return np.asarray(d.max(axis=1), dtype=np.float64)
+    return np.asarray(ctx.weight * d.sum(axis=1), dtype=np.float64)
 
 
 class _NodeBoxes:
@@ -404,7 +422,8 @@ def fallback_search(
         rm_cost = np.ones(roadmap.n_edges)  # pushed with the least possible volume
         h_scale = np.zeros(6)
     ctx = _Ctx(roadmap, occ_words, occ, clouds, cost, durations, row_of_code, g_steps,
-               int(fine.node_code(g_steps)), np.asarray(h_scale, dtype=np.float64))
+               int(fine.node_code(g_steps)), np.asarray(h_scale, dtype=np.float64),
+               float(settings.weight))
 
     # Open-list entry: (f, tie, g, code, parent code, kind, index, evaluated)
     # kind >= 0: fine move FINE_MOVES[kind]; kind == _ROADMAP: roadmap edge `index`.
@@ -471,8 +490,7 @@ def fallback_search(
         succ_arr = fine.node_code(succ)
         blocked = _nodes_blocked(ctx, succ, succ_arr).tolist()
         succ_codes = succ_arr.tolist()
-        d = np.abs(_wrap_steps(ctx.goal_steps[None, :] - succ))
-        hs = (d * ctx.h_scale[None, :]).max(axis=1).tolist()
+        hs = _heuristics(ctx, succ).tolist()
         for k in range(len(fine.FINE_MOVES)):
             c = succ_codes[k]
             if blocked[k] or c in closed:
@@ -645,7 +663,7 @@ def _finish(ctx: _Ctx, closed: dict[int, tuple[int, int, int, float]], s_code: i
     return FallbackResult(PathStatus.FOUND, FALLBACK_RESOLUTION, q_path,
                           np.array(rows, dtype=np.int64), tuple(clouds),
                           np.array(durations), np.array(stored, dtype=bool), float(total),
-                          True, expanded, ctx.computed, ctx.reused, ctx.checked,
+                          ctx.weight == 1.0, expanded, ctx.computed, ctx.reused, ctx.checked,
                           time.perf_counter() - t0, True)
 
 

@@ -105,7 +105,7 @@ def test_roadmap_cannot_and_fallback_can(two_milestones: Roadmap) -> None:
     assert astar(rm, Row(0), Row(1), occ).status is PathStatus.NO_PATH
     clouds = FineClouds("SRS")
     res = fallback_search(rm, Row(0), Row(1), occ, clouds, "time",
-                          FallbackSettings(budget_s=30.0))
+                          FallbackSettings(budget_s=30.0, weight=1.0))
     assert res.status is PathStatus.FOUND and res.verified and res.optimal
     assert res.resolution == FALLBACK_RESOLUTION
     assert np.allclose(res.q_path[0], rm.q_rad[0])
@@ -123,9 +123,13 @@ def test_roadmap_cannot_and_fallback_can(two_milestones: Roadmap) -> None:
     assert res.cost == pytest.approx(float(res.durations.sum()))
     # a second query reuses the cached clouds and finds the same path without computing
     again = fallback_search(rm, Row(0), Row(1), occ, clouds, "time",
-                            FallbackSettings(budget_s=30.0))
+                            FallbackSettings(budget_s=30.0, weight=1.0))
     assert again.found and again.clouds_computed == 0 and again.clouds_reused > 0
     assert np.allclose(again.q_path, res.q_path)
+    # the default (weighted, weight 2) search: a free path, not claimed optimal, no cheaper
+    quick = fallback_search(rm, Row(0), Row(1), occ, clouds, "time")
+    assert quick.found and quick.verified and not quick.optimal
+    assert quick.cost >= res.cost - 1e-9
 
 
 def test_free_roadmap_edge_is_used_when_cheapest(two_milestones: Roadmap) -> None:
@@ -175,6 +179,8 @@ def test_whole_path_sweep_rejects_a_colliding_path(two_milestones: Roadmap) -> N
 def test_bad_arguments_are_value_errors(two_milestones: Roadmap) -> None:
     with pytest.raises(ValueError, match="budget_s"):
         FallbackSettings(budget_s=0)
+    with pytest.raises(ValueError, match="weight"):
+        FallbackSettings(weight=0.5)
     with pytest.raises(ValueError, match="start"):
         fallback_search(two_milestones, Row(5), Row(1), occupancy(), FineClouds("SRS"))
     with pytest.raises(ValueError, match="clouds"):
