@@ -269,7 +269,9 @@ def build_markdown(b: dict[str, Any]) -> str:
             f"{f['build']['duration_s'] - f['build']['computed_s']:.0f} s per SRS level here) "
             "and the transfer of the results (about 90 bytes per cloud). The chunks are "
             "independent, so the compute part scales with the workers until the scheduler's "
-            "per-task overhead (a few ms per 256-move chunk) matters.", ""]
+            "per-task overhead (a few ms per 256-move chunk) matters. The builder keeps every "
+            "chunk's result in memory until it writes the tables (877 MB max RSS for the SRS "
+            "level): four types at once want ~3.5 GB on the machine that runs `build-db`.", ""]
     return "\n".join(lines)
 
 
@@ -453,6 +455,13 @@ def markdown(s: dict[str, Any], compare: dict[str, Any] | None = None) -> str:
         f"{s['wall_s']:.0f} s. Every path of every planner was swept again with "
         "`compute_clouds` and found free (the run asserts it).",
         "",
+        "Reproduce: `roombots build-db --out fine.sqlite --connection SRS --resolution fine` "
+        "(11 min on 2 CPUs), then `python benchmarks/completeness.py --fine-db fine.sqlite` "
+        "(about 15 min, most of it the reference; `--reference-from` reuses the reference's "
+        "outcomes of an earlier run of the same queries, `--weight 1` runs plain A*, "
+        "`--compare-with` adds another run's rows, `--measure-build` the build figures "
+        "below).",
+        "",
         "## The roadmap alone (today's planner)",
         "",
         "| outcome | queries |",
@@ -490,6 +499,32 @@ def markdown(s: dict[str, Any], compare: dict[str, Any] | None = None) -> str:
             f"{fmt(v['ms_p50'])} | {fmt(v['ms_p90'])} | {fmt(v['found_ms_p50'])} | "
             f"{fmt(v['computed_p50'])} | {fmt(v['duration_vs_reference_p50'])}, "
             f"{fmt(v['duration_vs_reference_max'])} |")
+    best = s["levels"].get("stored") or s["levels"]["computed"]
+    solved = best["reference_solved"]
+    share = best["found_of_reference_solved"] / solved if solved else float("nan")
+    lines += [
+        "",
+        "Against the issue's goals (the best configuration above, "
+        f"{'the stored fine level' if 'stored' in s['levels'] else 'computed clouds'}, "
+        f"weight {s.get('weight', 1.0):g}):",
+        "",
+        f"- found in {best['found_of_reference_solved']} of the {solved} queries the reference "
+        f"solves ({100 * share:.0f} %; goal >= 95 %: **not met**); it also found "
+        f"{best['found_not_solved_by_reference']} that the reference left undecided, and never "
+        f"answered `no_path` where the reference found a path "
+        f"({best['no_path_where_reference_solved']}).",
+        f"- p50 of the fallback's answers {fmt(best['ms_p50'], ' ms')} (goal <= 50 ms: **not "
+        "met**: about half of the roadmap's `no_path` queries run the whole 200 ms budget and "
+        f"end `limit_reached`); p50 of the fallback's `found` {fmt(best['found_ms_p50'], ' ms')}"
+        f", of its `no_path` {fmt(best['no_path_ms_p50'], ' ms')}.",
+        f"- roadmap answers p50 {fmt(s['roadmap_ms_p50'], ' ms')} (goal <= 1 ms: met; "
+        "`resolution=roadmap` and roadmap-solvable `auto` queries run the roadmap's A* only).",
+        "- no path of any planner collides (every path swept again here; the fallback also "
+        "sweeps every path itself before returning it).",
+        "- without a stored fine level the fallback computes its clouds (about 1 ms each on "
+        "this machine, batches of 16) and finds far fewer paths within 200 ms: the fine level "
+        "is what makes the budget workable.",
+    ]
     if s.get("fine_level"):
         f = s["fine_level"]
         lines += ["", f"Stored fine level: {f['keys']:,} clouds, file "
