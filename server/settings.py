@@ -47,7 +47,8 @@ class ServerSettings(BaseSettings):
     cloud_cache_size: int = Field(default=4096, ge=0, description="computed clouds kept in memory")
     workers: int = Field(default=1, ge=1, le=64, description="uvicorn worker processes")
     edge_check: Literal["mask", "lazy"] = Field(
-        default="mask", description="A*: mask every edge first (one vectorised AND) or test lazily"
+        default="lazy", description="A*: test an edge's cloud when the search relaxes it (lazy; "
+        "fewer clouds, docs/results/server.md) or mask every edge first (one vectorised AND)"
     )
     fallback_ms: float = Field(
         default=200.0, gt=0, le=600_000,
