@@ -335,30 +335,31 @@ def test_weighted_phase_is_not_optimal_but_close(store: Store) -> None:
 
 
 def test_heuristic_is_a_lower_bound(store: Store) -> None:
-    """At the start the heuristic never exceeds the baseline's least cost."""
+    """On walks of 1 to 3 locks (C0X and C3X held at the start) the planner's cost equals the
+    baseline's least cost, and the heuristic at the start never exceeds it."""
     room = wall_5x5x4()
-    rng = np.random.default_rng(5)
-    sites = room.sites()
-    checked = 0
-    for _ in range(10):
-        s = sites[rng.integers(len(sites))]
-        g = sites[rng.integers(len(sites))]
-        start = WalkStart(Fixed.C0X, (*s.tolist(), 0), U)
-        goal = WalkGoal(tuple(g.tolist()))
-        base = baseline_walk(room, start, goal, store.roadmap("SRS"), max_s=4)
-        if base.status != "found":
-            continue
+    t = tables(store.roadmap("SRS"))
+    cases = [
+        (WalkStart(Fixed.C0X, (3, 2, 1, 0, 0, -1, 0), np.zeros(6)), (3, 2, 4, 0, 0, 1)),
+        (WalkStart(Fixed.C0X, (3, 2, 4, 0, 0, 1, 0), U), (4, 2, 1, 0, 0, -1)),
+        (WalkStart(Fixed.C0X, (4, 2, 1, 0, 0, -1, 0), U), (2, 2, 4, 0, 0, 1)),
+        (WalkStart(Fixed.C3X, (3, 2, 1, 0, 0, -1, 1), U[::-1].copy()), (3, 2, 4, 0, 0, 1)),
+    ]
+    for start, g in cases:
+        goal = WalkGoal(g)
+        base = baseline_walk(room, start, goal, store.roadmap("SRS"), max_s=600)
         res = plan(store, room, start, goal)
-        assert res.found and res.cost_s == pytest.approx(base.cost_s, abs=1e-9)
-        fixed = (np.asarray(s[:3]) + 0.5 * s[3:6]) * BOX
-        free = connector2world(_foothold(Fixed.C0X, start.site), U, "SRS",
-                               model.END_CONNECTOR_INDEX)[0, :3, 3]
-        goal_pos = (np.asarray(g[:3]) + 0.5 * g[3:6]) * BOX
-        t = tables(store.roadmap("SRS"))
+        assert base.status == res.status.value
+        if not res.found:
+            continue
+        assert res.optimal and res.cost_s == pytest.approx(base.cost_s, abs=1e-9)
+        fixed = (np.asarray(start.site[:3]) + 0.5 * np.asarray(start.site[3:6])) * BOX
+        idx = model.END_CONNECTOR_INDEX if start.fixed is Fixed.C0X else \
+            model.ROOT_CONNECTOR_INDEX
+        free = connector2world(start.foothold, start.q_rad, "SRS", idx)[0, :3, 3]
+        goal_pos = (np.asarray(g[:3]) + 0.5 * np.asarray(g[3:6])) * BOX
         h = walk_heuristic(fixed, free, goal_pos, t.reach, t.min_duration, t.end_speed, True)
         assert h <= base.cost_s + 1e-9
-        checked += 1
-    assert checked >= 3
 
 
 def test_view(store: Store) -> None:
