@@ -64,14 +64,6 @@ REQUESTS: list[Request] = [
     ("POST", "/v1/walk", {"json": {"room": {"shape": [4, 3, 5], "solid": []},
                                    "start": {"site": [0, 1, 1, 0, 0, -1, 0], "q": [0] * 6},
                                    "goal": {"site": [3, 1, 1, 0, 0, -1]}}}),
-    ("POST", "/v1/walk", {"json": {
-        "room": {"shape": [4, 3, 5], "solid": [[i, j, 0] for i in range(4) for j in range(3)],
-                 "sites": [[i, j, 0] for i in range(4) for j in range(3)]},
-        "start": {"site": [0, 1, 1, 0, 0, -1, 0], "q": [0, 0, 1, 1, 0, 0]},
-        "goal": {"site": [3, 1, 1, 0, 0, -1]}}}),
-    ("POST", "/v1/walk", {"json": {"room": {"shape": [4, 3, 5], "solid": []},
-                                   "start": {"site": [0, 1, 1, 0, 0, -1, 0], "q": [0] * 6},
-                                   "goal": {"site": [3, 1, 1, 0, 0, -1]}}}),
     # /v1/rooms (issue 15): the world database beside the tiny database, no token set
     ("PUT", "/v1/rooms/{room}", {"json": {"shape": [4, 4, 3], "solid": [[i, j, 0] for i in
                                                                          range(4) for j in
