@@ -50,7 +50,7 @@ def _sse(ev: dict[str, Any]) -> bytes:
 @router.get("/{room}/events", response_model=EventsOut,
             responses={200: {"content": {"text/event-stream": {}}}})
 async def events(room: str, world: WorldDep, settings: SettingsDep, request: Request,
-                 after: Annotated[int, Query(ge=0)] = 0, once: bool = False,
+                 after: Annotated[int, Query(ge=0, le=2**63 - 1)] = 0, once: bool = False,
                  format: Literal["sse", "json"] = "sse",
                  poll_ms: Annotated[float, Query(ge=10, le=10_000)] = 200,
                  last_event_id: Annotated[str | None, Header()] = None,
@@ -58,7 +58,7 @@ async def events(room: str, world: WorldDep, settings: SettingsDep, request: Req
     """Server-Sent Events of every change of the room (or ``format=json``: a list)."""
     await to_thread.run_sync(_need_reader, world, room, authorization, settings)
     if last_event_id is not None and last_event_id.strip().isdigit():
-        after = max(after, int(last_event_id))
+        after = max(after, min(int(last_event_id), 2**63 - 1))  # SQLite's integer range
     with _mapped():
         first = await to_thread.run_sync(world.events, room, after, 1000)
         await to_thread.run_sync(world.snapshot, room)  # an unknown room is a 404 now

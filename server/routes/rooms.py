@@ -27,6 +27,7 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 from fastapi import APIRouter, Depends, Header, HTTPException, Request
+from fastapi import Path as PathParam
 from pydantic import BaseModel, ConfigDict, Field
 
 from db.world import Conflict, NotFound, World, default_world_path
@@ -142,6 +143,11 @@ AuthHeader = Annotated[str | None, Header()]
 # --- models --------------------------------------------------------------------------------
 
 
+
+RobotId = Annotated[int, PathParam(ge=1, le=2**63 - 1, description="the robot's id (from POST "
+                                   ".../robots)")]
+"""A robot id in a path: a positive 64-bit integer (SQLite's rowid range)."""
+
 class RoomIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
     shape: list[int] | None = None
@@ -251,7 +257,7 @@ class WalkOut(BaseModel):
 
 class ProgressIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    step: int = Field(ge=0)
+    step: int = Field(ge=0, le=2**31 - 1)
     status: Literal["done", "failed"]
     q: list[float] | None = Field(None, description="with failed: where the robot is (its "
                                   "joints); releases what it held")
@@ -405,7 +411,7 @@ def add_robot(room: str, body: RobotIn, world: WorldDep, settings: SettingsDep,
 
 
 @router.post("/{room}/robots/{robot}/walk", response_model=WalkOut)
-def walk(room: str, robot: int, body: WalkIn, world: WorldDep, settings: SettingsDep,
+def walk(room: str, robot: RobotId, body: WalkIn, world: WorldDep, settings: SettingsDep,
          sup: SupervisorDep, request: Request,
          authorization: AuthHeader = None) -> dict[str, Any]:
     """Plan the robot to ``goal`` around the others and reserve the boxes of its next steps
@@ -428,7 +434,7 @@ def walk(room: str, robot: int, body: WalkIn, world: WorldDep, settings: Setting
 
 
 @router.post("/{room}/robots/{robot}/progress", response_model=ProgressOut)
-def progress(room: str, robot: int, body: ProgressIn, world: WorldDep, settings: SettingsDep,
+def progress(room: str, robot: RobotId, body: ProgressIn, world: WorldDep, settings: SettingsDep,
              request: Request, authorization: AuthHeader = None) -> dict[str, Any]:
     """Step ``step`` done (its boxes released, the robot moves on) or failed (everything
     kept reserved until the robot says where it is: ``q``, and ``fixed``/``site`` if they
@@ -450,7 +456,7 @@ def progress(room: str, robot: int, body: ProgressIn, world: WorldDep, settings:
 
 
 @router.post("/{room}/robots/{robot}/clear", response_model=ClearedOut)
-def clear(room: str, robot: int, world: WorldDep, settings: SettingsDep, request: Request,
+def clear(room: str, robot: RobotId, world: WorldDep, settings: SettingsDep, request: Request,
           body: PoseIn | None = None, authorization: AuthHeader = None) -> dict[str, Any]:
     """Admin: release the robot's reservations (a stale or failed robot), optionally
     standing it at a new pose."""

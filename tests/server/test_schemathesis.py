@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 
+from server.app import create_app
 from server.settings import ServerSettings
 from tests.server.conftest import start_server
 
@@ -37,4 +38,6 @@ def test_schemathesis_finds_no_server_error(db_path: Path, tmp_path: Path) -> No
         srv.stop()
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out[-4000:]
-    assert "10 selected / 10 total" in out, out[-2000:]  # every operation was tested
+    n_ops = sum(len(ops) for ops in create_app(ServerSettings(db=db_path)).openapi()["paths"]
+                .values())
+    assert f"{n_ops} selected / {n_ops} total" in out, out[-2000:]  # every operation tested
