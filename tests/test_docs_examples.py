@@ -305,6 +305,19 @@ def check_roombots(ex: Example, argv: list[str], srs_db: Path, tmp_path: Path) -
         assert (tmp_path / "meshes").is_dir()
     elif cmd == "db-info":
         assert "SRS" in r.stdout
+    elif cmd == "room":  # "a room file": it reads back as the preset
+        from roombots.room.builders import preset
+
+        out_file = tmp_path / args[args.index("--out") + 1]
+        from roombots.room.room import Room
+
+        room = Room.from_json(json.loads(out_file.read_text()))
+        assert room.shape == preset(args[args.index("--preset") + 1]).shape
+    elif cmd == "walk":  # "walk over the gap": found, verified, ends locked on the goal site
+        assert out is not None and out["status"] == "found" and out["verified"], out
+        assert out["steps"][-1]["kind"] == "lock", out["steps"][-1]
+        goal = [int(a) for a in args[args.index("--goal-site") + 1:][:6]]
+        assert out["steps"][-1]["site"][:6] == goal, out["steps"][-1]
     else:
         raise AssertionError(f"{ex.id}: no check for `roombots {cmd}`: add one")
 
