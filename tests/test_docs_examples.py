@@ -124,11 +124,9 @@ def roombots(args: list[str], env: dict[str, str], cwd: Path, timeout: float = 6
 def srs_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The default database for one connection type: what the README's first command builds
     (every SRS milestone a source), so a path query answers as it would in production."""
-    from db.build import build_database
+    from tests.roombots.room.test_walk import full_srs_db
 
-    out = tmp_path_factory.mktemp("docs-db") / "roombots.sqlite"
-    build_database(out, ["SRS"], workers=2)
-    return out
+    return full_srs_db(tmp_path_factory)
 
 
 @pytest.fixture(scope="module")

@@ -514,7 +514,6 @@ class ViewerApp:
             self.connection_dd.value, self.start_move(), self.goal_move(), self.obstacles,
             cost=self.cost_dd.value, algorithm=self.algorithm_dd.value,
         )
-        self.state.last_path = reply
         self.state.last_error = None
         cost = "—" if reply.cost is None else f"{reply.cost:.3g}"
         self.result_md.content = (
@@ -526,6 +525,7 @@ class ViewerApp:
             if self.scene is not None:
                 self.scene.set_cloud(None)
             self._play(timeline_from_path(reply))
+        self.state.last_path = reply  # published once the scene and the player have it
         return reply
 
     def show_cloud(self) -> CloudReply:

@@ -94,7 +94,9 @@ class PathReply:
 
     status: str
     path: FloatArray
-    milestone_ids: tuple[int, ...]
+    milestone_ids: tuple[int | None, ...]
+    """Database ids of the path's milestones; ``None`` for a node of the fine lattice (a path
+    of the online fallback passes between milestones)."""
     steps: tuple[PathStep, ...]
     cost: float | None
     edges_checked: int
@@ -272,7 +274,8 @@ class SupervisorClient:
         return PathReply(
             status=str(data.get("status", "")),
             path=path,
-            milestone_ids=tuple(int(i) for i in data.get("milestone_ids") or []),
+            milestone_ids=tuple(None if i is None else int(i)
+                                for i in data.get("milestone_ids") or []),
             steps=steps,
             cost=None if cost_value is None else float(cost_value),
             edges_checked=int(data.get("edges_checked", 0)),

@@ -1,4 +1,4 @@
-"""/v1/rooms over real HTTP on the default database: the room, robots with their own tokens,
+"""/v1/rooms over real HTTP on a full SRS database: the room, robots with their own tokens,
 walks with reservations, wait, progress, lease expiry, admin clear, the event stream."""
 
 from __future__ import annotations
@@ -10,14 +10,12 @@ from pathlib import Path
 import httpx
 import pytest
 
-from db import DEFAULT_DB_PATH
 from db.world import World
 from roombots.room.reservations import replay_events
 from server.settings import ServerSettings
+from tests.roombots.room.test_walk import full_srs_db
 from tests.server.conftest import LiveServer, start_server
 
-pytestmark = pytest.mark.skipif(not DEFAULT_DB_PATH.is_file(),
-                                reason="needs the default database (roombots build-db)")
 ADMIN = {"Authorization": "Bearer admin-secret"}
 FLOOR = [0, 0, -1]
 
@@ -29,8 +27,8 @@ def site(i: int, j: int) -> list[int]:
 @pytest.fixture(scope="module")
 def rooms_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[LiveServer, Path]]:
     world = tmp_path_factory.mktemp("world") / "world.sqlite"
-    srv = start_server(ServerSettings(db=DEFAULT_DB_PATH, world_db=world, token="admin-secret",
-                                      preload=False, lease_s=3.0))
+    srv = start_server(ServerSettings(db=full_srs_db(tmp_path_factory), world_db=world,
+                                      token="admin-secret", preload=False, lease_s=3.0))
     try:
         yield srv, world
     finally:

@@ -15,18 +15,23 @@ from pathlib import Path
 import httpx
 import pytest
 
-from db import DEFAULT_DB_PATH
 from db.world import World
 from roombots.room.reservations import replay_events
+from tests.roombots.room.test_walk import full_srs_db
 from tests.server.conftest import free_port
 
-pytestmark = pytest.mark.skipif(not DEFAULT_DB_PATH.is_file(),
-                                reason="needs the default database (roombots build-db)")
+DB: list[Path] = []
+"""The full SRS database the servers of this module serve (set by the fixture below)."""
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _database(tmp_path_factory: pytest.TempPathFactory) -> None:
+    DB[:] = [full_srs_db(tmp_path_factory)]
 
 
 def serve(world: Path, port: int) -> subprocess.Popen[bytes]:
     env = {**os.environ, "ROOMBOTS_PRELOAD": "false", "ROOMBOTS_TOKEN": "adm"}
-    proc = subprocess.Popen([sys.executable, "-m", "cli", "serve", "--db", str(DEFAULT_DB_PATH),
+    proc = subprocess.Popen([sys.executable, "-m", "cli", "serve", "--db", str(DB[0]),
                              "--world", str(world), "--port", str(port), "--no-viewer"],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120

@@ -115,8 +115,11 @@ def _with_a_path(url: str, db: Path) -> RunningSupervisor:
             pairs.append((i_shape, u_shape))
         pairs += [(tuple(ms[0]["q_move"]), tuple(m["q_move"])) for m in ms[1:40]]
         for start, goal in pairs:
+            # a pair the roadmap itself joins (the viewer's own request, resolution auto,
+            # then answers from the roadmap too, not from the time-bounded fine fallback)
             r = c.post("/v1/path", json={"connection": connection, "start": list(start),
-                                         "goal": list(goal), "occupancy": {"boxes": floor}})
+                                         "goal": list(goal), "occupancy": {"boxes": floor},
+                                         "resolution": "roadmap"})
             if r.status_code == 200 and r.json()["status"] == "found":
                 return RunningSupervisor(url, db, connection, start, goal)
     raise AssertionError(f"no path above the floor from milestone {ms[0]['id']} to the first "
