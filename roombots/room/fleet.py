@@ -191,8 +191,8 @@ def propose(room: Room, me: RobotLike, others: Sequence[RobotLike],
     start = WalkStart(Fixed.parse(me.fixed), tuple(me.site),  # type: ignore[arg-type]
                       model.rad_from_move(np.asarray(me.q, dtype=np.float64)))
     blocked = (current | res_keys | plate_keys) - set(me.boxes)
-    r1 = plan_walk(with_solid(room, blocked), start, goal, roadmap, settings.walk,
-                   cloud_settings)
+    r1 = plan_walk(room, start, goal, roadmap, settings.walk, cloud_settings,
+                   extra_solid=sorted(blocked))
     extra: dict[str, Any] = {"plans": 1, "walk_ms": r1.elapsed_ms}
     if r1.found:
         steps = walk_steps(r1, roadmap.connection, room.shape)
@@ -200,8 +200,8 @@ def propose(room: Room, me: RobotLike, others: Sequence[RobotLike],
         return FleetProposal("found", steps, (), "", extra)
     if (r1.status in (WalkStatus.NO_PATH, WalkStatus.INVALID_GOAL) and res_keys
             and settings.decide_wait):
-        r2 = plan_walk(with_solid(room, (parked | plate_keys) - set(me.boxes)), start, goal,
-                       roadmap, settings.walk, cloud_settings)
+        r2 = plan_walk(room, start, goal, roadmap, settings.walk, cloud_settings,
+                       extra_solid=sorted((parked | plate_keys) - set(me.boxes)))
         extra["plans"] = 2
         if r2.found:
             swept: set[int] = set()

@@ -53,6 +53,7 @@ import heapq
 import math
 import time
 import weakref
+from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any, Final
@@ -556,7 +557,8 @@ class _Search:
     """One walk query (mutable state owned by :func:`plan_walk`)."""
 
     def __init__(self, room: Room, roadmap: Roadmap, goal: WalkGoal,
-                 goal_rows: dict[Fixed, int]) -> None:
+                 goal_rows: dict[Fixed, int], base: Room | None = None,
+                 removed: BoolArray | None = None) -> None:
         self.room = room
         self.rm = roadmap
         self.t = tables(roadmap)
@@ -566,8 +568,10 @@ class _Search:
         self.goal = goal
         self.goal_rows = goal_rows
         self.goal_pos = _site_position(goal.site)
-        self.graph = _room_graph(room, roadmap)
-        self.graph_h = _graph_bound(self.graph, goal, self.t.min_duration)
+        # The relaxed graph of the base room (cached per room), its sites ``removed`` by the
+        # extra solid boxes masked out: the graph of ``room`` itself, numbered as the base's.
+        self.graph = _room_graph(base if base is not None else room, roadmap)
+        self.graph_h = _graph_bound(self.graph, goal, self.t.min_duration, removed)
 
     def prepare(self, f: Foothold) -> _FootholdData:
         fd = self.cache.get(f)
@@ -770,11 +774,13 @@ def prepare_room(room: Room, roadmap: Roadmap) -> int:
     return _room_graph(room, roadmap).n_footholds
 
 
-def _graph_bound(graph: _RoomGraph, goal: WalkGoal, min_move_s: float) -> FloatArray:
+def _graph_bound(graph: _RoomGraph, goal: WalkGoal, min_move_s: float,
+                 removed: BoolArray | None = None) -> FloatArray:
     """For every foothold id, a lower bound of the time to the goal (inf: unreachable even
     in the relaxed graph), shape (n_footholds,): a reversed Dijkstra from the footholds
     that hold the goal site; a swap costs at least ``2 LOCK_S`` and one move, the last lock
-    ``LOCK_S`` and one move."""
+    ``LOCK_S`` and one move. ``removed`` (S,): sites of the graph that are no sites of the
+    room planned in (their free box made solid): their footholds and swaps are left out."""
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import dijkstra
 
@@ -787,14 +793,19 @@ def _graph_bound(graph: _RoomGraph, goal: WalkGoal, min_move_s: float) -> FloatA
     is_goal = (full[:, :k] == np.asarray(goal.site)[None]).all(axis=1)
     if goal.fixed is not None:
         is_goal &= (fid % 2) == _end_index(goal.fixed)
+    src, dst = graph.src, graph.dst
+    if removed is not None:
+        is_goal &= ~removed[fid // 8]
+        keep = ~(removed[src // 8] | removed[dst // 8])
+        src, dst = src[keep], dst[keep]
     if not is_goal.any():
         return np.full(n, np.inf)
     lock_s = model.LOCK_S
-    w = np.where(is_goal[graph.dst], lock_s + min_move_s, 2 * lock_s + min_move_s)
+    w = np.where(is_goal[dst], lock_s + min_move_s, 2 * lock_s + min_move_s)
     # reversed edges plus a virtual source n joined to every goal foothold at cost 0
     gi = np.nonzero(is_goal)[0]
-    rows = np.concatenate([graph.dst, np.full(len(gi), n)])
-    cols = np.concatenate([graph.src, gi])
+    rows = np.concatenate([dst, np.full(len(gi), n)])
+    cols = np.concatenate([src, gi])
     data = np.concatenate([w, np.full(len(gi), 1e-300)])
     mat = csr_matrix((data, (rows, cols)), shape=(n + 1, n + 1))
     dist = dijkstra(mat, directed=True, indices=n, min_only=False)
@@ -816,6 +827,58 @@ def _result(status: WalkStatus, t0: float, reason: str = "", expanded: int = 0,
                       (time.perf_counter() - t0) * 1e3, False, False, reason, start)
 
 
+def extra_solid_mask(room: Room, extra: npt.ArrayLike | Iterable[int] | None) -> BoolArray:
+    """Extra solid boxes as a mask over the room, shape (nx, ny, nz): flat keys (K,) or
+    boxes (K, 3), each inside the room (else ``ValueError`` naming ``extra_solid``)."""
+    mask = np.zeros(room.shape, dtype=np.bool_)
+    if extra is None:
+        return mask
+    if isinstance(extra, np.ndarray):
+        a = extra
+    elif isinstance(extra, list | tuple):
+        a = np.asarray(extra)
+    else:
+        a = np.fromiter(extra, dtype=np.int64)  # type: ignore[arg-type]
+    if a.size == 0:
+        return mask
+    if not np.issubdtype(a.dtype, np.integer):
+        raise ValueError(f"extra_solid: expected integer keys or boxes, got {a.dtype}")
+    nx, ny, nz = room.shape
+    if a.ndim == 2 and a.shape[1] == 3:
+        b = a.astype(np.int64)
+        bad = ~room.contains(b)
+        if bad.any():
+            raise ValueError(f"extra_solid: expected boxes inside the room "
+                             f"{[0, 0, 0]}..{[nx - 1, ny - 1, nz - 1]}, got "
+                             f"{b[bad][0].tolist()}")
+        mask[b[:, 0], b[:, 1], b[:, 2]] = True
+        return mask
+    if a.ndim != 1:
+        raise ValueError(f"extra_solid: expected flat keys (K,) or boxes (K, 3), got shape "
+                         f"{a.shape}")
+    k = a.astype(np.int64)
+    bad = (k < 0) | (k >= nx * ny * nz)
+    if bad.any():
+        raise ValueError(f"extra_solid: expected flat keys in 0..{nx * ny * nz - 1}, got "
+                         f"{int(k[bad][0])}")
+    mask[k % nx, (k // nx) % ny, k // (nx * ny)] = True
+    return mask
+
+
+def _with_extra_solid(room: Room, extra: npt.ArrayLike | Iterable[int] | None
+                      ) -> tuple[Room, BoolArray | None]:
+    """The room with the extra solid boxes, and which of ``room.sites()`` they remove (S,)
+    (``None``: no box added)."""
+    if extra is None:
+        return room, None
+    add = extra_solid_mask(room, extra) & ~room.solid
+    if not add.any():
+        return room, None
+    sites = room.sites()
+    removed = add[sites[:, 0], sites[:, 1], sites[:, 2]]
+    return Room(room.shape, room.solid | add, room.site_carrying, room.name), removed
+
+
 def plan_walk(
     room: Room,
     start: WalkStart,
@@ -823,15 +886,22 @@ def plan_walk(
     roadmap: Roadmap,
     settings: WalkSettings = DEFAULT_WALK,
     cloud_settings: CloudSettings = DEFAULT_CLOUD,
+    extra_solid: npt.ArrayLike | Iterable[int] | None = None,
 ) -> WalkResult:
     """The cheapest walk (total time) from ``start`` to ``goal`` in ``room`` over the
     roadmap of one connection type (see the module docstring).
 
     ``cloud_settings`` are the database's (the approach clouds are computed with them).
+    ``extra_solid``: boxes solid *as well* for this query (other robots, reservations,
+    plates), as flat room keys ``(k*ny + j)*nx + i`` (K,) or boxes (K, 3): the same answer
+    as planning in the room with those boxes solid (a site whose free box they take is no
+    site then), but the base room's cached tables (its relaxed foothold graph) serve it.
     Returns a :class:`WalkResult`; raises ``ValueError`` only for malformed arguments."""
     t0 = time.perf_counter()
     if not isinstance(room, Room):
         raise ValueError(f"room: expected a Room, got {type(room).__name__}")
+    base = room
+    room, removed = _with_extra_solid(base, extra_solid)
     if not room.is_site(start.site):
         try:
             Foothold.on(room, start.fixed, start.site)
@@ -862,7 +932,7 @@ def plan_walk(
                                f"{np.round(model.move_from_rad(goal.q_rad), 6).tolist()} "
                                f"(move) is not a milestone", start=start)
             goal_rows[fixed] = r
-    search = _Search(room, roadmap, goal, goal_rows)
+    search = _Search(room, roadmap, goal, goal_rows, base, removed)
     t = search.t
     fd0 = search.prepare(f0)
     if not fd0.valid[row0]:
@@ -1361,6 +1431,7 @@ __all__ = [
     "WalkSettings",
     "WalkStart",
     "WalkStatus",
+    "extra_solid_mask",
     "frame_site_keys",
     "plan_walk",
     "prepare_room",

@@ -1,0 +1,125 @@
+"""``plan_walk(room, ..., extra_solid=keys)`` (the base room's cached tables, the extra solid
+boxes masked per query) gives exactly the answer of ``plan_walk(with_solid(room, keys), ...)``
+(a new room with those boxes solid), on random cases: random starts, goals and extra boxes,
+some of them taken from a walk found without them, so that the answers change."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from db.store import Store, open_store
+from roombots.planning.planner import valid_milestones
+from roombots.room.builders import preset
+from roombots.room.fleet import with_solid
+from roombots.room.footholds import Fixed, Foothold, cloud_q
+from roombots.room.occupancy import foothold_occupancy
+from roombots.room.reservations import box_keys
+from roombots.room.room import Room
+from roombots.room.walk import (
+    MoveStep,
+    WalkGoal,
+    WalkResult,
+    WalkSettings,
+    WalkStart,
+    extra_solid_mask,
+    plan_walk,
+    walk_view,
+)
+
+from .test_walk import full_srs_db
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory: pytest.TempPathFactory) -> Store:
+    return open_store(full_srs_db(tmp_path_factory))
+
+
+SETTINGS = WalkSettings(max_expansions=1_500, max_ms=1e9)
+"""Bounded by states, not time, so that both plans decide the same way."""
+
+
+def _view(r: WalkResult) -> dict[str, object]:
+    v = walk_view(r)
+    v.pop("elapsed_ms")
+    return v
+
+
+def _random_start(room: Room, store: Store, rng: np.random.Generator) -> WalkStart:
+    rm = store.roadmap("SRS")
+    sites = room.sites()
+    while True:
+        s = sites[rng.integers(len(sites))]
+        fixed = Fixed.C0X if rng.random() < 0.5 else Fixed.C3X
+        f = Foothold(fixed, (*s.tolist(), int(rng.integers(4))))  # type: ignore[arg-type]
+        valid = np.nonzero(valid_milestones(rm, foothold_occupancy(room, f, rm.grid)))[0]
+        if len(valid):
+            return WalkStart(fixed, f.site, cloud_q(f, rm.q_rad[int(rng.choice(valid))]))
+
+
+@pytest.mark.parametrize("name,seed", [("bridge-8x6x4", 1), ("wall-5x5x4", 2),
+                                       ("furniture-8x8x4", 3)])
+def test_extra_solid_equals_a_room_with_those_boxes_solid(store: Store, name: str,
+                                                           seed: int) -> None:
+    rm = store.roadmap("SRS")
+    room = preset(name)
+    rng = np.random.default_rng(seed)
+    sites = room.sites()
+    free = np.argwhere(~room.solid)
+    changed = found = found_plain = cases = 0
+    while found_plain < 4 and cases < 40:
+        cases += 1
+        start = _random_start(room, store, rng)
+        goal = WalkGoal(tuple(sites[rng.integers(len(sites))].tolist()))
+        plain = plan_walk(room, start, goal, rm, SETTINGS, store.cloud_settings)
+        keys = set(box_keys(free[rng.choice(len(free), size=int(rng.integers(1, 12)),
+                                            replace=False)], room.shape))
+        found_plain += plain.found
+        moves = [s for s in plain.steps if isinstance(s, MoveStep)]
+        if moves:  # block part of the walk found: the answer must change
+            cloud = moves[int(rng.integers(len(moves)))].cloud
+            cloud = cloud[~room.is_solid(cloud)]
+            if len(cloud):
+                keys |= set(box_keys(cloud[rng.choice(len(cloud), size=min(3, len(cloud)),
+                                                      replace=False)], room.shape))
+        a = plan_walk(with_solid(room, keys), start, goal, rm, SETTINGS, store.cloud_settings)
+        b = plan_walk(room, start, goal, rm, SETTINGS, store.cloud_settings,
+                      extra_solid=sorted(keys))
+        assert _view(a) == _view(b)
+        boxes = np.argwhere(extra_solid_mask(room, sorted(keys)))
+        c = plan_walk(room, start, goal, rm, SETTINGS, store.cloud_settings,
+                      extra_solid=boxes)
+        assert _view(a) == _view(c)
+        changed += _view(a) != _view(plain)
+        found += a.found
+    assert found_plain == 4 and changed >= 3  # walks were found, and the extra boxes mattered
+
+
+def test_extra_solid_no_box_added_is_the_room(store: Store) -> None:
+    rm = store.roadmap("SRS")
+    room = preset("bridge-8x6x4")
+    start = _random_start(room, store, np.random.default_rng(5))
+    goal = WalkGoal(tuple(room.sites()[0].tolist()))
+    a = plan_walk(room, start, goal, rm, SETTINGS, store.cloud_settings)
+    solid = box_keys(room.solid_boxes()[:5], room.shape)
+    for extra in ([], solid, np.zeros((0, 3), dtype=np.int64)):
+        b = plan_walk(room, start, goal, rm, SETTINGS, store.cloud_settings,
+                      extra_solid=extra)
+        assert _view(a) == _view(b)
+
+
+def test_extra_solid_errors() -> None:
+    room = preset("bridge-8x6x4")
+    n = room.n_boxes
+    with pytest.raises(ValueError, match=r"extra_solid: expected flat keys in 0\.\.239, got 240"):
+        extra_solid_mask(room, [3, n])
+    with pytest.raises(ValueError, match="extra_solid: expected flat keys in"):
+        extra_solid_mask(room, [-1])
+    with pytest.raises(ValueError, match=r"extra_solid: expected boxes inside the room"):
+        extra_solid_mask(room, np.array([[0, 0, 0], [8, 0, 0]]))
+    with pytest.raises(ValueError, match="extra_solid: expected integer"):
+        extra_solid_mask(room, [0.5])
+    with pytest.raises(ValueError, match="extra_solid: expected flat keys"):
+        extra_solid_mask(room, np.zeros((2, 2), dtype=np.int64))
+    m = extra_solid_mask(room, [0, 8 * 6])
+    assert m.sum() == 2 and m[0, 0, 0] and m[0, 0, 1]
