@@ -42,6 +42,7 @@ from viewer.client import (
 from viewer.obstacles import PRESETS, preset_boxes
 from viewer.picking import pick_box
 from viewer.scene import RobotScene
+from viewer.walk_panel import WalkPanel
 
 DEFAULT_PROGRAM = """# move units: S joints in 2π/3, M joints in π/2
 move 0 0 1 1 0 0
@@ -273,6 +274,7 @@ class ViewerApp:
                 "lift it 20 cm, turn it, carry it and put it down, clouds shown (runs "
                 "/v1/lifts).",
             )
+        self.walk = WalkPanel(self)  # the "Walk" folder (issue 14)
 
         self.reconnect_btn.on_click(lambda _: self._run(self.reload))
         self.connection_dd.on_update(lambda _: self._run(self._change_connection))
@@ -681,6 +683,7 @@ class ViewerApp:
         """Stop the player and the connection thread."""
         self._closing = True
         self.player.close()
+        self.walk.close()
         self.client.close()
 
 

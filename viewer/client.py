@@ -319,6 +319,119 @@ class SupervisorClient:
         data = self._request("POST", "/v1/lifts", body={**body, "units": "rad"})
         return lift_reply(data)
 
+    def walk(
+        self, connection: str, room: dict[str, Any], start_fixed: str,
+        start_site: npt.ArrayLike, start_q_move: npt.ArrayLike, goal_site: npt.ArrayLike,
+        goal_fixed: str | None = None, goal_q_move: npt.ArrayLike | None = None,
+        max_ms: float | None = None,
+    ) -> WalkReply:
+        """``POST /v1/walk`` (docs/room.md, "The walk planner"): a walk in ``room`` (its JSON,
+        ``{shape, solid, sites}``) from ``start_fixed`` (``C0X``/``C3X``) locked on
+        ``start_site`` [7] at ``start_q_move`` (a milestone, move units) to ``goal_site``
+        (6 numbers: any roll, or 7); joints of the reply in move units."""
+        goal: dict[str, Any] = {"site": _ints(goal_site, "goal.site")}
+        if goal_fixed is not None:
+            goal["fixed"] = goal_fixed
+        if goal_q_move is not None:
+            goal["q"] = _q_list(goal_q_move, "goal.q")
+        body: dict[str, Any] = {
+            "connection": connection, "units": "move",
+            "room": {k: v for k, v in room.items() if k in ("shape", "solid", "sites")},
+            "start": {"fixed": start_fixed, "site": _ints(start_site, "start.site"),
+                      "q": _q_list(start_q_move, "start.q")},
+            "goal": goal,
+        }
+        if max_ms is not None:
+            body["max_ms"] = float(max_ms)
+        return walk_reply(self._request("POST", "/v1/walk", body=body))
+
+
+@dataclass(frozen=True)
+class WalkStepReply:
+    """One step of a walk (``POST /v1/walk``, units move).
+
+    Attributes:
+        kind: ``move``, ``lock`` or ``unlock``.
+        fixed: move: the end held still (``C0X``/``C3X``).
+        site: move: the foothold's site; lock: the site locked on (7 numbers).
+        path: move: joint vectors (move units, forward servo order), shape (K, 6), the
+            current joints first; else shape (0, 6).
+        cloud: move: the room boxes it sweeps, shape (M, 3).
+        connector: lock / unlock: the connector (``C0X``/``C3X``).
+    """
+
+    kind: str
+    fixed: str | None
+    site: tuple[int, ...] | None
+    path: FloatArray
+    cloud: IntArray
+    duration_s: float
+    approach: str | None
+    connector: str | None
+
+
+@dataclass(frozen=True)
+class WalkReply:
+    """``POST /v1/walk``: the status, the steps and what the planner reports."""
+
+    status: str
+    reason: str
+    steps: tuple[WalkStepReply, ...]
+    program: str
+    duration_s: float
+    cost_s: float | None
+    locks: int
+    unlocks: int
+    footholds_expanded: int
+    clouds_checked: int
+    elapsed_ms: float
+    optimal: bool
+    verified: bool
+    final_q: FloatArray | None
+
+
+def walk_reply(data: dict[str, Any]) -> WalkReply:
+    """Parse the JSON of ``POST /v1/walk`` (units move) into a :class:`WalkReply`."""
+    what = "POST /v1/walk"
+    steps = []
+    for n, s in enumerate(data.get("steps") or []):
+        kind = str(s.get("kind", ""))
+        if kind not in ("move", "lock", "unlock"):
+            raise SupervisorError(f"{what}: steps[{n}].kind: expected move, lock or unlock, "
+                                  f"got {kind!r}")
+        path = np.asarray(s.get("path") or [], dtype=np.float64).reshape(-1, 6)
+        if kind == "move" and len(path) < 1:
+            raise SupervisorError(f"{what}: steps[{n}].path: expected joint vectors, got none")
+        site = s.get("site")
+        steps.append(WalkStepReply(
+            kind=kind, fixed=s.get("fixed"),
+            site=None if site is None else tuple(int(v) for v in site),
+            path=path, cloud=_boxes_array(s.get("cloud"), f"{what}: steps[{n}].cloud"),
+            duration_s=float(s.get("duration_s") or 0.0), approach=s.get("approach"),
+            connector=s.get("connector"),
+        ))
+    final = data.get("final_q")
+    cost = data.get("cost_s")
+    return WalkReply(
+        status=str(data.get("status", "")), reason=str(data.get("reason", "")),
+        steps=tuple(steps), program=str(data.get("program", "")),
+        duration_s=float(data.get("duration_s", 0.0)),
+        cost_s=None if cost is None else float(cost),
+        locks=int(data.get("locks", 0)), unlocks=int(data.get("unlocks", 0)),
+        footholds_expanded=int(data.get("footholds_expanded", 0)),
+        clouds_checked=int(data.get("clouds_checked", 0)),
+        elapsed_ms=float(data.get("elapsed_ms", 0.0)),
+        optimal=bool(data.get("optimal", False)), verified=bool(data.get("verified", False)),
+        final_q=None if final is None else np.asarray(final, dtype=np.float64).reshape(6),
+    )
+
+
+def _ints(value: npt.ArrayLike, name: str) -> list[int]:
+    arr = np.asarray(value).reshape(-1)
+    if arr.size not in (6, 7) or not np.all(np.asarray(arr, dtype=np.float64) % 1 == 0):
+        raise ValueError(f"{name}: expected 6 or 7 integers, got {arr.tolist()}")
+    return [int(v) for v in arr]
+
 
 @dataclass(frozen=True)
 class LiftCloud:
@@ -421,3 +534,243 @@ def _detail(response: httpx.Response) -> str:
                 parts.append(str(d))
         return "; ".join(parts)
     return str(detail)
+
+
+# --- rooms and robots (issue 15, docs/api.md "Rooms and robots") --------------------------
+
+
+@dataclass(frozen=True)
+class RoomRobot:
+    """One robot of ``GET /v1/rooms/{room}``: its foothold, joints (move units), shape (6,),
+    state (``idle``, ``moving``, ``waiting``, ``stale``, ``failed``, ...) and boxes (N, 3)."""
+
+    id: int
+    name: str
+    connection: str
+    fixed: str
+    site: tuple[int, ...]
+    q_move: tuple[float, ...]
+    state: str
+    boxes: IntArray
+    plan: int | None
+
+
+@dataclass(frozen=True)
+class RoomReservation:
+    """An active reservation: the robot's plan steps ``[first, last)`` and their boxes (N, 3)."""
+
+    id: int
+    robot: int
+    boxes: IntArray
+    steps: tuple[int, int]
+    expires_at: float
+    state: str
+
+
+@dataclass(frozen=True)
+class RoomPlate:
+    """A plate of the room: the boxes (N, 3) it lies in, its state and carrier."""
+
+    id: int
+    name: str
+    boxes: IntArray
+    state: str
+    carrier: int | None
+
+
+@dataclass(frozen=True)
+class RoomState:
+    """``GET /v1/rooms/{room}``: robots, plates, active reservations, waits (robot -> the
+    robots it waits for), the last event's seq, and the room JSON when asked for."""
+
+    room: str
+    version: int
+    shape: tuple[int, int, int]
+    time: float
+    robots: tuple[RoomRobot, ...]
+    plates: tuple[RoomPlate, ...]
+    reservations: tuple[RoomReservation, ...]
+    waits: dict[int, tuple[int, ...]]
+    last_event: int
+    room_json: dict[str, Any] | None
+
+    def robot(self, robot_id: int) -> RoomRobot | None:
+        """The robot ``robot_id``, or ``None``."""
+        return next((r for r in self.robots if r.id == robot_id), None)
+
+
+@dataclass(frozen=True)
+class RoomWalkReply:
+    """``POST .../robots/{id}/walk``: ``status`` (``found``, ``wait``, ``yield``, ``no_path``,
+    ...), the plan's steps (the raw step objects of ``POST /v1/walk``, move units), the
+    reservation (or ``None``), the robots waited for, the plan id and the reason."""
+
+    status: str
+    steps: tuple[dict[str, Any], ...]
+    reservation: RoomReservation | None
+    waiting_for: tuple[int, ...]
+    replans: int
+    plan: int | None
+    reason: str
+    deadlock: tuple[int, ...] | None
+
+
+@dataclass(frozen=True)
+class RoomEvent:
+    """One event of the room's log (``GET /v1/rooms/{room}/events``)."""
+
+    seq: int
+    time: float
+    kind: str
+    robot: int | None
+    data: dict[str, Any]
+
+
+def _room_reservation(v: dict[str, Any], what: str) -> RoomReservation:
+    steps = v.get("steps") or [0, 0]
+    return RoomReservation(int(v["id"]), int(v["robot"]), _boxes_array(v.get("boxes"), what),
+                           (int(steps[0]), int(steps[1])), float(v.get("expires_at", 0.0)),
+                           str(v.get("state", "active")))
+
+
+def room_state(data: dict[str, Any]) -> RoomState:
+    """Parse the JSON of ``GET /v1/rooms/{room}`` into a :class:`RoomState`."""
+    what = "GET /v1/rooms"
+    try:
+        robots = tuple(RoomRobot(
+            int(r["id"]), str(r["name"]), str(r["connection"]), str(r["fixed"]),
+            tuple(int(x) for x in r["site"]), tuple(float(x) for x in r["q"]),
+            str(r["state"]), _boxes_array(r.get("boxes"), f"{what}: robots[].boxes"),
+            None if r.get("plan") is None else int(r["plan"]))
+            for r in data.get("robots") or [])
+        plates = tuple(RoomPlate(int(p["id"]), str(p["name"]),
+                                 _boxes_array(p.get("boxes"), f"{what}: plates[].boxes"),
+                                 str(p.get("state", "")),
+                                 None if p.get("carrier") is None else int(p["carrier"]))
+                       for p in data.get("plates") or [])
+        res = tuple(_room_reservation(v, f"{what}: reservations[].boxes")
+                    for v in data.get("reservations") or [])
+        shape = tuple(int(x) for x in data["shape"])
+        waits = {int(k): tuple(int(x) for x in v) for k, v in (data.get("waits") or {}).items()}
+        room_json = data.get("room_json")
+        return RoomState(str(data["room"]), int(data["version"]), shape,  # type: ignore[arg-type]
+                         float(data.get("time", 0.0)), robots, plates, res, waits,
+                         int(data.get("last_event", 0)),
+                         room_json if isinstance(room_json, dict) else None)
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        raise SupervisorError(f"{what}: not the documented room state ({exc!r})") from None
+
+
+def parse_sse(lines: Any) -> Any:
+    """Server-Sent Events from an iterator of text lines -> :class:`RoomEvent` objects (the
+    ``data:`` JSON of each event; comments and keep-alives skipped)."""
+    import json
+
+    data: list[str] = []
+    for line in lines:
+        if line == "":
+            if data:
+                ev = json.loads("\n".join(data))
+                data = []
+                yield RoomEvent(int(ev["seq"]), float(ev["time"]), str(ev["kind"]),
+                                None if ev.get("robot") is None else int(ev["robot"]),
+                                dict(ev.get("data") or {}))
+            continue
+        if line.startswith(":"):
+            continue
+        field_name, _, value = line.partition(":")
+        if field_name == "data":
+            data.append(value[1:] if value.startswith(" ") else value)
+
+
+class RoomClient:
+    """The rooms API (``/v1/rooms``) over a :class:`SupervisorClient`'s connection pool.
+
+    Admin and reading calls use the client's token (``ROOMBOTS_TOKEN`` when the supervisor
+    has one); a robot's calls (walk, progress) take that robot's own token, the one
+    :meth:`add_robot` returns."""
+
+    def __init__(self, client: SupervisorClient) -> None:
+        self.client = client
+
+    def _call(self, method: str, path: str, body: dict[str, Any] | None = None,
+              params: dict[str, Any] | None = None, token: str | None = None
+              ) -> dict[str, Any]:
+        what = f"{method} {path}"
+        headers = {"Authorization": f"Bearer {token}"} if token else None
+        c = self.client
+        try:
+            response = c._http.request(method, path, params=params, json=body, headers=headers)
+        except httpx.TimeoutException:
+            raise SupervisorError(f"{what}: the supervisor at {c.base_url} timed out") from None
+        except httpx.HTTPError as exc:
+            raise SupervisorError(f"{what}: cannot reach the supervisor at {c.base_url} "
+                                  f"({exc})") from None
+        if response.status_code >= 400:
+            raise SupervisorError(f"{what} -> {response.status_code}: {_detail(response)}",
+                                  response.status_code)
+        try:
+            data = response.json()
+        except ValueError:
+            raise SupervisorError(f"{what}: expected a JSON reply, got "
+                                  f"{response.text[:200]!r}") from None
+        if not isinstance(data, dict):
+            raise SupervisorError(f"{what}: expected a JSON object, got {type(data).__name__}")
+        return data
+
+    def put_room(self, room: str, body: dict[str, Any]) -> dict[str, Any]:
+        """``PUT /v1/rooms/{room}`` with ``{shape, solid, sites}`` or ``{preset}`` (admin)."""
+        return self._call("PUT", f"/v1/rooms/{room}", body)
+
+    def state(self, room: str, include_room: bool = False) -> RoomState:
+        """``GET /v1/rooms/{room}`` (with the room JSON when ``include_room``)."""
+        params = {"include_room": "true"} if include_room else None
+        return room_state(self._call("GET", f"/v1/rooms/{room}", params=params))
+
+    def add_robot(self, room: str, name: str, site: npt.ArrayLike, fixed: str = "C0X",
+                  q_move: npt.ArrayLike | None = None, connection: str = "SRS"
+                  ) -> tuple[int, str]:
+        """``POST /v1/rooms/{room}/robots`` (admin) -> (robot id, the robot's token)."""
+        q = [0.0] * 6 if q_move is None else _q_list(q_move, "q")
+        data = self._call("POST", f"/v1/rooms/{room}/robots", {
+            "name": name, "connection": connection, "fixed": fixed,
+            "site": [int(x) for x in np.asarray(site).reshape(-1)], "q": q, "units": "move"})
+        return int(data["id"]), str(data["token"])
+
+    def walk(self, room: str, robot: int, token: str | None, goal_site: npt.ArrayLike,
+             horizon: int | None = None) -> RoomWalkReply:
+        """``POST .../robots/{robot}/walk`` to ``goal_site`` (7 ints) with the robot's token."""
+        body: dict[str, Any] = {"goal": {"site": [int(x) for x in
+                                                  np.asarray(goal_site).reshape(-1)]},
+                                "units": "move"}
+        if horizon is not None:
+            body["horizon"] = int(horizon)
+        what = f"POST /v1/rooms/{room}/robots/{robot}/walk"
+        data = self._call("POST", f"/v1/rooms/{room}/robots/{robot}/walk", body, token=token)
+        res = data.get("reservation")
+        dl = data.get("deadlock")
+        return RoomWalkReply(
+            str(data.get("status", "")), tuple(data.get("steps") or []),
+            None if res is None else _room_reservation(res, f"{what}: reservation.boxes"),
+            tuple(int(x) for x in data.get("waiting_for") or []), int(data.get("replans", 0)),
+            None if data.get("plan") is None else int(data["plan"]),
+            str(data.get("reason", "")), None if dl is None else tuple(int(x) for x in dl))
+
+    def progress(self, room: str, robot: int, token: str | None, step: int,
+                 status: str = "done") -> dict[str, Any]:
+        """``POST .../robots/{robot}/progress`` ``{step, status}`` with the robot's token."""
+        return self._call("POST", f"/v1/rooms/{room}/robots/{robot}/progress",
+                          {"step": int(step), "status": status}, token=token)
+
+    def clear(self, room: str, robot: int) -> dict[str, Any]:
+        """``POST .../robots/{robot}/clear`` (admin)."""
+        return self._call("POST", f"/v1/rooms/{room}/robots/{robot}/clear")
+
+    def events(self, room: str, after: int = 0) -> tuple[list[RoomEvent], int]:
+        """``GET .../events?format=json``: the events after ``after`` and the last seq."""
+        data = self._call("GET", f"/v1/rooms/{room}/events",
+                          params={"after": int(after), "format": "json"})
+        evs = [RoomEvent(int(e["seq"]), float(e["time"]), str(e["kind"]),
+                         None if e.get("robot") is None else int(e["robot"]),
+                         dict(e.get("data") or {})) for e in data.get("events") or []]
+        return evs, int(data.get("last", after))

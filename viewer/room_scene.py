@@ -310,7 +310,7 @@ class RoomScene:
         (rad), shape (6,); ``locked`` names the ends drawn locked (default: the held one).
         The site need not be a site of the room (a robot may stand on another one)."""
         conn = model.Connection.parse(connection)
-        foothold = Foothold(Fixed.parse(fixed), check_site(site, "site"))
+        foothold = Foothold(Fixed.parse(fixed), check_site(site, "site"))  # type: ignore[arg-type]
         qv = np.asarray(q, dtype=np.float64).reshape(-1)
         if qv.shape != (6,) or not np.all(np.isfinite(qv)):
             raise ValueError(f"q: expected 6 finite joint values (rad), got {qv.tolist()}")
@@ -417,8 +417,9 @@ class RoomScene:
                 return None
 
     # --- camera -------------------------------------------------------------------------
-    def frame_camera(self) -> None:
-        """Point the initial camera (new browsers) at the room from the front right."""
+    def frame_camera(self, clients: bool = False) -> None:
+        """Point the initial camera (new browsers; with ``clients`` the connected ones too) at
+        the room from the front right."""
         if self.handle is None:
             return
         size = np.asarray(self.handle.room.shape, dtype=np.float64) * BOX
@@ -429,6 +430,11 @@ class RoomScene:
         cam.look_at = tuple(centre)
         cam.position = tuple(centre + span * np.array([0.55, -0.9, 0.75]))
         cam.up = (0.0, 0.0, 1.0)
+        if clients:
+            for client in self.server.get_clients().values():
+                client.camera.look_at = cam.look_at
+                client.camera.position = cam.position
+                client.camera.up_direction = (0.0, 0.0, 1.0)
 
     # --- helpers ------------------------------------------------------------------------
     def _site_faces(self, sites: IntArray, side: float, thickness: float
