@@ -1,12 +1,25 @@
-"""Fleet benchmark (issue 15): N metamodules in the 32 x 32 x 16 preset room, each sent to a
-random goal site, planned by the supervisor's core (``roombots.room.fleet`` against a real
-world database, ``db.world``) and executed in simulation: every step is reported done at its
-simulated time (an accelerated clock: the world's clock is the simulation's). Reports the
-planning time per walk request (p50/p99), the makespan, waits and replans, the speed-up over
-moving the robots one at a time (the sum of their walk durations), and the result of an
-independent checker that replays the event log for safety violations.
+"""Fleet benchmark (issue 15): N metamodules in the 32 x 32 x 16 preset room, each sent to
+random goal sites, executed in simulation: every step is reported done at its simulated time
+(an accelerated clock). Three parts:
 
-    python benchmarks/fleet.py --robots 2 4 8 16 32 --out docs/results/fleet.md
+- ``inproc``: the supervisor's core in process (``roombots.room.fleet`` against a real world
+  database, ``db.world``; the world's clock is the simulation's), 2 ... 32 robots, one goal
+  each: planning time per walk request (p50/p99), makespan, waits, replans, the speed-up over
+  moving the robots one at a time (the sum of their walk durations);
+- ``http``: 32 clients (one thread per robot, each with its own token) against a real
+  ``roombots serve --workers 2 --world <temporary file>`` on 127.0.0.1, each walking its robot
+  to random goal sites for ``--duration`` s: throughput, latency p50/p99 per request kind,
+  waits and replans (``benchmarks/fleet_http.py``);
+- ``restart``: the same with the server SIGKILLed at a random moment under load and
+  restarted on the same world file; the clients retry what was in flight and go on.
+
+Every part replays the world's event log with an independent checker
+(``roombots.room.reservations.replay_events``; the HTTP parts also count double grants,
+acknowledged changes missing from the log, half-granted plans and robots not where their
+clients believe): **the exit code is 1 when any of them finds something**.
+
+    python benchmarks/fleet.py --robots 2 4 8 16 32 --http-robots 32 --duration 120
+    python benchmarks/fleet.py --smoke        # a quick run of every part (8 x 8 x 4 room)
 
 Interrupt with Ctrl-C: the figures so far are printed.
 """
@@ -15,7 +28,11 @@ from __future__ import annotations
 
 import argparse
 import heapq
+import json
+import os
+import platform
 import random
+import subprocess
 import sys
 import tempfile
 import time
@@ -24,15 +41,29 @@ from typing import Any
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from fleet_http import http_run, step_time
+
 from db import DEFAULT_DB_PATH
 from db.store import open_store
 from db.world import World
-from roombots import model
 from roombots.model.constants import Connection
 from roombots.room import builders
-from roombots.room.fleet import FleetSettings, RoomCache, parse_goal, robot_boxes, snapshot_planner
+from roombots.room.fleet import (
+    FleetSettings,
+    RoomCache,
+    parse_goal,
+    robot_boxes,
+    snapshot_planner,
+)
 from roombots.room.reservations import box_keys, replay_events
+from roombots.room.room import Room
 from roombots.room.walk import WalkSettings
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT_JSON = ROOT / "benchmarks" / "out" / "fleet.json"
 
 
 class SimClock:
@@ -43,25 +74,24 @@ class SimClock:
         return self.t
 
 
-def step_time(step: dict[str, Any]) -> float:
-    return float(step["duration_s"]) if step["kind"] == "move" else model.LOCK_S
-
-
-def run(n: int, seed: int, rm: Any, goal_dist: int, max_ms: float) -> dict[str, Any]:
-    rng = random.Random(seed)
-    room = builders.preset("furniture-32x32x16")
-    clock = SimClock()
-    tmp = Path(tempfile.mkdtemp()) / "world.sqlite"
-    w = World(tmp, lease_s=60.0, clock=clock)
-    w.put_room("bench", room.to_json(bits=True))
+def floor_sites(room: Room) -> np.ndarray:
+    """The room's floor sites (the free box above a solid one), shape (M, 6)."""
     sites = room.sites()
-    floor = sites[(sites[:, 5] == -1)]
+    out: np.ndarray = sites[(sites[:, 5] == -1)]
+    return out
+
+
+def place(room: Room, n: int, rng: random.Random
+          ) -> list[tuple[tuple[int, ...], frozenset[int]]]:
+    """``n`` start sites (7 integers, roll 0) on the floor, I shape on C0X, a box apart from
+    each other, and their boxes (flat keys)."""
+    floor = floor_sites(room)
     taken: set[int] = set()
-    robots: list[tuple[int, tuple[int, ...]]] = []
+    out: list[tuple[tuple[int, ...], frozenset[int]]] = []
     order = list(range(len(floor)))
     rng.shuffle(order)
     for idx in order:
-        if len(robots) == n:
+        if len(out) == n:
             break
         s = (*floor[idx].tolist(), 0)
         b = robot_boxes("C0X", s, [0] * 6, "SRS")
@@ -72,8 +102,24 @@ def run(n: int, seed: int, rm: Any, goal_dist: int, max_ms: float) -> dict[str, 
         near = {k + d for k in keys for d in (-1, 1, -room.shape[0], room.shape[0])}
         if keys & taken or near & taken:
             continue
-        rid, _ = w.add_robot("bench", f"r{len(robots)}", "SRS", "C0X", s, [0] * 6, keys)
         taken |= keys
+        out.append((s, frozenset(keys)))
+    return out
+
+
+def run(n: int, seed: int, rm: Any, goal_dist: int, max_ms: float,
+        preset: str = "furniture-32x32x16") -> dict[str, Any]:
+    """The in-process part for ``n`` robots (one random goal each)."""
+    rng = random.Random(seed)
+    room = builders.preset(preset)
+    clock = SimClock()
+    tmp = Path(tempfile.mkdtemp()) / "world.sqlite"
+    w = World(tmp, lease_s=60.0, clock=clock)
+    w.put_room("bench", room.to_json(bits=True))
+    floor = floor_sites(room)
+    robots: list[tuple[int, tuple[int, ...]]] = []
+    for s, keys in place(room, n, rng):
+        rid, _ = w.add_robot("bench", f"r{len(robots)}", "SRS", "C0X", s, [0] * 6, keys)
         robots.append((rid, s))
     goals: dict[int, list[int]] = {}
     for rid, s in robots:
@@ -136,36 +182,136 @@ def run(n: int, seed: int, rm: Any, goal_dist: int, max_ms: float) -> dict[str, 
             "events": len(events), "violations": len(problems)}
 
 
+INPROC_HEAD = ("| robots | arrived | failed | requests | plan p50 ms | plan p99 ms | waits | "
+               "replans | makespan s | one at a time s | speed-up | events | violations |")
+
+
+def inproc_line(r: dict[str, Any]) -> str:
+    return (f"| {r['robots']} | {r['arrived']} | {r['failed']} | {r['requests']} | "
+            f"{r['p50_ms']:.1f} | {r['p99_ms']:.1f} | {r['waits']} | {r['replans']} | "
+            f"{r['makespan_s']:.1f} | {r['solo_s']:.1f} | {r['speedup']:.2f} | "
+            f"{r['events']} | {r['violations']} |")
+
+
+HTTP_HEAD = ("| run | robots | wall s | requests | req/s | walk p50/p99 ms | progress p50/p99 ms "
+             "| server planning p50/p99 ms | walks found | waits | replans | arrived | "
+             "grants | double grants | replay violations | lost acks | half-granted | "
+             "misplaced | 5xx/errors | load before -> after |")
+
+
+def http_line(name: str, r: dict[str, Any]) -> str:
+    lat = r["latency"]
+
+    def pp(d: dict[str, Any]) -> str:
+        return f"{d['p50_ms']:.0f} / {d['p99_ms']:.0f}" if d.get("n") else "-"
+
+    five = sum(v for k, v in r["http_status"].items() if k.split()[-1].startswith("5"))
+    return (f"| {name} | {r['robots']} | {r['wall_s']:.0f} | {r['requests']} | "
+            f"{r['throughput_rps']:.1f} | {pp(lat.get('walk', {}))} | "
+            f"{pp(lat.get('progress', {}))} | {pp(r['server_planning'])} | "
+            f"{r['walk_status'].get('found', 0)} | {r['waits']} | {r['replans']} | "
+            f"{r['arrived']} | {r['grants']} | {r['double_grants']} | "
+            f"{len(r['replay_violations'])} | {len(r['lost_acknowledged'])} | "
+            f"{len(r['half_granted'])} | {len(r['misplaced'])} | {five}/{r['n_errors']} | "
+            f"{r['load_before']} -> {r['load_after']} |")
+
+
+def http_starts(preset: str, n: int, seed: int) -> tuple[list[tuple[str, list[int],
+                                                                     list[float]]], Any]:
+    room = builders.preset(preset)
+    starts = [("C0X", list(s), [0.0] * 6) for s, _ in place(room, n, random.Random(seed))]
+    return starts, floor_sites(room)
+
+
+def git_head() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
+                              capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "?"
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--robots", type=int, nargs="+", default=[2, 4, 8, 16, 32])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
+    ap.add_argument("--parts", nargs="+", default=["inproc", "http", "restart"],
+                    choices=["inproc", "http", "restart"])
+    ap.add_argument("--robots", type=int, nargs="+", default=[2, 4, 8, 16, 32],
+                    help="robot counts of the in-process part")
+    ap.add_argument("--http-robots", type=int, default=32,
+                    help="robots (= clients) of the HTTP parts")
+    ap.add_argument("--duration", type=float, default=120.0,
+                    help="real seconds the HTTP clients start new walks (they finish theirs)")
+    ap.add_argument("--accel", type=float, default=20.0,
+                    help="simulated seconds per real second of the HTTP clients")
+    ap.add_argument("--kills", type=int, default=1, help="SIGKILLs of the restart part")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--room", default="furniture-32x32x16", help="the preset room")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--goal-dist", type=int, default=4,
                     help="goals within this many boxes (L1 on the floor) of the start")
     ap.add_argument("--max-ms", type=float, default=3000.0, help="walk planner budget")
     ap.add_argument("--db", default=str(DEFAULT_DB_PATH))
-    ap.add_argument("--out", default=None, help="write the table (markdown) here")
+    ap.add_argument("--json", default=str(OUT_JSON), help="write every figure here")
+    ap.add_argument("--out", default=None, help="write the tables (markdown) here")
+    ap.add_argument("--smoke", action="store_true",
+                    help="a quick run of every part: furniture-8x8x4, 2 robots in process, 4 "
+                    "over HTTP for 6 s, one SIGKILL (the JSON is not written)")
     a = ap.parse_args(argv)
-    rm = open_store(a.db).roadmap(Connection.SRS)
-    rows = []
-    head = ("| robots | arrived | failed | requests | plan p50 ms | plan p99 ms | waits | "
-            "replans | makespan s | one at a time s | speed-up | events | violations |")
-    print(head, file=sys.stderr)
+    if a.smoke:
+        a.room, a.robots, a.http_robots, a.duration, a.kills = "furniture-8x8x4", [2], 4, 6.0, 1
+        a.goal_dist, a.json = 3, None
+    db = Path(a.db)
+    res: dict[str, Any] = {
+        "commit": git_head(), "time_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
+        "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, Python "
+                   f"{platform.python_version()}; shared with other engineers' test runs",
+        "db": str(db), "room": a.room, "seed": a.seed, "goal_dist": a.goal_dist,
+        "walk_budget_ms": a.max_ms, "inproc": [], "http": None, "restart": None}
+    bad: list[str] = []
+    md: list[str] = []
     try:
-        for n in a.robots:
-            r = run(n, a.seed, rm, a.goal_dist, a.max_ms)
-            line = (f"| {r['robots']} | {r['arrived']} | {r['failed']} | {r['requests']} | "
-                    f"{r['p50_ms']:.1f} | {r['p99_ms']:.1f} | {r['waits']} | {r['replans']} | "
-                    f"{r['makespan_s']:.1f} | {r['solo_s']:.1f} | {r['speedup']:.2f} | "
-                    f"{r['events']} | {r['violations']} |")
-            rows.append(line)
-            print(line, file=sys.stderr, flush=True)
+        if "inproc" in a.parts:
+            rm = open_store(db).roadmap(Connection.SRS)
+            print(f"in process, load {os.getloadavg()}", file=sys.stderr)
+            print(INPROC_HEAD, file=sys.stderr)
+            for n in a.robots:
+                r = run(n, a.seed, rm, a.goal_dist, a.max_ms, a.room)
+                r["load"] = [round(v, 2) for v in os.getloadavg()]
+                res["inproc"].append(r)
+                print(inproc_line(r), r["load"], file=sys.stderr, flush=True)
+                if r["violations"]:
+                    bad.append(f"in process, {n} robots: {r['violations']} violations")
+            md += [INPROC_HEAD, "|" + "---|" * 13, *map(inproc_line, res["inproc"]), ""]
+        starts, goals = http_starts(a.room, a.http_robots, a.seed)
+        for part, kills in (("http", 0), ("restart", a.kills)):
+            if part not in a.parts:
+                continue
+            print(f"{part}: {len(starts)} clients, --workers {a.workers}, {a.duration} s, "
+                  f"{kills} SIGKILL", file=sys.stderr, flush=True)
+            r = http_run(db, a.room, starts, goals, workers=a.workers, accel=a.accel,
+                         duration_s=a.duration, kills=kills, seed=a.seed,
+                         goal_dist=a.goal_dist, walk_ms=a.max_ms)
+            res[part] = r
+            print(json.dumps({k: v for k, v in r.items() if k != "http_status"}),
+                  file=sys.stderr, flush=True)
+            if not r["ok"]:
+                bad.append(f"{part}: the checkers found something (see the JSON)")
+        rows = [http_line(p, res[p]) for p in ("http", "restart") if res[p] is not None]
+        if rows:
+            md += [HTTP_HEAD, "|" + "---|" * 20, *rows, ""]
+            print("\n".join([HTTP_HEAD, *rows]), file=sys.stderr)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
+        bad.append("interrupted")
+    res["problems"] = bad
+    if a.json:
+        Path(a.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.json).write_text(json.dumps(res, indent=2) + "\n")
     if a.out:
-        sep = "|" + "---|" * 13
-        Path(a.out).write_text("\n".join([head, sep, *rows]) + "\n")
-    return 0
+        Path(a.out).write_text("\n".join(md))
+    for b in bad:
+        print(f"FAIL: {b}", file=sys.stderr)
+    return 1 if bad else 0
 
 
 if __name__ == "__main__":
