@@ -31,7 +31,7 @@ import threading
 import time
 import weakref
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -43,6 +43,7 @@ from roombots.model.constants import Connection, FloatArray, IntArray
 from roombots.model.grid import U64
 from roombots.model.kinematics import forward_kinematics
 from roombots.planning import fine
+from roombots.planning.fine_search import FineIndex, indexed_search
 from roombots.planning.milestones import rotate_boxes
 from roombots.planning.planner import Cost, PathStatus, check_occupancy
 from roombots.planning.roadmap import Roadmap, Row
@@ -63,14 +64,22 @@ class FallbackSettings:
     """Bound on nodes expanded (a safety net: the lattice has 82,944 nodes)."""
     use_roadmap_edges: bool = True
     """Also follow the roadmap's stored edges out of milestone nodes."""
-    weight: float = 2.0
+    method: str = "auto"
+    """``"auto"``: the indexed search (:mod:`roombots.planning.fine_search`) when the clouds
+    hold a stored level (then the lazy search, with what is left of the budget, only if that
+    level lacks keys the query needs), else the lazy search; ``"lazy"``: the lazy search
+    only."""
+    chunk: int = 2048
+    """Expansions of the indexed search between two looks at the clock."""
+    weight: float | None = None
     """1: A* with a consistent heuristic (the per-joint max of the joint distances to the
     goal, as a lower bound of the cost): the path found is optimal. > 1: weighted best-first
     search, f = g + weight · (the sum over the joints of that lower bound): it dives towards
     the goal and finds paths with far fewer expansions, not optimal (``optimal`` false). A
-    ``no_path`` is exhaustive either way. Default 2: on the completeness benchmark it finds
-    12 of the 13 paths the reference finds within 200 ms, weight 1 finds 1
-    (``docs/results/completeness.md``)."""
+    ``no_path`` is exhaustive either way. ``None`` (default): 1 for the indexed search
+    (every edge is one bit test: optimal A* decides the benchmark's queries in about 10 ms
+    p50), 2 for the lazy search (with 200 ms it finds 12 of the 13 paths the reference
+    finds where weight 1 finds 1; ``docs/results/completeness.md``)."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.budget_s) and self.budget_s > 0):
@@ -80,11 +89,19 @@ class FallbackSettings:
             raise ValueError(f"batch: expected 1..4096, got {self.batch}")
         if not self.max_expansions >= 1:
             raise ValueError(f"max_expansions: expected >= 1, got {self.max_expansions}")
-        if not (math.isfinite(self.weight) and self.weight >= 1.0):
+        if self.method not in ("auto", "lazy"):
+            raise ValueError(f"method: expected 'auto' or 'lazy', got {self.method!r}")
+        if not 1 <= self.chunk <= 1 << 20:
+            raise ValueError(f"chunk: expected 1..{1 << 20}, got {self.chunk}")
+        if self.weight is not None and not (math.isfinite(self.weight) and self.weight >= 1.0):
             raise ValueError(f"weight: expected a number >= 1, got {self.weight}")
 
 
 DEFAULT_FALLBACK = FallbackSettings()
+INDEXED_WEIGHT = 1.0
+"""The weight of the indexed search when :attr:`FallbackSettings.weight` is ``None``."""
+LAZY_WEIGHT = 2.0
+"""The weight of the lazy search when :attr:`FallbackSettings.weight` is ``None``."""
 
 
 @dataclass(frozen=True)
@@ -124,12 +141,16 @@ class FineClouds:
         self._boxes: npt.NDArray[np.integer] = np.zeros((0, 3), dtype=np.int8)
         self._self: npt.NDArray[np.bool_] = np.zeros(0, dtype=bool)
         self.computed = 0
+        self.index: FineIndex | None = None
+        """The inverted index of the stored level (``None`` until :meth:`load`)."""
 
     def load(self, codes: npt.ArrayLike, offsets: npt.ArrayLike, boxes: npt.ArrayLike,
-             self_collides: npt.ArrayLike) -> None:
+             self_collides: npt.ArrayLike, index: bool = True) -> None:
         """Use stored clouds: sorted packed keys (K,), CSR offsets (K + 1,) into ``boxes``
         (N, 3) (canonical frame; any integer dtype, kept as given: int8 from the store), and
-        whether each move self-collides (K,)."""
+        whether each move self-collides (K,). ``index``: also build the
+        :class:`~roombots.planning.fine_search.FineIndex` that the indexed search uses
+        (about 47 MB and 1 s for a full level)."""
         c = np.asarray(codes, dtype=np.int64)
         o = np.asarray(offsets, dtype=np.int64)
         b = np.asarray(boxes).reshape(-1, 3)
@@ -142,6 +163,21 @@ class FineClouds:
         if len(c) > 1 and not (np.diff(c) > 0).all():
             raise ValueError("fine level: expected strictly increasing key codes")
         self._codes, self._offsets, self._boxes, self._self = c, o, b, s
+        self.index = FineIndex.build(self.connection, c, o, b, s) if index else None
+
+    def cached_level(self) -> tuple[IntArray, IntArray, npt.NDArray[np.int8],
+                                    npt.NDArray[np.bool_]]:
+        """The clouds computed online so far as a level :meth:`load` takes (sorted packed
+        keys (K,), CSR offsets (K + 1,), boxes (N, 3) int8, self-collision flags (K,))."""
+        with self._lock:
+            items = sorted(self._cache.items())
+        codes = np.array([k for k, _ in items], dtype=np.int64)
+        sizes = np.array([len(v.boxes) for _, v in items], dtype=np.int64)
+        offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        boxes = (np.concatenate([v.boxes for _, v in items]).astype(np.int8) if items
+                 else np.zeros((0, 3), dtype=np.int8))
+        return codes, offsets, boxes.reshape(-1, 3), np.array(
+            [v.self_collides for _, v in items], dtype=bool)
 
     @property
     def stored(self) -> int:
@@ -423,7 +459,19 @@ def fallback_search(
         h_scale = np.zeros(6)
     ctx = _Ctx(roadmap, occ_words, occ, clouds, cost, durations, row_of_code, g_steps,
                int(fine.node_code(g_steps)), np.asarray(h_scale, dtype=np.float64),
-               float(settings.weight))
+               float(settings.weight if settings.weight is not None else LAZY_WEIGHT))
+    if settings.method == "auto" and clouds.index is not None:
+        ctx.weight = float(settings.weight if settings.weight is not None else INDEXED_WEIGHT)
+        res = _indexed(ctx, settings, s_steps, q0, move_cost, rm_cost, t0)
+        if res is not None:
+            return res
+        ctx.weight = float(settings.weight if settings.weight is not None else LAZY_WEIGHT)
+        # the stored level lacks keys this query needs: the lazy search, with what is left
+        # (it computes the missing clouds)
+        left = settings.budget_s - (time.perf_counter() - t0)
+        if left <= 0:
+            return _not_found(ctx, PathStatus.LIMIT_REACHED, 0, t0)
+        settings = replace(settings, budget_s=left)
 
     # Open-list entry: (f, tie, g, code, parent code, kind, index, evaluated)
     # kind >= 0: fine move FINE_MOVES[kind]; kind == _ROADMAP: roadmap edge `index`.
@@ -525,11 +573,55 @@ def fallback_search(
     if status is None:
         status = PathStatus.NO_PATH
     if status is not PathStatus.FOUND:
-        return FallbackResult(status, FALLBACK_RESOLUTION, np.zeros((0, 6)),
-                              np.zeros(0, dtype=np.int64), (), np.zeros(0),
-                              np.zeros(0, dtype=bool), math.inf, False, expanded, ctx.computed,
-                              ctx.reused, ctx.checked, time.perf_counter() - t0)
+        return _not_found(ctx, status, expanded, t0)
     return _finish(ctx, closed, s_code, q0, steps_of, expanded, t0)
+
+
+def _not_found(ctx: _Ctx, status: PathStatus, expanded: int, t0: float) -> FallbackResult:
+    return FallbackResult(status, FALLBACK_RESOLUTION, np.zeros((0, 6)),
+                          np.zeros(0, dtype=np.int64), (), np.zeros(0),
+                          np.zeros(0, dtype=bool), math.inf, False, expanded, ctx.computed,
+                          ctx.reused, ctx.checked, time.perf_counter() - t0)
+
+
+def _indexed(ctx: _Ctx, settings: FallbackSettings, s_steps: IntArray, q0: FloatArray,
+             move_cost: FloatArray, rm_cost: FloatArray, t0: float) -> FallbackResult | None:
+    """The indexed search over the stored level; ``None`` when it proved nothing because the
+    level lacks a key the query needs (the caller goes on with the lazy search)."""
+    index = ctx.clouds.index
+    assert index is not None
+    rm = ctx.roadmap
+    out = indexed_search(index, rm, s_steps, ctx.goal_steps, ctx.occ.boxes, ctx.occ_words,
+                         move_cost, rm_cost, ctx.cost == "volume", ctx.h_scale, ctx.weight,
+                         settings.use_roadmap_edges, t0 + settings.budget_s,
+                         settings.max_expansions, settings.chunk)
+    ctx.checked += out.checked
+    if out.status == "found":
+        s_code = int(fine.node_code(s_steps))
+        closed: dict[int, tuple[int, int, int, float]] = {}
+        steps_of: dict[int, IntArray] = {s_code: s_steps}
+        prev = s_code
+        for code, kind, edge in out.chain:
+            closed[code] = (prev, _ROADMAP if kind < 0 else kind, edge, out.cost)
+            steps_of[code] = _steps_of_code(code)
+            prev = code
+        res = _finish(ctx, closed, s_code, q0, steps_of, out.expanded, t0)
+        # optimal only for plain A* over a level that decided every edge it met
+        return replace(res, optimal=res.optimal and not out.unknown)
+    if out.status == "exhausted":
+        if out.unknown:
+            return None
+        return _not_found(ctx, PathStatus.NO_PATH, out.expanded, t0)
+    return _not_found(ctx, PathStatus.LIMIT_REACHED, out.expanded, t0)
+
+
+def _steps_of_code(code: int) -> IntArray:
+    """The lattice steps (6,) of a node code (inverse of :func:`fine.node_code`)."""
+    out = np.empty(6, dtype=np.int64)
+    for j in range(5, -1, -1):
+        out[j] = code % int(fine.PERIOD[j])
+        code //= int(fine.PERIOD[j])
+    return out
 
 
 _LATTICE: weakref.WeakKeyDictionary[Roadmap, tuple[list[IntArray | None], dict[int, int]]] = (
@@ -667,6 +759,19 @@ def _finish(ctx: _Ctx, closed: dict[int, tuple[int, int, int, float]], s_code: i
                           time.perf_counter() - t0, True)
 
 
+def warm_up(roadmap: Roadmap, clouds: FineClouds) -> None:
+    """One tiny search (one expansion, no occupancy) so that a server's first query does not
+    pay the compiled search's load and the per-roadmap tables."""
+    if roadmap.n_milestones < 2 or clouds.connection is not roadmap.connection:
+        return
+    occ = np.zeros(roadmap.grid.n_words, dtype=np.uint64)
+    lattice_rows, _ = _lattice_of(roadmap)
+    rows = [r for r, st in enumerate(lattice_rows) if st is not None][:2]
+    if len(rows) == 2:
+        fallback_search(roadmap, Row(rows[0]), Row(rows[1]), occ, clouds, "time",
+                        FallbackSettings(budget_s=10.0, max_expansions=1))
+
+
 def verify_sweep(q_path: npt.ArrayLike, connection: Connection | str,
                  occupancy_words: npt.ArrayLike, roadmap: Roadmap,
                  cloud_settings: CloudSettings = DEFAULT_CLOUD) -> bool:
@@ -690,6 +795,8 @@ def verify_sweep(q_path: npt.ArrayLike, connection: Connection | str,
 __all__ = [
     "DEFAULT_FALLBACK",
     "FALLBACK_RESOLUTION",
+    "INDEXED_WEIGHT",
+    "LAZY_WEIGHT",
     "ROADMAP_NAME",
     "FallbackResult",
     "FallbackSettings",
@@ -697,4 +804,5 @@ __all__ = [
     "FineClouds",
     "fallback_search",
     "verify_sweep",
+    "warm_up",
 ]

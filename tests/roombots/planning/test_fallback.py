@@ -251,3 +251,143 @@ def test_fallback_exhausts_the_same_component_as_an_exhaustive_search(
     best, settled = _eager_dijkstra(rm, occupied)
     assert res.status is PathStatus.NO_PATH and best == float("inf")
     assert res.expanded == settled > 1
+
+
+# --- the indexed search over a stored level ------------------------------------------
+
+
+def stored(level: tuple[np.ndarray, ...]) -> FineClouds:
+    """A FineClouds whose stored level (and its index) is ``level``."""
+    out = FineClouds("SRS")
+    out.load(*level)
+    assert out.index is not None
+    return out
+
+
+def test_index_decides_moves_as_the_kernel(two_milestones: Roadmap) -> None:
+    """For random lattice moves (joint 0 and 5 away from their canonical class), the index's
+    key of the move and its blocked bit in a random occupancy equal what the move's own
+    kernel cloud says (self-collision or a box in the occupancy)."""
+    rng = np.random.default_rng(5)
+    n = 60
+    start = rng.integers(0, 8, (n, 6)) % fine.PERIOD
+    inc = fine.FINE_MOVES[rng.integers(0, 72, n)]
+    keys, turns = fine.fine_keys(start, inc)
+    codes = np.unique(fine.pack_keys(keys))
+    a, b = fine.moves_from_fine_keys(fine.unpack_keys(codes))
+    canon = compute_clouds(a, b, "SRS")
+    sizes = np.array([len(c.boxes) for c in canon])
+    level = (codes, np.concatenate([[0], np.cumsum(sizes)]),
+             np.concatenate([c.boxes for c in canon]).astype(np.int8),
+             np.array([c.self_collision is not None for c in canon]))
+    index = stored(level).index
+    assert index is not None and not index.complete and index.n_keys == len(codes)
+    q0 = fine.rad_from_steps(start)
+    direct = compute_clouds(q0, q0 + fine.rad_from_steps(inc), "SRS")
+    every = GRID.boxes_from_index(np.arange(GRID.n_bits))
+    occ = every[rng.random(len(every)) < 0.08]
+    occupied = {tuple(x) for x in occ.tolist()}
+    bits = index.blocked_bits(occ)
+    cls = (((((start[:, 0] % 2) * 8 + start[:, 1]) * 6 + start[:, 2]) * 6 + start[:, 3]) * 8
+           + start[:, 4]) * 2 + start[:, 5] % 2
+    move = [int(np.flatnonzero((fine.FINE_MOVES == d).all(axis=1))[0]) for d in inc]
+    pos = index.keypos[cls * 72 + np.array(move)]
+    assert np.array_equal(codes[pos], fine.pack_keys(keys))
+    outcomes = set()
+    for i, c in enumerate(direct):
+        bit = bool((int(bits[turns[i], pos[i] >> 6]) >> int(pos[i] & 63)) & 1)
+        meets = c.self_collision is not None or bool(
+            occupied & {tuple(x) for x in c.boxes.tolist()})
+        assert bit == meets
+        outcomes.add(bit)
+    assert outcomes == {True, False}
+    # a key the level lacks is -1
+    assert (index.keypos == -1).sum() == 9216 * 72 - len(codes)
+
+
+def test_indexed_search_finds_the_lazy_optimum(two_milestones: Roadmap) -> None:
+    """The stored level is the clouds the lazy optimal search computed: the indexed search
+    finds a path of the same (optimal) cost from them alone, verified, computing nothing."""
+    rm = two_milestones
+    occ = occupancy(OBSTACLE)
+    lazy_clouds = FineClouds("SRS")
+    lazy = fallback_search(rm, Row(0), Row(1), occ, lazy_clouds, "time",
+                           FallbackSettings(budget_s=30.0, weight=1.0))
+    assert lazy.found and lazy.optimal
+    clouds = stored(lazy_clouds.cached_level())
+    res = fallback_search(rm, Row(0), Row(1), occ, clouds, "time",
+                          FallbackSettings(budget_s=30.0))
+    assert res.status is PathStatus.FOUND and res.verified
+    assert res.clouds_computed == 0 and res.resolution == FALLBACK_RESOLUTION
+    assert res.cost == pytest.approx(lazy.cost)
+    assert res.cost == pytest.approx(float(res.durations.sum()))
+    assert res.rows[0] == 0 and res.rows[-1] == 1
+    legs = compute_clouds(res.q_path[:-1], res.q_path[1:], "SRS")
+    for leg, boxes in zip(legs, res.clouds, strict=True):
+        assert leg.self_collision is None and list(OBSTACLE) not in leg.boxes.tolist()
+        assert sorted_rows(leg.boxes) == sorted_rows(boxes)
+    # the same stored clouds searched lazily: the same cost
+    lazy_again = fallback_search(rm, Row(0), Row(1), occ, clouds, "time",
+                                 FallbackSettings(budget_s=30.0, weight=1.0, method="lazy"))
+    assert lazy_again.found and lazy_again.cost == pytest.approx(res.cost)
+
+
+def test_indexed_tiny_budget_and_cap_are_limit_reached(two_milestones: Roadmap) -> None:
+    rm = two_milestones
+    occ = occupancy(OBSTACLE)
+    lazy_clouds = FineClouds("SRS")
+    fallback_search(rm, Row(0), Row(1), occ, lazy_clouds, "time",
+                    FallbackSettings(budget_s=30.0, weight=1.0))
+    clouds = stored(lazy_clouds.cached_level())
+    res = fallback_search(rm, Row(0), Row(1), occ, clouds, "time",
+                          FallbackSettings(budget_s=1e-9))
+    assert res.status is PathStatus.LIMIT_REACHED and not res.found and res.expanded == 0
+    capped = fallback_search(rm, Row(0), Row(1), occ, clouds, "time",
+                             FallbackSettings(budget_s=30.0, max_expansions=1))
+    assert capped.status is PathStatus.LIMIT_REACHED and capped.expanded == 1
+    assert capped.clouds_computed == 0  # the cap, not a lack of keys, stopped it
+
+
+def test_indexed_no_path_is_the_exhaustive_component(two_milestones: Roadmap) -> None:
+    """The occupancy of the exhaustive test above, the stored level the clouds the lazy search
+    computed: the indexed search alone (nothing computed) proves no_path after expanding the
+    same component as the lazy search (itself checked against the eager Dijkstra above); a
+    level that lacks the component's keys proves nothing by itself, and the lazy search goes
+    on (computing them) to the same no_path; the boxed-in start is proved alone too."""
+    rm = two_milestones
+    swept = {tuple(b) for e in range(rm.n_edges)
+             for b in GRID.boxes_from_words(rm.words[e]).tolist()}
+    every = GRID.boxes_from_index(np.arange(GRID.n_bits)).tolist()
+    occupied = {(b[0], b[1], b[2]) for b in every if tuple(b) not in swept} | {OBSTACLE}
+    occ = GRID.words_from_boxes(np.array(sorted(occupied)))
+    lazy_clouds = FineClouds("SRS")
+    lazy = fallback_search(rm, Row(0), Row(1), occ, lazy_clouds, "time",
+                           FallbackSettings(budget_s=60.0))
+    assert lazy.status is PathStatus.NO_PATH and lazy.clouds_computed > 0
+    res = fallback_search(rm, Row(0), Row(1), occ, stored(lazy_clouds.cached_level()),
+                          "time", FallbackSettings(budget_s=60.0))
+    assert res.status is PathStatus.NO_PATH and res.clouds_computed == 0
+    assert res.expanded == lazy.expanded > 1
+    assert "π/3" in res.resolution and "roadmap" in res.resolution
+    empty = (np.zeros(0, dtype=np.int64), np.zeros(1, dtype=np.int64),
+             np.zeros((0, 3), dtype=np.int8), np.zeros(0, dtype=bool))
+    partial = fallback_search(rm, Row(0), Row(1), occ, stored(empty), "time",
+                              FallbackSettings(budget_s=60.0))
+    assert partial.status is PathStatus.NO_PATH and partial.clouds_computed > 0
+    assert partial.expanded == lazy.expanded
+    keep = {tuple(b) for b in rm.element_boxes.reshape(-1, 3).tolist()}
+    boxed = GRID.words_from_boxes(np.array([b for b in every if tuple(b) not in keep]))
+    lazy_clouds = FineClouds("SRS")
+    lazy = fallback_search(rm, Row(0), Row(1), boxed, lazy_clouds, "time",
+                           FallbackSettings(budget_s=30.0))
+    res = fallback_search(rm, Row(0), Row(1), boxed, stored(lazy_clouds.cached_level()),
+                          "time", FallbackSettings(budget_s=30.0))
+    assert lazy.status is res.status is PathStatus.NO_PATH
+    assert res.expanded == 1 and res.clouds_computed == 0
+
+
+def test_bad_indexed_settings_are_value_errors() -> None:
+    with pytest.raises(ValueError, match="method"):
+        FallbackSettings(method="eager")
+    with pytest.raises(ValueError, match="chunk"):
+        FallbackSettings(chunk=0)
