@@ -202,7 +202,7 @@ class Supervisor:
         """The fine clouds of ``connection`` for the online fallback
         (:class:`roombots.planning.fallback.FineClouds`): the database's fine level when it
         has one (``Store.fine_level``), and the clouds computed online, shared by queries."""
-        from roombots.planning.fallback import FineClouds
+        from roombots.planning.fallback import FineClouds, warm_up
 
         with self._lock:
             fc = self._fine.get(connection)
@@ -211,7 +211,10 @@ class Supervisor:
                 load = getattr(self.store, "fine_level", None)
                 level = load(connection) if load is not None else None
                 if level is not None:
-                    fc.load(*level)
+                    fc.load(*level)  # and its index, for the indexed search
+                    del level
+                    if connection in self._connections:
+                        warm_up(self._connections[connection].roadmap, fc)
                 self._fine[connection] = fc
         return fc
 
@@ -219,7 +222,8 @@ class Supervisor:
         """What the fallback holds per connection type: stored and computed fine clouds."""
         levels: list[Any] = list(getattr(self.store, "fine_levels", lambda: [])())
         return {"fallback_ms": self.settings.fallback_ms, "stored_levels": list(levels),
-                "clouds": {c.value: {"stored": f.stored, "cached": len(f) - f.stored}
+                "clouds": {c.value: {"stored": f.stored, "cached": len(f) - f.stored,
+                                     "indexed": f.index is not None}
                            for c, f in self._fine.items()}}
 
     def use(self, connection: Connection, data: ConnectionData) -> None:

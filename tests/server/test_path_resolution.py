@@ -105,3 +105,34 @@ def test_tiny_budget_is_limit_reached(tiny_budget: httpx.Client) -> None:
     out = tiny_budget.post("/v1/path", json=body("auto", [OBSTACLE])).json()
     assert out["status"] == "limit_reached" and out["level"] == "fine"
     assert out["path"] == [] and not out["optimal"]
+
+
+@pytest.fixture(scope="module")
+def fine_client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[httpx.Client]:
+    """A server on the tiny database with a fine level of its first 3 start classes (216
+    keys): the indexed search runs on it, and the lazy search completes what it lacks."""
+    from db.build import build_database
+
+    out = tmp_path_factory.mktemp("fine") / "tiny_fine.sqlite"
+    build_database(out, ["SRS"], workers=1, limit=3, fine=True)
+    srv = start_server(ServerSettings(db=out))
+    try:
+        with httpx.Client(base_url=srv.url, timeout=60) as c:
+            yield c
+    finally:
+        srv.stop()
+
+
+def test_stored_level_is_loaded_indexed_and_answers(fine_client: httpx.Client) -> None:
+    fb = fine_client.get("/v1/info").json()["fallback"]
+    assert fb["stored_levels"] == ["SRS"]
+    assert fb["clouds"]["SRS"]["stored"] == 216 and fb["clouds"]["SRS"]["indexed"]
+    out = fine_client.post("/v1/path", json=body("auto", [OBSTACLE], units="move")).json()
+    assert out["status"] == "found" and out["level"] == "fine" and out["verified"]
+    for step in out["steps"]:
+        exact = compute_clouds(model.rad_from_move(np.array([step["from"]])),
+                               model.rad_from_move(np.array([step["to"]])), "SRS")[0]
+        assert exact.self_collision is None and OBSTACLE not in exact.boxes.tolist()
+        assert step["cloud"] == exact.boxes.tolist()
+    r = fine_client.post("/v1/path", json=body("roadmap", [OBSTACLE])).json()
+    assert r["status"] == "no_path" and r["level"] == "roadmap"
