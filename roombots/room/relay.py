@@ -1,0 +1,605 @@
+"""The plate relay (report objective 3, issue 15): a plate carried across a room by a chain of
+metamodules, each handing it on to the next. Pure: no I/O.
+
+A **leg** is the hand-over of report 2.5 (:func:`roombots.programs.handover.handover_program`)
+done by one metamodule standing on a floor site, held by C0X, at home (the I shape): it picks
+the plate up where it lies (the ``pick`` spot of a :class:`LegVariant`, box units of its root
+frame, like the ``plate`` instruction), carries it, puts it down at the ``put`` spot and goes
+home. The next metamodule of the chain finds the plate at its own ``pick`` spot, and so on;
+the last one puts it down at ``to``. So "hand-over" here is a put-down where the next one
+reaches (not in the air).
+
+- Each variant's program is synthesised once (IK, cloud kernel, verified by the program
+  runner against the floor) and run once (:func:`leg_template`): its moves, their clouds
+  (metamodule **and** held plate), the grab and the release, in the root frame. A robot on
+  site ``s`` uses it through the whole-box placement ``root2world`` of its foothold
+  (:func:`roombots.room.footholds.site_placement`), so every cloud maps box to box onto the
+  room: exact clouds per step.
+- The chain (:func:`plan_relay`): a breadth-first search over plate spots (half-box
+  coordinates), each leg an edge from a robot's pick spot to its put spot; fewest legs
+  first, each robot at most once. An edge is only used if every cloud of the leg stays in the
+  room, misses its solid boxes, every other robot's current boxes, the other lying plates and
+  the other robots' reservations.
+- Outcome, a value (:class:`RelayPlan`): ``planned`` (the legs, each with its steps), or
+  ``wait`` (a chain exists only through other robots' reservations: ``waiting_for``), or
+  ``no_chain`` with ``why``: ``too_few_robots`` (no robot able to relay, or not enough of
+  them to cover the distance), ``gap`` (the spots the robots reach do not join the plate to
+  ``to``: the nearest reached spot and how far it is), ``collision`` (a chain exists but its
+  clouds meet the room, a robot or a plate: which), or ``invalid`` (the request itself).
+
+Steps are JSON objects the world database stores as a plan (``db.world``): ``kind`` ``move`` |
+``grab`` | ``release``, the room ``boxes`` it sweeps (flat keys), ``after`` (the robot after
+it: ``{fixed, site, q, boxes}``, its boxes the static cloud there, a held plate included) and,
+for a grab or a release, ``plate`` (the plate's new state: ``carried`` or ``lying`` with its
+boxes and pose) which the progress report applies in the same transaction.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any, Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from roombots import model
+from roombots.clouds.api import Attachment, compute_clouds
+from roombots.model.constants import Connection, FloatArray, IntArray
+from roombots.programs.handover import HandoverSettings, handover_program
+from roombots.programs.instructions import parse_program
+from roombots.programs.plates import PLATE_SIDE, PLATE_THICKNESS, plate_boxes, plate_on_floor
+from roombots.programs.runner import ProgramSettings, run_program
+from roombots.room.footholds import check_site, site_placement
+from roombots.room.placement import Placement
+from roombots.room.reservations import box_keys
+from roombots.room.room import Room
+
+Spot = tuple[float, float, float]
+"""Where a plate lies: the box under which it lies on the floor (box units, halves allowed)."""
+
+
+@dataclass(frozen=True)
+class LegVariant:
+    """A hand-over a standing metamodule can do: the plate from ``pick`` to ``put`` (box units
+    of its root frame; z = 0: on the floor its root stands on)."""
+
+    pick: Spot
+    put: Spot
+
+
+DEFAULT_VARIANTS: tuple[LegVariant, ...] = (
+    LegVariant((2.0, 0.0, 0.0), (0.0, 2.5, 0.0)),
+    LegVariant((2.5, 0.0, 0.0), (0.0, 2.5, 0.0)),
+)
+"""The hand-overs found feasible by the synthesiser (pick on a whole box -> put on a half
+box, and half -> half). Many other pairs were tried and are not (docs/fleet.md)."""
+
+
+@dataclass(frozen=True)
+class RelaySettings:
+    """Parameters of the relay (defaults beside them)."""
+
+    variants: tuple[LegVariant, ...] = DEFAULT_VARIANTS
+    max_legs: int = 16
+    """At most this many legs in a chain."""
+    max_robots: int = 256
+    """At most this many candidate robots are considered (checked before any work)."""
+    plate_method: str = "vc"
+    """The plate approach of the hand-over programs (``ProgramSettings.plate_method``)."""
+
+    def __post_init__(self) -> None:
+        if not self.variants:
+            raise ValueError("variants: expected at least one leg variant, got none")
+        if not 1 <= self.max_legs <= 256:
+            raise ValueError(f"max_legs: expected 1..256, got {self.max_legs}")
+
+
+DEFAULT_RELAY = RelaySettings()
+
+
+class RobotLike(Protocol):
+    id: int
+    connection: str
+    fixed: str
+    site: tuple[int, ...]
+    q: tuple[float, ...]
+    boxes: frozenset[int]
+    state: str
+
+
+class ReservationLike(Protocol):
+    robot: int
+    boxes: frozenset[int]
+
+
+# --- the leg templates (root frame) -------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TemplateStep:
+    """One step of a leg in the root frame: a move (``q_from`` -> ``q_to``, rad, its cloud
+    (M, 3), metamodule and held plate), or a ``grab`` / ``release`` (no motion)."""
+
+    kind: str
+    line: int
+    instruction: str
+    phase: str
+    q_from: FloatArray
+    q_to: FloatArray
+    duration_s: float
+    cloud: IntArray
+    """Boxes swept (root frame), shape (M, 3); empty for a grab or a release."""
+    after: IntArray
+    """Boxes of the robot after the step (its static cloud there, a held plate included),
+    shape (A, 3), root frame."""
+    holding: bool
+    """Whether the robot holds the plate after the step."""
+
+
+@dataclass(frozen=True)
+class LegTemplate:
+    variant: LegVariant
+    connection: Connection
+    program: str
+    steps: tuple[TemplateStep, ...]
+    pick_boxes: IntArray
+    """The boxes of the plate lying at ``pick`` (root frame), (P, 3)."""
+    put_boxes: IntArray
+    duration_s: float
+
+
+def _static_boxes(q: FloatArray, conn: Connection, holding: bool) -> IntArray:
+    t = PLATE_THICKNESS
+    plate = (Attachment(model.END_CONNECTOR_INDEX, (t / 2, PLATE_SIDE / 2, PLATE_SIDE / 2),
+                        (t / 2, 0.0, 0.0)),)
+    (c,) = compute_clouds(q[None], q[None], conn, attachments=plate if holding else ())
+    return np.asarray(c.boxes, dtype=np.int64).reshape(-1, 3)
+
+
+@lru_cache(maxsize=16)
+def leg_template(variant: LegVariant, connection: Connection | str = Connection.SRS,
+                 plate_method: str = "vc") -> LegTemplate:
+    """The leg of ``variant`` in the root frame: the hand-over program synthesised for it,
+    run by the program runner (which must find it clean), as steps. ``ValueError`` when the
+    variant is not feasible."""
+    conn = Connection.parse(connection)
+    h = handover_program(HandoverSettings(pick_box=variant.pick, put_boxes=(variant.put,),
+                                          connection=conn, method=plate_method))
+    if h.issues:
+        raise ValueError(f"variant: the hand-over {variant} is not clean: {h.issues[0]}")
+    run = run_program(parse_program(h.program), conn,
+                      ProgramSettings(plate_method=plate_method))  # type: ignore[arg-type]
+    if run.issues:
+        raise ValueError(f"variant: the runner finds {run.issues[0].kind} in the hand-over "
+                         f"{variant}: {run.issues[0].message}")
+    items: list[tuple[float, int, Any]] = []
+    for m in run.moves:
+        items.append((round(m.t_start, 9), 1, m))
+    for e in run.plate_events:
+        if e.action in ("grab", "release"):
+            items.append((round(e.time_s, 9), 0, e))
+    items.sort(key=lambda x: (x[0], x[1]))
+    steps: list[TemplateStep] = []
+    holding = False
+    q = np.zeros(6)
+    none = np.zeros((0, 3), dtype=np.int64)
+    for _, _, it in items:
+        if hasattr(it, "action"):
+            holding = it.action == "grab"
+            steps.append(TemplateStep(it.action, it.line, it.action, "", q, q, 0.0, none,
+                                      _static_boxes(q, conn, holding), holding))
+            continue
+        assert it.cloud is not None
+        q = np.asarray(it.q_to, dtype=np.float64)
+        steps.append(TemplateStep("move", it.line, it.instruction, it.phase,
+                                  np.asarray(it.q_from, dtype=np.float64), q,
+                                  float(it.duration_s),
+                                  np.asarray(it.cloud.boxes, dtype=np.int64).reshape(-1, 3),
+                                  _static_boxes(q, conn, holding), holding))
+    if holding or np.abs(q).max() > 1e-9:
+        raise ValueError(f"variant: the hand-over {variant} does not end at home, released")
+    return LegTemplate(variant, conn, h.program, tuple(steps),
+                       plate_boxes(plate_on_floor(variant.pick)),
+                       plate_boxes(plate_on_floor(variant.put)), run.duration_s)
+
+
+# --- plate spots ----------------------------------------------------------------------------
+
+
+def _skey(spot: Sequence[float]) -> tuple[int, int, int]:
+    return (round(2 * spot[0]), round(2 * spot[1]), round(2 * spot[2]))
+
+
+def check_spot(at: object, name: str = "to.at") -> Spot:
+    """A plate spot ``[x, y, z]``: finite numbers, each a whole or half box."""
+    arr = np.asarray(at, dtype=object)
+    if arr.shape != (3,) or not all(isinstance(v, int | float) and not isinstance(v, bool)
+                                    and math.isfinite(float(v)) for v in arr.tolist()):
+        raise ValueError(f"{name}: expected 3 numbers [x, y, z] (box units), got {at!r}")
+    v = [float(x) for x in arr.tolist()]
+    if any(abs(2 * x - round(2 * x)) > 1e-9 for x in v) or abs(v[2] - round(v[2])) > 1e-9:
+        raise ValueError(f"{name}: expected whole or half boxes in x and y and a whole box in "
+                         f"z, got {at!r}")
+    return (v[0], v[1], v[2])
+
+
+def spot_boxes(at: Spot, room: Room) -> IntArray:
+    """The room boxes of a plate lying at ``at``, shape (P, 3)."""
+    return plate_boxes(plate_on_floor(at))
+
+
+def spot_from_boxes(boxes: npt.ArrayLike) -> Spot:
+    """Where a plate lying flat lies, from its boxes (M, 3): one layer, a rectangle of 2 or 3
+    boxes a side (a plate on a half box covers 2, on a whole box 3). ``ValueError`` else."""
+    b = np.asarray(boxes, dtype=np.int64).reshape(-1, 3)
+    if not len(b):
+        raise ValueError("plate: expected the boxes of a lying plate, got none")
+    lo, hi = b.min(axis=0), b.max(axis=0)
+    span = hi - lo + 1
+    if span[2] != 1 or not (2 <= span[0] <= 3 and 2 <= span[1] <= 3) or len(
+            np.unique(b, axis=0)) != span[0] * span[1]:
+        raise ValueError(f"plate: expected a flat plate's boxes (one layer, a 2..3 x 2..3 "
+                         f"rectangle), got {len(b)} boxes spanning {span.tolist()}")
+    x = (lo[0] + hi[0]) / 2
+    y = (lo[1] + hi[1]) / 2
+    spot = (float(x), float(y), float(lo[2]))
+    if {tuple(r) for r in plate_boxes(plate_on_floor(spot)).tolist()} != {
+            tuple(r) for r in b.tolist()}:
+        raise ValueError(f"plate: its boxes are not those of a plate lying at {list(spot)}")
+    return spot
+
+
+# --- the chain --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RelayLeg:
+    """One metamodule's part: the plate from ``pick`` to ``put`` (room spots) by ``steps``."""
+
+    robot: int
+    variant: int
+    pick: Spot
+    put: Spot
+    steps: tuple[dict[str, Any], ...]
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class RelayPlan:
+    """What :func:`plan_relay` decides."""
+
+    status: str
+    """``planned`` | ``wait`` | ``no_chain``."""
+    legs: tuple[RelayLeg, ...] = ()
+    reason: str = ""
+    why: str = ""
+    """For ``no_chain``: ``too_few_robots`` | ``gap`` | ``collision`` | ``invalid``."""
+    waiting_for: tuple[int, ...] = ()
+    start: Spot | None = None
+    to: Spot | None = None
+    candidates: tuple[int, ...] = ()
+    """The robots able to relay (standing at home, C0X held on a floor site)."""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def chain(self) -> tuple[int, ...]:
+        return tuple(leg.robot for leg in self.legs)
+
+
+def _is_candidate(r: RobotLike) -> str:
+    """Why a robot cannot relay ('' if it can)."""
+    if r.fixed != "C0X":
+        return "held by C3X (a relay leg starts with C0X on a floor site)"
+    if tuple(r.site[3:6]) != (0, 0, -1):
+        return f"not standing on a floor (site side {list(r.site[3:6])})"
+    if r.state not in ("idle",):
+        return f"state {r.state}"
+    if np.abs(np.asarray(r.q, dtype=np.float64)).max() > 1e-6:
+        return "not at home (the I shape, q = 0)"
+    return ""
+
+
+def _place_spot(p: Placement, spot: Spot) -> Spot:
+    w = p.rotation @ np.asarray(spot, dtype=np.float64) + p.shift_array
+    return (float(w[0]), float(w[1]), float(w[2]))
+
+
+@dataclass(frozen=True)
+class _Edge:
+    robot: RobotLike
+    variant: int
+    pick: Spot
+    put: Spot
+    placement: Placement
+
+
+def _leg_steps(edge: _Edge, tpl: LegTemplate, room: Room, plate: int
+               ) -> tuple[dict[str, Any], ...]:
+    p = edge.placement
+    shape = room.shape
+    site = [int(v) for v in edge.robot.site]
+    out: list[dict[str, Any]] = []
+    put_keys = sorted(box_keys(p.apply(tpl.put_boxes), shape))
+    for st in tpl.steps:
+        q_move = (np.round(model.move_from_rad(st.q_to), 12) + 0.0).tolist()
+        after = {"fixed": "C0X", "site": site, "q": q_move,
+                 "boxes": sorted(box_keys(p.apply(st.after), shape))}
+        d: dict[str, Any] = {"kind": st.kind, "line": st.line, "instruction": st.instruction}
+        if st.kind == "move":
+            cloud = p.apply(st.cloud)
+            d.update(phase=st.phase, path=[
+                (np.round(model.move_from_rad(st.q_from), 12) + 0.0).tolist(), q_move],
+                duration_s=st.duration_s, cloud=cloud.tolist(),
+                boxes=sorted(box_keys(cloud, shape)))
+        else:
+            d["boxes"] = []
+            if st.kind == "grab":
+                d["plate"] = {"plate": plate, "state": "carried", "boxes": [],
+                              "carrier": int(edge.robot.id), "pose": None}
+            else:
+                d["plate"] = {"plate": plate, "state": "lying", "boxes": put_keys,
+                              "carrier": int(edge.robot.id),
+                              "pose": {"at": list(edge.put), "roll": 0}}
+        d["after"] = after
+        out.append(d)
+    return tuple(out)
+
+
+def plan_relay(room: Room, robots: Sequence[RobotLike], reservations: Sequence[ReservationLike],
+               plates: Mapping[int, frozenset[int]], plate: int, start: Spot, to: Spot,
+               forced: Sequence[int] | None = None,
+               settings: RelaySettings = DEFAULT_RELAY) -> RelayPlan:
+    """Choose the chain and plan every leg (see the module docstring).
+
+    ``robots``: every robot of the room (current boxes as flat keys); ``reservations``: the
+    active ones; ``plates``: the lying plates (id -> flat keys), ``plate`` the one to relay,
+    lying at ``start``; ``forced``: the robots of the chain, in order (else chosen)."""
+    if len(robots) > settings.max_robots:
+        raise ValueError(f"robots: expected at most {settings.max_robots} robots in the room, "
+                         f"got {len(robots)}")
+    if forced is not None and len(forced) > settings.max_legs:
+        raise ValueError(f"robots: expected at most {settings.max_legs} robots in a chain, got "
+                         f"{len(forced)}")
+    to_boxes = spot_boxes(to, room)
+    base = RelayPlan("no_chain", start=start, to=to)
+    if not room.contains(to_boxes).all() or room.is_solid(to_boxes).any():
+        return _with(base, reason=f"to.at: a plate at {list(to)} would be outside the room or "
+                     "in solid boxes", why="invalid")
+    below = to_boxes.copy()
+    below[:, 2] -= 1
+    if not (room.contains(below).all() and room.is_solid(below).all()):
+        return _with(base, reason=f"to.at: nothing to lie on under a plate at {list(to)} (the "
+                     "boxes below must be solid: a floor)", why="invalid")
+    to_keys = box_keys(to_boxes, room.shape)
+    for pid, pk in plates.items():
+        if pid != plate and pk & to_keys:
+            return _with(base, reason=f"to.at: plate {pid} lies there", why="collision")
+    if _skey(start) == _skey(to):
+        return RelayPlan("planned", (), "the plate already lies at to", "", (), start, to)
+    by_id = {int(r.id): r for r in robots}
+    excuses = {int(r.id): _is_candidate(r) for r in robots}
+    if forced is not None:
+        missing = [i for i in forced if i not in by_id]
+        if missing:
+            return _with(base, reason=f"robots: no robots {missing} in the room", why="invalid")
+        if len(set(forced)) != len(forced):
+            return _with(base, reason=f"robots: a robot appears twice in {list(forced)}",
+                         why="invalid")
+        bad = {i: excuses[i] for i in forced if excuses[i]}
+        if bad:
+            return _with(base, reason="robots: " + "; ".join(
+                f"robot {i} cannot relay: {w}" for i, w in bad.items()), why="invalid")
+    cands = [r for r in robots if not excuses[int(r.id)]]
+    cand_ids = tuple(int(r.id) for r in cands)
+    base = _with(base, candidates=cand_ids)
+    if not cands:
+        return _with(base, why="too_few_robots", reason="no robot can relay: " + "; ".join(
+            f"robot {i}: {w}" for i, w in excuses.items()) if excuses else
+            "no robot can relay: the room has no robots")
+    # Every possible leg, as an edge between spots.
+    templates: list[LegTemplate | None] = []
+    for v in settings.variants:
+        try:
+            templates.append(leg_template(v, Connection.SRS, settings.plate_method))
+        except ValueError:
+            templates.append(None)
+    edges: list[_Edge] = []
+    for r in cands:
+        if r.connection != "SRS":
+            continue
+        p = site_placement(check_site(list(r.site)))
+        for vi, v in enumerate(settings.variants):
+            if templates[vi] is None:
+                continue
+            edges.append(_Edge(r, vi, _place_spot(p, v.pick), _place_spot(p, v.put), p))
+    current = {int(r.id): set(r.boxes) for r in robots}
+    reserved: dict[int, set[int]] = {}
+    for res in reservations:
+        reserved.setdefault(int(res.robot), set()).update(res.boxes)
+    solid = room.solid
+    nx, ny, _ = room.shape
+    other_plates = {pid: pk for pid, pk in plates.items() if pid != plate}
+
+    def check(e: _Edge) -> tuple[str, set[int]]:
+        """'' if the leg is free; else what it meets; and the robots whose reservations it
+        meets (then the leg is free but for them)."""
+        tpl = templates[e.variant]
+        assert tpl is not None
+        me = int(e.robot.id)
+        waits: set[int] = set()
+        for st in tpl.steps:
+            boxes = np.concatenate([e.placement.apply(st.cloud), e.placement.apply(st.after)])
+            if not room.contains(boxes).all():
+                return f"robot {me}'s leg leaves the room (line {st.line})", waits
+            if solid[boxes[:, 0], boxes[:, 1], boxes[:, 2]].any():
+                hit = boxes[solid[boxes[:, 0], boxes[:, 1], boxes[:, 2]]][0].tolist()
+                return f"robot {me}'s leg meets the room's solid box {hit} (line {st.line})", waits
+            keys = set(((boxes[:, 2] * ny + boxes[:, 1]) * nx + boxes[:, 0]).tolist())
+            for rid, cur in current.items():
+                if rid != me and keys & cur:
+                    return (f"robot {me}'s leg meets robot {rid} (box key "
+                            f"{min(keys & cur)}, line {st.line})"), waits
+            for pid, pk in other_plates.items():
+                if keys & pk:
+                    return f"robot {me}'s leg meets plate {pid} (line {st.line})", waits
+            for rid, rk in reserved.items():
+                if rid != me and keys & rk:
+                    waits.add(rid)
+        return "", waits
+
+    verdict: dict[int, tuple[str, set[int]]] = {}
+
+    def verdict_of(i: int) -> tuple[str, set[int]]:
+        if i not in verdict:
+            verdict[i] = check(edges[i])
+        return verdict[i]
+
+    def search(mode: str) -> list[int] | None:
+        """Fewest legs from start to to; mode 'free' (no collision, no reservation),
+        'wait' (reservations allowed), 'geometry' (anything)."""
+        goal = _skey(to)
+        if forced is not None:
+            path: list[int] = []
+            spot = _skey(start)
+            for rid in forced:
+                opts = [i for i, e in enumerate(edges) if int(e.robot.id) == rid
+                        and _skey(e.pick) == spot and ok(i, mode)]
+                if not opts:
+                    return None
+                path.append(opts[0])
+                spot = _skey(edges[opts[0]].put)
+            return path if spot == goal else None
+        q: deque[tuple[tuple[int, int, int], tuple[int, ...]]] = deque([(_skey(start), ())])
+        seen = {_skey(start)}
+        while q:
+            spot, path_t = q.popleft()
+            if spot == goal:
+                return list(path_t)
+            if len(path_t) >= settings.max_legs:
+                continue
+            used = {int(edges[i].robot.id) for i in path_t}
+            for i, e in enumerate(edges):
+                if _skey(e.pick) != spot or int(e.robot.id) in used:
+                    continue
+                nxt = _skey(e.put)
+                if nxt in seen or not ok(i, mode):
+                    continue
+                seen.add(nxt)
+                q.append((nxt, (*path_t, i)))
+        return None
+
+    def ok(i: int, mode: str) -> bool:
+        if mode == "geometry":
+            return True
+        what, waits = verdict_of(i)
+        if what:
+            return False
+        return mode == "wait" or not waits
+
+    found = search("free")
+    if found is not None:
+        legs = []
+        for i in found:
+            e = edges[i]
+            tpl = templates[e.variant]
+            assert tpl is not None
+            legs.append(RelayLeg(int(e.robot.id), e.variant, e.pick, e.put,
+                                 _leg_steps(e, tpl, room, plate), tpl.duration_s))
+        return RelayPlan("planned", tuple(legs), "", "", (), start, to, cand_ids,
+                         {"legs_checked": len(verdict)})
+    via_res = search("wait")
+    if via_res is not None:
+        waiting = sorted(set().union(*(verdict_of(i)[1] for i in via_res)))
+        return _with(base, status="wait", waiting_for=tuple(waiting),
+                     reason=f"the only chains found pass through boxes reserved by robots "
+                     f"{waiting}")
+    geo = search("geometry")
+    if geo is not None:
+        hits = [verdict_of(i)[0] for i in geo if verdict_of(i)[0]]
+        return _with(base, why="collision", reason="every chain meets something: "
+                     + "; ".join(hits[:3]))
+    # No chain even ignoring collisions: too few robots, or a gap.
+    reach = max(math.dist(v.pick, v.put) for v in settings.variants)
+    dist = math.dist(start[:2], to[:2])
+    if len(cands) * reach < dist:
+        return _with(base, why="too_few_robots", reason=(
+            f"{len(cands)} robots can relay (ids {list(cand_ids)}), each carrying the plate "
+            f"at most {reach:.2f} boxes: {dist:.2f} boxes from {list(start)} to {list(to)} "
+            f"need at least {math.ceil(dist / reach)}"))
+    reached = _reached(edges, start, settings.max_legs)
+    near = min(reached, key=lambda s: (math.dist(s[:2], to[:2]), s))
+    return _with(base, why="gap", reason=(
+        f"no chain of the robots {list(cand_ids)} joins {list(start)} to {list(to)}: the "
+        f"nearest spot they bring the plate to is {list(near)}, "
+        f"{math.dist(near[:2], to[:2]):.2f} boxes from it (a robot picks the plate up "
+        f"{', '.join(str(list(v.pick)) for v in settings.variants)} from its root)"))
+
+
+def _reached(edges: Sequence[_Edge], start: Spot, max_legs: int) -> list[Spot]:
+    spots = {_skey(start): start}
+    frontier = [start]
+    for _ in range(max_legs):
+        nxt = []
+        for s in frontier:
+            for e in edges:
+                if _skey(e.pick) == _skey(s) and _skey(e.put) not in spots:
+                    spots[_skey(e.put)] = e.put
+                    nxt.append(e.put)
+        frontier = nxt
+    return list(spots.values())
+
+
+def _with(plan: RelayPlan, **kw: Any) -> RelayPlan:
+    from dataclasses import replace
+
+    return replace(plan, **kw)
+
+
+def relay_view(plan: RelayPlan, shape: Sequence[int] | None = None,
+               steps: bool = True) -> dict[str, Any]:
+    """The one JSON view of a relay plan (HTTP answers it, a CLI would print it): steps
+    without their flat keys and ``after`` (the database keeps those)."""
+    legs = []
+    for leg in plan.legs:
+        legs.append({"robot": leg.robot, "variant": leg.variant, "pick": list(leg.pick),
+                     "put": list(leg.put), "duration_s": leg.duration_s,
+                     "steps": [{k: v for k, v in st.items() if k not in ("boxes", "after")}
+                               for st in leg.steps] if steps else [],
+                     "n_steps": len(leg.steps)})
+    return {"status": plan.status, "reason": plan.reason, "why": plan.why or None,
+            "chain": list(plan.chain), "legs": legs, "waiting_for": list(plan.waiting_for),
+            "start": None if plan.start is None else list(plan.start),
+            "to": None if plan.to is None else list(plan.to),
+            "candidates": list(plan.candidates),
+            "duration_s": float(sum(leg.duration_s for leg in plan.legs))}
+
+
+def leg_boxes(steps: Iterable[Mapping[str, Any]]) -> set[int]:
+    """Every room box (flat key) a leg's steps sweep or stand in."""
+    out: set[int] = set()
+    for st in steps:
+        out.update(st["boxes"])
+        out.update(st["after"]["boxes"])
+    return out
+
+
+__all__ = [
+    "DEFAULT_RELAY",
+    "DEFAULT_VARIANTS",
+    "LegTemplate",
+    "LegVariant",
+    "RelayLeg",
+    "RelayPlan",
+    "RelaySettings",
+    "check_spot",
+    "leg_boxes",
+    "leg_template",
+    "plan_relay",
+    "relay_view",
+    "spot_boxes",
+    "spot_from_boxes",
+]
