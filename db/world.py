@@ -695,6 +695,8 @@ class World:
             finished = nxt >= v.last_step
             state = "idle" if finished else "moving"
             self._set_pose(c, room, robot, after, state, now, {"step": step})
+            if steps[step].get("plate") is not None:  # a relay's grab or release
+                self._plate_step(c, room, steps[step]["plate"], now)
             if finished:
                 c.execute("UPDATE reservations SET state='released', boxes='[]', next_step=? "
                           "WHERE id=?", (nxt, v.id))
@@ -713,6 +715,21 @@ class World:
                        "expires_at": exp, "plan": v.plan, "state": "active"}
             return {"robot": robot, "state": state, "reservation": res,
                     "plan_done": finished and v.last_step >= len(steps)}
+
+    def _plate_step(self, c: sqlite3.Connection, room: str, change: dict[str, Any],
+                    now: float) -> None:
+        """A plan step's plate change (a relay's grab or release, ``roombots.room.relay``):
+        the plate's state, boxes, carrier and pose, in the progress report's transaction."""
+        pid = int(change["plate"])
+        keep = [] if change["state"] == "carried" else sorted(int(k) for k in change["boxes"])
+        c.execute("UPDATE plates SET boxes=?, state=?, carrier=? WHERE id=? AND room=?",
+                  (_dump_keys(keep), change["state"], change.get("carrier"), pid, room))
+        if change.get("pose") is not None:
+            c.execute("INSERT OR REPLACE INTO plate_poses (plate, pose) VALUES (?, ?)",
+                      (pid, json.dumps(change["pose"])))
+        self._event(c, room, "plate", change.get("carrier"), {
+            "plate": pid, "plate_boxes": keep, "state": change["state"],
+            "carrier": change.get("carrier"), "pose": change.get("pose")}, now)
 
     def _set_pose(self, c: sqlite3.Connection, room: str, robot: int, pose: dict[str, Any],
                   state: str, now: float, extra: dict[str, Any]) -> None:

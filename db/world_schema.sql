@@ -82,3 +82,22 @@ CREATE TABLE IF NOT EXISTS events (
     data   TEXT NOT NULL               -- JSON
 );
 CREATE INDEX IF NOT EXISTS events_room ON events (room, seq);
+
+-- The plate relay (roombots/room/relay.py, db/relay.py): where a plate lies (its pose, as
+-- {at: [x, y, z], roll}) and the relay tasks (their legs and the plan of each granted leg).
+CREATE TABLE IF NOT EXISTS plate_poses (
+    plate  INTEGER PRIMARY KEY REFERENCES plates(id),
+    pose   TEXT NOT NULL
+);
+
+CREATE TABLE IF NOT EXISTS relay_tasks (
+    id       INTEGER PRIMARY KEY AUTOINCREMENT,
+    room     TEXT NOT NULL,
+    plate    INTEGER NOT NULL REFERENCES plates(id),
+    target   TEXT NOT NULL,            -- {at: [x, y, z]}
+    legs     TEXT NOT NULL,            -- [{robot, pick, put, steps}]
+    plans    TEXT NOT NULL,            -- [plan id | null] per leg
+    leg      INTEGER NOT NULL,         -- the leg in progress (or next to grant)
+    state    TEXT NOT NULL,            -- running | done
+    created  REAL NOT NULL
+);
