@@ -39,6 +39,7 @@ import enum
 import math
 import time
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -50,6 +51,7 @@ from roombots.model.constants import BOX, Connection, FloatArray, IntArray
 from roombots.model.ik import IKSettings, IKStatus, jacobian, solve_ik
 from roombots.model.kinematics import CONNECTOR2SUB, forward_kinematics, submodule_poses
 from roombots.model.motion import DEFAULT_MOTION, MotionSettings, simulate_moves
+from roombots.room import lift_kernel
 from roombots.room.footholds import Fixed, Foothold, cloud2world, connector2world
 from roombots.room.lift_plate import LargePlate, PlateSegment, grip2connector
 from roombots.room.lift_program import (
@@ -58,6 +60,10 @@ from roombots.room.lift_program import (
     program_segments,
 )
 from roombots.room.room import Room
+
+_K_NEWTON: Any = lift_kernel.newton_batch
+_K_CONTINUE: Any = lift_kernel.continue_path
+_K_TRACK: Any = lift_kernel.track_goals_kernel
 
 GOAL_POSITION_ERROR: float = 0.001
 """Issue 16's goal for the constraint error at every servo step (m)."""
@@ -202,6 +208,11 @@ class Arm:
     def q_from_chain(self, q: FloatArray) -> FloatArray:
         return q[::-1].copy() if self.reversed else q.copy()
 
+    def kernel_args(self) -> tuple[Any, ...]:
+        """The arm's constant arguments of the compiled kernels (:mod:`lift_kernel`)."""
+        return (np.ascontiguousarray(self.base), np.ascontiguousarray(self.m),
+                *lift_kernel.arm_constants(self.connection.roll))
+
 
 def frame_errors(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Position distances (N,) and rotation angles (N,) between frames (N, 4, 4)."""
@@ -232,7 +243,19 @@ def rotvec(r: FloatArray) -> FloatArray:
 def newton(arm: Arm, targets: FloatArray, q0: FloatArray, settings: LiftSettings
            ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Project joint vectors (N, 6) onto ``free connector = target`` (N, 4, 4) by damped
-    Newton; returns q (N, 6), position (N,) and angle (N,) residuals."""
+    Newton; returns q (N, 6), position (N,) and angle (N,) residuals. Compiled
+    (:func:`roombots.room.lift_kernel.newton_batch`), the arithmetic of
+    :func:`newton_reference`."""
+    qc0 = np.ascontiguousarray(arm.chain_q(np.atleast_2d(np.asarray(q0, dtype=np.float64))))
+    qc, pe, ae = _K_NEWTON(
+        qc0, np.ascontiguousarray(targets, dtype=np.float64), *arm.kernel_args(),
+        settings.newton_tolerance, settings.newton_iterations)
+    return np.ascontiguousarray(arm.chain_q(qc)), pe, ae
+
+
+def newton_reference(arm: Arm, targets: FloatArray, q0: FloatArray, settings: LiftSettings
+                     ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:func:`newton` in numpy, batched over the samples (the reference of the kernel)."""
     q = np.array(q0, dtype=np.float64, copy=True)
     eye = np.eye(6)
     pe = ae = np.full(len(q), np.inf)
@@ -279,7 +302,25 @@ def track_goals(q0: FloatArray, goals: FloatArray, motion: MotionSettings = DEFA
     """The servo law run on a goal stream: samples (T, ..., 6) from ``q0`` (..., 6), one
     16 ms step per goal (each step ``v = P·(goal - q)`` clipped to the maximum speed, and
     to the acceleration limit if one is set; a servo within the arrival tolerance snaps onto
-    its goal), as in :func:`roombots.model.motion.simulate_moves`."""
+    its goal), as in :func:`roombots.model.motion.simulate_moves`. Compiled
+    (:func:`roombots.room.lift_kernel.track_goals_kernel`); :func:`track_goals_reference` is
+    the numpy form."""
+    cur = np.asarray(q0, dtype=np.float64)
+    g = np.ascontiguousarray(goals, dtype=np.float64).reshape(len(goals), -1, 6)
+    out = _K_TRACK(
+        np.ascontiguousarray(cur.reshape(-1, 6)), g,
+        np.ascontiguousarray(np.broadcast_to(model.MAX_SPEED, (6,)), dtype=np.float64),
+        float(motion.p_gain), float(motion.dt), float(motion.arrival_tolerance),
+        -1.0 if motion.acceleration is None else float(motion.acceleration))
+    return np.asarray(out.reshape(len(goals), *cur.shape))
+
+
+def track_goals_reference(q0: FloatArray, goals: FloatArray, motion: MotionSettings = DEFAULT_MOTION
+                ) -> FloatArray:
+    """The servo law run on a goal stream: samples (T, ..., 6) from ``q0`` (..., 6), one
+    16 ms step per goal (each step ``v = P·(goal - q)`` clipped to the maximum speed, and
+    to the acceleration limit if one is set; a servo within the arrival tolerance snaps onto
+    its goal), as in :func:`roombots.model.motion.simulate_moves` (numpy reference)."""
     vmax = model.MAX_SPEED
     cur = np.array(q0, dtype=np.float64, copy=True)
     v = np.zeros_like(cur)
@@ -393,50 +434,49 @@ def _grip_targets(plate: LargePlate, poses: FloatArray, connector: str, roll: in
     return c
 
 
-CONTINUATION_BLOCK: int = 8
-"""Samples of the plate's path projected at once by the continuation (then one at a time
-where a block fails)."""
-
-
 def _continue(arm: Arm, targets: FloatArray, q_start: FloatArray, settings: LiftSettings
               ) -> FloatArray | None:
-    """Continuation along targets (K, 4, 4) from ``q_start`` (6,): q (K, 6) or ``None``."""
-    out = np.empty((len(targets), 6))
-    q_prev = q_start
-    q_prev2: FloatArray | None = None
-    limit = 1e3 * settings.newton_tolerance
-    k = 0
-    while k < len(targets):
-        # A block of the next samples at once, each seeded by the linear predictor; kept if
-        # every sample converges and no step between consecutive samples (from q_prev) is a
-        # branch jump, the same acceptance as one sample at a time (the fallback).
-        n = min(CONTINUATION_BLOCK, len(targets) - k)
-        if n > 1:
-            vel = np.zeros(6) if q_prev2 is None else q_prev - q_prev2
-            seed = q_prev[None] + np.arange(1, n + 1)[:, None] * vel[None]
-            q, pe, ae = newton(arm, targets[k:k + n], seed, settings)
-            steps = np.abs(np.diff(np.concatenate([q_prev[None], q]), axis=0)).max(axis=1)
-            if (pe <= limit).all() and (ae <= limit).all() and \
-                    (steps <= settings.max_joint_jump).all():
-                out[k:k + n] = q
-                q_prev2, q_prev = (q[-2] if n > 1 else q_prev), q[-1]
-                k += n
-                continue
-        for _ in range(n):
-            seed1 = q_prev if q_prev2 is None else 2 * q_prev - q_prev2
-            q, pe, ae = newton(arm, targets[k:k + 1], seed1[None], settings)
-            if (pe[0] > limit or ae[0] > limit
-                    or np.abs(q[0] - q_prev).max() > settings.max_joint_jump):
-                return None
-            out[k] = q[0]
-            q_prev2, q_prev = q_prev, q[0]
-            k += 1
+    """Continuation along targets (K, 4, 4) from ``q_start`` (6,): q (K, 6) or ``None``.
+
+    One sample at a time (compiled, :func:`roombots.room.lift_kernel.continue_path`): the
+    seed is the linear predictor from the previous two solutions; a sample that does not
+    converge or a step that turns a joint by more than ``max_joint_jump`` fails the
+    candidate (no branch switching while gripping)."""
+    ok, out_c = _K_CONTINUE(
+        np.ascontiguousarray(arm.chain_q(np.asarray(q_start, dtype=np.float64))),
+        np.ascontiguousarray(targets, dtype=np.float64), *arm.kernel_args(),
+        settings.newton_tolerance, settings.newton_iterations,
+        1e3 * settings.newton_tolerance, settings.max_joint_jump)
+    if not ok:
+        return None
+    return _no_overlap(arm, np.ascontiguousarray(arm.chain_q(out_c)))
+
+
+def _no_overlap(arm: Arm, out: FloatArray) -> FloatArray | None:
     _t, _rot, centre = arm.frames(out)
     el = centre[:, ::2]
     for a, b in ((0, 2), (0, 3), (1, 3)):  # non-adjacent elements closer than a box overlap
         if np.linalg.norm(el[:, a] - el[:, b], axis=1).min() < BOX - 1e-6:
             return None
     return out
+
+
+def continue_reference(arm: Arm, targets: FloatArray, q_start: FloatArray,
+                       settings: LiftSettings) -> FloatArray | None:
+    """:func:`_continue` in numpy, one sample at a time (the reference of the kernel)."""
+    out = np.empty((len(targets), 6))
+    q_prev = np.asarray(q_start, dtype=np.float64)
+    q_prev2: FloatArray | None = None
+    limit = 1e3 * settings.newton_tolerance
+    for k in range(len(targets)):
+        seed1 = q_prev if q_prev2 is None else 2 * q_prev - q_prev2
+        q, pe, ae = newton_reference(arm, targets[k:k + 1], seed1[None], settings)
+        if (pe[0] > limit or ae[0] > limit
+                or np.abs(q[0] - q_prev).max() > settings.max_joint_jump):
+            return None
+        out[k] = q[0]
+        q_prev2, q_prev = q_prev, q[0]
+    return _no_overlap(arm, out)
 
 
 def _candidates(arm: Arm, target: FloatArray, q_seed: FloatArray, settings: LiftSettings,

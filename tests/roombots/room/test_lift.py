@@ -168,7 +168,7 @@ def test_bad_input_is_a_value_error() -> None:
                   LiftSettings(clouds=False, max_duration_s=0.5))
 
 
-def test_half_way_poses_and_block_continuation_equal_the_one_at_a_time_versions() -> None:
+def test_half_way_poses_and_compiled_kernels_equal_the_numpy_versions() -> None:
     import roombots.room.lift as L
     from roombots import model
     from roombots.room.lift_plate import PlateSegment
@@ -181,7 +181,7 @@ def test_half_way_poses_and_block_continuation_equal_the_one_at_a_time_versions(
     ref = np.stack([PlateSegment("", poses[k], poses[k + 1]).poses(np.array([0.5]))[0]
                     for k in range(len(poses) - 1)])
     assert np.abs(L._mid_poses(poses) - ref).max() < 1e-12
-    # continuation in blocks == one sample at a time (same branch, to the Newton tolerance)
+    # compiled continuation == the numpy one (same branch, to the Newton tolerance)
     arm = L.Arm(FEET[0], model.DEFAULT_CONNECTION)
     a, _b = grip_q()
     r = lift("lift 0.1\ncarry 0 0.03\nput\n", clouds=False)
@@ -189,14 +189,31 @@ def test_half_way_poses_and_block_continuation_equal_the_one_at_a_time_versions(
         [seg.poses(np.linspace(0, 1, 21)) for _l, seg in
          L.program_segments(parse_lift_program("lift 0.1\nput\n"), rest)]),
         r.connectors[0], r.grip_rolls[0])
-    block = L._continue(arm, targets, np.asarray(a), LiftSettings())
-    old = L.CONTINUATION_BLOCK
-    try:
-        L.CONTINUATION_BLOCK = 1
-        single = L._continue(arm, targets, np.asarray(a), LiftSettings())
-    finally:
-        L.CONTINUATION_BLOCK = old
-    assert block is not None and single is not None
-    assert np.abs(block - single).max() < 1e-6
-    pe, ae = frame_errors(arm.frames(block)[0], targets)
+    fast = L._continue(arm, targets, np.asarray(a), LiftSettings())
+    slow = L.continue_reference(arm, targets, np.asarray(a), LiftSettings())
+    assert fast is not None and slow is not None
+    assert np.abs(fast - slow).max() < 1e-6
+    pe, ae = frame_errors(arm.frames(fast)[0], targets)
     assert pe.max() < 1e-6 and ae.max() < 1e-6
+    # a jump limit below the path's largest step refuses it in both
+    tight = LiftSettings(max_joint_jump=float(np.abs(np.diff(fast, axis=0)).max()) * 0.5)
+    assert L._continue(arm, targets, np.asarray(a), tight) is None
+    assert L.continue_reference(arm, targets, np.asarray(a), tight) is None
+    # compiled Newton == numpy Newton on random targets for both held ends (C3X reverses)
+    rng = np.random.default_rng(3)
+    for foot in (FEET[0], Foothold.on(ROOM, "C3X", (9, 3, 1, 0, 0, -1, 3))):
+        arm = L.Arm(foot, model.DEFAULT_CONNECTION)
+        q_true = rng.uniform(-2.5, 2.5, (50, 6))
+        tg = arm.frames(q_true)[0]
+        q0 = q_true + rng.normal(0.0, 0.03, q_true.shape)
+        qa, pa, aa = L.newton(arm, tg, q0, LiftSettings())
+        qb, pb, ab = L.newton_reference(arm, tg, q0, LiftSettings())
+        assert np.abs(qa - qb).max() < 1e-6
+        assert np.abs(pa - pb).max() < 1e-9 and np.abs(aa - ab).max() < 1e-9
+        assert (pa < 1e-9).mean() > 0.9
+    # compiled servo law == the numpy one, bit for bit, with and without acceleration limit
+    q0 = rng.uniform(-1, 1, (2, 6))
+    goals = np.cumsum(rng.normal(0, 0.05, (200, 2, 6)), axis=0) + q0
+    for motion in (MotionSettings(), MotionSettings(acceleration=2.0)):
+        assert np.array_equal(L.track_goals(q0, goals, motion),
+                              L.track_goals_reference(q0, goals, motion))
