@@ -32,6 +32,14 @@ def plate_pose(world: World, room: str, plate: int) -> tuple[dict[str, Any] | No
     return (json.loads(row[2]) if row[2] else None), row[0], frozenset(json.loads(row[1]))
 
 
+def running_task(world: World, room: str, plate: int) -> int | None:
+    """The running relay task of ``plate``, if any."""
+    with world._read() as c:
+        row = c.execute("SELECT id FROM relay_tasks WHERE room=? AND plate=? AND "
+                        "state='running'", (room, plate)).fetchone()
+    return None if row is None else int(row[0])
+
+
 def create_task(world: World, room: str, plate: int, target: dict[str, Any],
                 legs: list[dict[str, Any]]) -> int:
     """A new relay task (legs: ``{robot, pick, put, steps}``); one event ``relay``."""
@@ -144,4 +152,4 @@ def advance(world: World, room: str, task: int) -> dict[str, Any]:
         return {**out, "status": "granted", "reservation": ans.reservation, "plan": ans.plan}
 
 
-__all__ = ["advance", "create_task", "plate_pose", "task_view"]
+__all__ = ["advance", "create_task", "plate_pose", "running_task", "task_view"]

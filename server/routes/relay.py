@@ -97,10 +97,11 @@ class TaskOut(BaseModel):
 TaskId = PathParam(ge=1, le=2**63 - 1, description="the task id (from POST .../tasks/relay)")
 
 
-def _res(res: dict[str, Any] | None, shape: tuple[int, int, int]) -> dict[str, Any] | None:
+def _res(res: dict[str, Any] | None, shape: tuple[int, int, int], robot: int | None
+         ) -> dict[str, Any] | None:
     if res is None:
         return None
-    return {**res, "boxes": keys_to_boxes(res["boxes"], shape)}
+    return {**res, "robot": robot, "boxes": keys_to_boxes(res["boxes"], shape)}
 
 
 @router.post("/{room}/tasks/relay", response_model=RelayOut)
@@ -114,6 +115,9 @@ def relay(room: str, body: RelayIn, world: WorldDep, settings: SettingsDep, requ
         pose, state, boxes = tasks.plate_pose(world, room, body.plate)
     if state != "lying":
         raise HTTPException(409, f"plate: {body.plate} is {state}, expected lying")
+    busy = tasks.running_task(world, room, body.plate)
+    if busy is not None:
+        raise HTTPException(409, f"plate: {body.plate} is being relayed (task {busy})")
     start = tuple(pose["at"]) if pose else spot_from_boxes(boxes_of_keys(boxes, r.shape))
     plan = plan_relay(r, snap.robots, snap.reservations, snap.lying_plates(), body.plate,
                       start, to, body.robots)  # type: ignore[arg-type]
@@ -130,7 +134,7 @@ def relay(room: str, body: RelayIn, world: WorldDep, settings: SettingsDep, requ
         first = tasks.advance(world, room, tid)
     status = "started" if first["status"] == "granted" else "wait"
     return {**out, "status": status, "task": tid, "reservation": _res(first["reservation"],
-                                                                        r.shape),
+                                                                        r.shape, first["robot"]),
             "waiting_for": first["waiting_for"], "reason": first["reason"]}
 
 
@@ -153,7 +157,7 @@ def advance(room: str, world: WorldDep, settings: SettingsDep, request: Request,
     r, _ = _room(request, room, world)
     with _mapped():
         out = tasks.advance(world, room, task)
-    return {**out, "reservation": _res(out["reservation"], r.shape)}
+    return {**out, "reservation": _res(out["reservation"], r.shape, out["robot"])}
 
 
 @router.get("/{room}/tasks/relay/{task}", response_model=TaskOut)

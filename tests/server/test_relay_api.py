@@ -1,0 +1,195 @@
+"""The plate relay over real HTTP: a room with a floor of sites, 3 metamodules, a plate at
+one end; POST .../tasks/relay, every step reported done with each robot's own token, the next
+leg granted by .../advance; the plate ends at ``to`` with its pose persisted, the
+reservations never overlap (the event-log replay) and every step's clouds are free."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+
+from db.relay import plate_pose
+from db.world import World
+from roombots.room.builders import floor
+from roombots.room.relay import spot_boxes
+from roombots.room.reservations import box_keys, replay_events
+from roombots.room.room import Room
+from server.settings import ServerSettings
+from tests.server.conftest import LiveServer, start_server
+
+ADMIN = {"Authorization": "Bearer admin-secret"}
+ROOM = floor(Room.empty((14, 13, 6)))
+STANDS = [(4, 3, 0), (4, 8, 1), (9, 8, 2)]
+"""(i, j, roll) of the three robots' floor sites (C0X held, at home)."""
+PLATE_AT = [6, 3, 1]
+TO = [9, 5.5, 1]
+
+
+@pytest.fixture(scope="module")
+def relay_server(tmp_path_factory: pytest.TempPathFactory, db_path: Path
+                 ) -> Iterator[tuple[LiveServer, Path]]:
+    world = tmp_path_factory.mktemp("relay-world") / "world.sqlite"
+    srv = start_server(ServerSettings(db=db_path, world_db=world, token="admin-secret",
+                                      preload=False, lease_s=120.0))
+    try:
+        yield srv, world
+    finally:
+        srv.stop()
+
+
+@pytest.fixture()
+def http(relay_server: tuple[LiveServer, Path]) -> Iterator[httpx.Client]:
+    with httpx.Client(base_url=relay_server[0].url, timeout=300) as c:
+        yield c
+
+
+def setup_room(http: httpx.Client, name: str) -> tuple[dict[int, str], int]:
+    r = http.put(f"/v1/rooms/{name}", headers=ADMIN, json=ROOM.to_json(bits=True))
+    assert r.status_code == 200, r.text
+    tokens = {}
+    for n, (i, j, roll) in enumerate(STANDS):
+        r = http.post(f"/v1/rooms/{name}/robots", headers=ADMIN, json={
+            "name": f"m{n}", "connection": "SRS", "fixed": "C0X",
+            "site": [i, j, 1, 0, 0, -1, roll], "q": [0] * 6})
+        assert r.status_code == 200, r.text
+        tokens[r.json()["id"]] = r.json()["token"]
+    boxes = spot_boxes(tuple(float(v) for v in PLATE_AT), ROOM).tolist()  # type: ignore[arg-type]
+    r = http.post(f"/v1/rooms/{name}/plates", headers=ADMIN, json={"name": "p", "boxes": boxes})
+    assert r.status_code == 200, r.text
+    return tokens, r.json()["id"]
+
+
+def test_relay_three_metamodules(http: httpx.Client, relay_server: tuple[LiveServer, Path]
+                                 ) -> None:
+    tokens, plate = setup_room(http, "relay3")
+    ids = sorted(tokens)
+    dry = http.post("/v1/rooms/relay3/tasks/relay", headers=ADMIN,
+                    json={"plate": plate, "to": {"at": TO}, "dry_run": True})
+    assert dry.status_code == 200, dry.text
+    d = dry.json()
+    assert d["status"] == "planned" and d["chain"] == ids and d["task"] is None
+    assert d["start"] == PLATE_AT and d["to"] == TO
+    assert http.get("/v1/rooms/relay3", headers=ADMIN).json()["reservations"] == []
+
+    r = http.post("/v1/rooms/relay3/tasks/relay", headers=ADMIN,
+                  json={"plate": plate, "to": {"at": TO}})
+    assert r.status_code == 200, r.text
+    ans = r.json()
+    assert ans["status"] == "started" and ans["chain"] == ids
+    assert ans["reservation"]["robot"] == ids[0]
+    task = ans["task"]
+    # A second relay of the same plate while it runs is refused.
+    again = http.post("/v1/rooms/relay3/tasks/relay", headers=ADMIN,
+                      json={"plate": plate, "to": {"at": TO}})
+    assert again.status_code == 409, again.text
+    solid = ROOM.solid
+    for k, leg in enumerate(ans["legs"]):
+        rid = leg["robot"]
+        if k > 0:
+            adv = http.post(f"/v1/rooms/relay3/tasks/relay/{task}/advance",
+                            headers={"Authorization": f"Bearer {tokens[rid]}"})
+            assert adv.status_code == 200, adv.text
+            assert adv.json()["status"] == "granted" and adv.json()["robot"] == rid
+        grabbed = released = False
+        for i, st in enumerate(leg["steps"]):
+            state = http.get("/v1/rooms/relay3", headers=ADMIN).json()
+            # The step's clouds are free: in the room, out of its solid boxes, of the other
+            # robots where they stand and of the other robots' reservations.
+            cloud = np.asarray(st.get("cloud", []), dtype=np.int64).reshape(-1, 3)
+            assert ROOM.contains(cloud).all() and not solid[tuple(cloud.T)].any()
+            mine = {tuple(b) for b in cloud.tolist()}
+            for rob in state["robots"]:
+                if rob["id"] != rid:
+                    assert not mine & {tuple(b) for b in rob["boxes"]}, (k, i, rob["id"])
+            for res in state["reservations"]:
+                if res["robot"] != rid:
+                    assert not mine & {tuple(b) for b in res["boxes"]}
+                else:
+                    assert mine <= {tuple(b) for b in res["boxes"]}, (k, i)
+            p = http.post(f"/v1/rooms/relay3/robots/{rid}/progress",
+                          headers={"Authorization": f"Bearer {tokens[rid]}"},
+                          json={"step": i, "status": "done"})
+            assert p.status_code == 200, p.text
+            plates = http.get("/v1/rooms/relay3", headers=ADMIN).json()["plates"]
+            (pl,) = [x for x in plates if x["id"] == plate]
+            if st["kind"] == "grab":
+                grabbed = True
+                assert pl["state"] == "carried" and pl["carrier"] == rid and pl["boxes"] == []
+            if st["kind"] == "release":
+                released = True
+                assert pl["state"] == "lying"
+                assert sorted(pl["boxes"]) == spot_boxes(tuple(leg["put"]), ROOM).tolist()
+        assert grabbed and released
+        assert p.json()["plan_done"] is True
+    done = http.post(f"/v1/rooms/relay3/tasks/relay/{task}/advance", headers=ADMIN)
+    assert done.status_code == 200 and done.json()["status"] == "done", done.text
+    state = http.get("/v1/rooms/relay3", headers=ADMIN).json()
+    (pl,) = [x for x in state["plates"] if x["id"] == plate]
+    assert pl["state"] == "lying" and pl["carrier"] is None
+    assert sorted(pl["boxes"]) == spot_boxes((9.0, 5.5, 1.0), ROOM).tolist()
+    assert state["reservations"] == []
+    assert all(rob["state"] == "idle" and rob["q"] == [0.0] * 6 for rob in state["robots"])
+    got = http.get(f"/v1/rooms/relay3/tasks/relay/{task}", headers=ADMIN).json()
+    assert got["state"] == "done" and got["chain"] == ids and None not in got["plans"]
+    world = World(relay_server[1])
+    try:
+        pose, pstate, pboxes = plate_pose(world, "relay3", plate)
+        assert pose == {"at": TO, "roll": 0} and pstate == "lying"
+        assert pboxes == frozenset(box_keys(spot_boxes((9.0, 5.5, 1.0), ROOM), ROOM.shape))
+        events = world.all_events()
+        assert replay_events(events) == []
+        kinds = [e["kind"] for e in events if e["room"] == "relay3"]
+        assert kinds.count("relay") >= 1 + len(ids) + 1  # created, each leg granted, done
+    finally:
+        world.close()
+    ev = http.get("/v1/rooms/relay3/events", headers=ADMIN,
+                  params={"after": 0, "format": "json"})
+    assert ev.status_code == 200
+    streamed = {e["kind"] for e in ev.json()["events"]}
+    assert {"relay", "plate", "reservation", "robot"} <= streamed
+
+
+def test_relay_statuses_and_errors(http: httpx.Client) -> None:
+    tokens, plate = setup_room(http, "relayerr")
+    ids = sorted(tokens)
+    url = "/v1/rooms/relayerr/tasks/relay"
+    # No admin token: 401.
+    assert http.post(url, json={"plate": plate, "to": {"at": TO}}).status_code == 401
+    # A robot's token is not the admin's.
+    r = http.post(url, json={"plate": plate, "to": {"at": TO}},
+                  headers={"Authorization": f"Bearer {tokens[ids[0]]}"})
+    assert r.status_code == 401
+    # Unknown plate and room: 404.
+    assert http.post(url, headers=ADMIN, json={"plate": 999, "to": {"at": TO}}
+                     ).status_code == 404
+    assert http.post("/v1/rooms/nosuch/tasks/relay", headers=ADMIN,
+                     json={"plate": plate, "to": {"at": TO}}).status_code == 404
+    # Bad target: 422 naming the field.
+    r = http.post(url, headers=ADMIN, json={"plate": plate, "to": {"at": [1, 2]}})
+    assert r.status_code == 422 and "to.at" in r.text
+    r = http.post(url, headers=ADMIN, json={"plate": plate, "to": {"at": [1.25, 2, 1]}})
+    assert r.status_code == 422 and "to.at" in r.text
+    r = http.post(url, headers=ADMIN, json={"plate": plate, "to": {"place": [1, 2, 1]}})
+    assert r.status_code == 422
+    # Too few robots: only two forced for a three-leg way.
+    r = http.post(url, headers=ADMIN, json={"plate": plate, "to": {"at": TO},
+                                            "robots": ids[:2], "dry_run": True})
+    assert r.status_code == 200 and r.json()["status"] == "no_chain", r.text
+    # A target no chain reaches: a gap, said with the nearest spot.
+    r = http.post(url, headers=ADMIN, json={"plate": plate, "to": {"at": [2, 11, 1]},
+                                            "dry_run": True})
+    body = r.json()
+    assert body["status"] == "no_chain" and body["why"] in ("gap", "too_few_robots"), body
+    assert "boxes" in body["reason"]
+    # Outside the room: invalid.
+    r = http.post(url, headers=ADMIN, json={"plate": plate, "to": {"at": [20, 1, 1]},
+                                            "dry_run": True})
+    assert r.json()["status"] == "no_chain" and r.json()["why"] == "invalid"
+    # Unknown task: 404.
+    assert http.post("/v1/rooms/relayerr/tasks/relay/12345/advance", headers=ADMIN
+                     ).status_code == 404
+    assert http.get("/v1/rooms/relayerr/tasks/relay/12345", headers=ADMIN).status_code == 404
