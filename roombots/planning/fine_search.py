@@ -88,6 +88,7 @@ class FineIndex:
         sizes: cloud size of each stored key, shape (K,) int32.
         node_boxes: element box of each element of each lattice node (root frame), shape
             (82,944, 4, 3) int8.
+        node_lo, node_side: the cube of boxes that ``node_boxes`` reach.
     """
 
     connection: Connection
@@ -100,6 +101,8 @@ class FineIndex:
     self_bits: npt.NDArray[np.uint64]
     sizes: npt.NDArray[np.int32]
     node_boxes: npt.NDArray[np.int8]
+    node_lo: int = 0
+    node_side: int = 1
 
     @classmethod
     def build(cls, connection: Connection | str, codes: IntArray, offsets: IntArray,
@@ -137,7 +140,8 @@ class FineIndex:
         centres = forward_kinematics(fine.rad_from_steps(nodes), conn).element_centres_root
         node_boxes = np.rint(centres / model.BOX).astype(np.int8)
         return cls(conn, k, bool(hit.all()), keypos, lo, side, bits, self_bits, sizes,
-                   node_boxes)
+                   node_boxes, int(node_boxes.min()), int(node_boxes.max()) - int(
+                       node_boxes.min()) + 1)
 
     @property
     def nbytes(self) -> int:
@@ -337,31 +341,32 @@ def _search_chunk(
             if pos < 0:
                 unknown_to[code] = True
                 continue
+            ng = gn + (float(sizes[pos]) if use_size else move_cost[k])
+            if ng >= g[code]:
+                continue
             counters[2] += 1
             if (blocked[turn, pos >> 6] >> np.uint64(pos & 63)) & np.uint64(1):
                 continue
-            ng = gn + (float(sizes[pos]) if use_size else move_cost[k])
-            if ng < g[code]:
-                g[code] = ng
-                parent[code] = node
-                pkind[code] = k
-                pedge[code] = -1
-                h = 0.0
-                for j in range(6):
-                    d = goal_steps[j] - succ[j]
-                    half = period[j] // 2
-                    d = (d + half - 1) % period[j] - (half - 1)
-                    v = abs(d) * h_scale[j]
-                    h = max(h, v) if weight == 1.0 else h + v
-                f = ng + (h if weight == 1.0 else weight * h)
-                i = hpos[code]
-                if i < 0:
-                    i = counters[0]
-                    counters[0] = i + 1
-                hkey[i] = f
-                hnode[i] = code
-                hpos[code] = i
-                _sift_up(hkey, hnode, hpos, i)
+            g[code] = ng
+            parent[code] = node
+            pkind[code] = k
+            pedge[code] = -1
+            h = 0.0
+            for j in range(6):
+                d = goal_steps[j] - succ[j]
+                half = period[j] // 2
+                d = (d + half - 1) % period[j] - (half - 1)
+                v = abs(d) * h_scale[j]
+                h = max(h, v) if weight == 1.0 else h + v
+            f = ng + (h if weight == 1.0 else weight * h)
+            i = hpos[code]
+            if i < 0:
+                i = counters[0]
+                counters[0] = i + 1
+            hkey[i] = f
+            hnode[i] = code
+            hpos[code] = i
+            _sift_up(hkey, hnode, hpos, i)
         if use_roadmap:
             for t in range(rm_off[node], rm_off[node + 1]):
                 e = rm_edge[t]
@@ -407,6 +412,101 @@ def _search_chunk(
     return 0
 
 
+@numba.njit(cache=True, nogil=True, **NO_NRT)
+def _flood_chunk(
+    period: np.ndarray, moves: np.ndarray, class_radix: np.ndarray, keypos: np.ndarray,
+    blocked: np.ndarray, node_boxes: np.ndarray, occ_cube: np.ndarray, cube_lo: int,
+    cube_side: int, rm_off: np.ndarray, rm_edge: np.ndarray, rm_dst: np.ndarray,
+    rm_words: np.ndarray, rm_self: np.ndarray, occ_idx: np.ndarray, occ_vals: np.ndarray,
+    use_roadmap: bool, goal: int, seen: np.ndarray, node_state: np.ndarray,
+    unknown_to: np.ndarray, stack: np.ndarray, counters: np.ndarray, steps: np.ndarray,
+    chunk: int,
+) -> int:
+    """Up to ``chunk`` nodes of a depth-first flood fill over the free edges (the same edges
+    as :func:`_search_chunk`, no costs, no heap); counters: stack size, nodes taken, edges
+    decided. Returns 0 (go on), 1 (the goal was reached) or 2 (the component is
+    exhausted)."""
+    n_moves = moves.shape[0]
+    done = 0
+    while done < chunk:
+        size = counters[0]
+        if size == 0:
+            return 2
+        size -= 1
+        node = stack[size]
+        counters[0] = size
+        counters[1] += 1
+        done += 1
+        c = node
+        for j in range(5, -1, -1):
+            steps[j] = c % period[j]
+            c //= period[j]
+        cls = 0
+        for j in range(6):
+            v = steps[j] % 2 if (j == 0 or j == 5) else steps[j]
+            cls = cls * class_radix[j] + v
+        turn = (steps[0] // 2) % 3
+        for k in range(n_moves):
+            code = 0
+            for j in range(6):
+                s = steps[j] + moves[k, j]
+                if s < 0:
+                    s += period[j]
+                elif s >= period[j]:
+                    s -= period[j]
+                code = code * period[j] + s
+            if seen[code]:
+                continue
+            st = node_state[code]
+            if st == 0:
+                st = 1
+                for e in range(node_boxes.shape[1]):
+                    x = node_boxes[code, e, 0] - cube_lo
+                    y = node_boxes[code, e, 1] - cube_lo
+                    z = node_boxes[code, e, 2] - cube_lo
+                    if (0 <= x < cube_side and 0 <= y < cube_side and 0 <= z < cube_side
+                            and occ_cube[(x * cube_side + y) * cube_side + z]):
+                        st = 2
+                        break
+                node_state[code] = st
+            if st == 2:
+                continue
+            pos = keypos[cls * n_moves + k]
+            if pos < 0:
+                unknown_to[code] = True
+                continue
+            counters[2] += 1
+            if (blocked[turn, pos >> 6] >> np.uint64(pos & 63)) & np.uint64(1):
+                continue
+            seen[code] = True
+            stack[counters[0]] = code
+            counters[0] += 1
+            if code == goal:
+                return 1
+        if use_roadmap:
+            for t in range(rm_off[node], rm_off[node + 1]):
+                e = rm_edge[t]
+                code = rm_dst[t]
+                if seen[code]:
+                    continue
+                counters[2] += 1
+                if rm_self[e]:
+                    continue
+                hit = False
+                for w in range(occ_idx.shape[0]):
+                    if rm_words[e, occ_idx[w]] & occ_vals[w]:
+                        hit = True
+                        break
+                if hit:
+                    continue
+                seen[code] = True
+                stack[counters[0]] = code
+                counters[0] += 1
+                if code == goal:
+                    return 1
+    return 0
+
+
 def indexed_search(
     index: FineIndex,
     roadmap: Roadmap,
@@ -439,8 +539,7 @@ def indexed_search(
     n = fine.N_NODES
     blocked = index.blocked_bits(occ_boxes)
     nb = index.node_boxes
-    lo = int(nb.min())
-    side = int(nb.max()) - lo + 1
+    lo, side = index.node_lo, index.node_side
     occ_cube = np.zeros(side ** 3, dtype=np.bool_)
     ob = np.asarray(occ_boxes, dtype=np.int64).reshape(-1, 3) - lo
     ob = ob[((ob >= 0) & (ob < side)).all(axis=1)]
@@ -476,6 +575,30 @@ def indexed_search(
     gs = np.ascontiguousarray(g_steps, dtype=np.int64)
     status = "limit"
     work = np.zeros((2, 6), dtype=np.int64)
+    # 1. flood fill from the start: the goal unreachable over the free edges is the no_path
+    # proof (when every edge the component met was decided), without a heap
+    seen = np.zeros(n, dtype=np.bool_)
+    stack = np.empty(n, dtype=np.int64)
+    seen[s_code] = True
+    stack[0] = s_code
+    fc = np.array([1, 0, 0], dtype=np.int64)  # stack size, nodes taken, edges decided
+    reached = s_code == goal
+    while not reached:
+        if int(fc[1]) >= max_expansions or time.perf_counter() > deadline:
+            return IndexedOutcome("limit", [], math.inf, int(fc[1]), int(fc[2]), False)
+        r = _flood_chunk(fine.PERIOD, fine.FINE_MOVES, _CLASS_RADIX, index.keypos, blocked,
+                         nb, occ_cube, lo, side, adj.offsets, adj.edge, adj.dst, words, rm_self,
+                         occ_idx, occ_vals, use_roadmap_edges, goal, seen, node_state,
+                         unknown_to, stack, fc, work[0],
+                         max(1, min(8 * chunk, max_expansions - int(fc[1]))))
+        if r == _FOUND:
+            reached = True
+        elif r == _EXHAUSTED:
+            unknown = bool((unknown_to & ~seen).any())
+            return IndexedOutcome("exhausted", [], math.inf, int(fc[1]), int(fc[2]), unknown)
+    # 2. the goal is reachable: A* (weight 1: the least cost) from the start
+    unknown_to[:] = False
+    counters[2] = fc[2]
     while True:
         if int(counters[1]) >= max_expansions or time.perf_counter() > deadline:
             break
