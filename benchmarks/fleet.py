@@ -58,9 +58,10 @@ from roombots.room.fleet import (
     robot_boxes,
     snapshot_planner,
 )
+from roombots.room.footholds import Fixed
 from roombots.room.reservations import box_keys, replay_events
 from roombots.room.room import Room
-from roombots.room.walk import WalkSettings
+from roombots.room.walk import WalkSettings, WalkStart, plan_walk, prepare_room
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT_JSON = ROOT / "benchmarks" / "out" / "fleet.json"
@@ -81,15 +82,33 @@ def floor_sites(room: Room) -> np.ndarray:
     return out
 
 
-def place(room: Room, n: int, rng: random.Random
+def can_walk(room: Room, rm: Any, site: tuple[int, ...], goal_dist: int,
+             rng: random.Random, tries: int = 3) -> bool:
+    """Whether the walk planner finds, alone in the room, a walk from the I shape on C0X at
+    ``site`` to one of ``tries`` random floor sites within ``goal_dist`` (a robot standing
+    too close to a wall or furniture cannot move at all: such a start tells nothing)."""
+    s = site
+    cand = [g for g in floor_sites(room).tolist()
+            if 0 < abs(g[0] - s[0]) + abs(g[1] - s[1]) <= goal_dist]
+    start = WalkStart(Fixed.C0X, tuple(site), np.zeros(6))  # type: ignore[arg-type]
+    for g in rng.sample(cand, min(tries, len(cand))):
+        if plan_walk(room, start, parse_goal({"site": g}), rm, WalkSettings(max_ms=1000.0)
+                     ).found:
+            return True
+    return False
+
+
+def place(room: Room, n: int, rng: random.Random, rm: Any = None, goal_dist: int = 4
           ) -> list[tuple[tuple[int, ...], frozenset[int]]]:
     """``n`` start sites (7 integers, roll 0) on the floor, I shape on C0X, a box apart from
-    each other, and their boxes (flat keys)."""
+    each other, and their boxes (flat keys); with a roadmap ``rm`` only sites from which a
+    walk exists (:func:`can_walk`)."""
     floor = floor_sites(room)
     taken: set[int] = set()
     out: list[tuple[tuple[int, ...], frozenset[int]]] = []
     order = list(range(len(floor)))
     rng.shuffle(order)
+    check = random.Random(rng.random())
     for idx in order:
         if len(out) == n:
             break
@@ -101,6 +120,8 @@ def place(room: Room, n: int, rng: random.Random
         # keep robots a box apart so that every start is free
         near = {k + d for k in keys for d in (-1, 1, -room.shape[0], room.shape[0])}
         if keys & taken or near & taken:
+            continue
+        if rm is not None and not can_walk(room, rm, s, goal_dist, check):
             continue
         taken |= keys
         out.append((s, frozenset(keys)))
@@ -118,7 +139,7 @@ def run(n: int, seed: int, rm: Any, goal_dist: int, max_ms: float,
     w.put_room("bench", room.to_json(bits=True))
     floor = floor_sites(room)
     robots: list[tuple[int, tuple[int, ...]]] = []
-    for s, keys in place(room, n, rng):
+    for s, keys in place(room, n, rng, rm, goal_dist):
         rid, _ = w.add_robot("bench", f"r{len(robots)}", "SRS", "C0X", s, [0] * 6, keys)
         robots.append((rid, s))
     goals: dict[int, list[int]] = {}
@@ -216,16 +237,17 @@ def http_line(name: str, r: dict[str, Any]) -> str:
             f"{r['load_before']} -> {r['load_after']} |")
 
 
-def http_starts(preset: str, n: int, seed: int) -> tuple[list[tuple[str, list[int],
-                                                                     list[float]]], Any]:
+def http_starts(preset: str, n: int, seed: int, rm: Any, goal_dist: int
+                ) -> tuple[list[tuple[str, list[int], list[float]]], Any]:
     room = builders.preset(preset)
-    starts = [("C0X", list(s), [0.0] * 6) for s, _ in place(room, n, random.Random(seed))]
+    starts = [("C0X", list(s), [0.0] * 6)
+              for s, _ in place(room, n, random.Random(seed), rm, goal_dist)]
     return starts, floor_sites(room)
 
 
 def git_head() -> str:
     try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
+        return subprocess.run(["git", "describe", "--always", "--dirty"], cwd=ROOT,
                               capture_output=True, text=True, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "?"
@@ -272,7 +294,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if "inproc" in a.parts:
             rm = open_store(db).roadmap(Connection.SRS)
-            print(f"in process, load {os.getloadavg()}", file=sys.stderr)
+            t = time.perf_counter()  # the room's foothold graph, built once (not per request)
+            prepare_room(builders.preset(a.room), rm)
+            res["inproc_prepare_s"] = round(time.perf_counter() - t, 2)
+            print(f"in process (room prepared in {res['inproc_prepare_s']} s), load "
+                  f"{os.getloadavg()}", file=sys.stderr)
             print(INPROC_HEAD, file=sys.stderr)
             for n in a.robots:
                 r = run(n, a.seed, rm, a.goal_dist, a.max_ms, a.room)
@@ -282,7 +308,10 @@ def main(argv: list[str] | None = None) -> int:
                 if r["violations"]:
                     bad.append(f"in process, {n} robots: {r['violations']} violations")
             md += [INPROC_HEAD, "|" + "---|" * 13, *map(inproc_line, res["inproc"]), ""]
-        starts, goals = http_starts(a.room, a.http_robots, a.seed)
+        if {"http", "restart"} & set(a.parts):
+            rm = open_store(db).roadmap(Connection.SRS)
+            prepare_room(builders.preset(a.room), rm)
+            starts, goals = http_starts(a.room, a.http_robots, a.seed, rm, a.goal_dist)
         for part, kills in (("http", 0), ("restart", a.kills)):
             if part not in a.parts:
                 continue

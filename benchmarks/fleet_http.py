@@ -228,6 +228,7 @@ class Client(threading.Thread):
         self.headers = {"Authorization": f"Bearer {token}"}
         self.http = httpx.Client(base_url=run.server.url, timeout=600.0)
         self.base = f"/v1/rooms/{run.room}/robots/{rid}"
+        self.fails = 0
 
     # --- HTTP with retries over a killed server ----------------------------------------
 
@@ -304,6 +305,7 @@ class Client(threading.Thread):
                 if ans.get("planning_ms") is not None:
                     st.planning_ms.append(float(ans["planning_ms"]))
             if ans["status"] == "found":
+                self.fails = 0
                 if ans["steps"]:
                     self.execute(ans)
                 with st.lock:
@@ -317,7 +319,10 @@ class Client(threading.Thread):
                     return
                 self.sleep_sim(self.run_.wait_s)
                 continue
-            self.sleep_sim(self.run_.wait_s)  # no_path, limit_reached, ...: another goal
+            # no_path, limit_reached, ...: another goal; a robot that finds none five times
+            # in a row (standing where others leave it no way) backs off longer
+            self.fails += 1
+            self.sleep_sim(self.run_.wait_s * (10 if self.fails % 5 == 0 else 1))
             return
 
     def execute(self, ans: dict[str, Any]) -> None:
@@ -364,14 +369,14 @@ def same_pose(robot: dict[str, Any], pose: Pose) -> bool:
 # --- checkers (independent of db.world's grant code) ------------------------------------------
 
 
-def double_grants(events: list[dict[str, Any]]) -> tuple[int, int]:
-    """(grants, double grants) of an event log: a grant (a ``reservation`` event with a
-    ``plan``) is double when its boxes meet a box that another robot holds reserved at that
-    moment of the replay."""
+def double_grants(events: list[dict[str, Any]], room: str) -> tuple[int, int]:
+    """(grants, double grants) of ``room`` in an event log: a grant (a ``reservation`` event
+    with a ``plan``) is double when its boxes meet a box that another robot holds reserved
+    at that moment of the replay."""
     held: dict[int, tuple[int, set[int]]] = {}
     grants = doubles = 0
     for ev in events:
-        if ev["kind"] != "reservation":
+        if ev["kind"] != "reservation" or ev["room"] != room:
             continue
         d = ev["data"]
         boxes = set(d.get("boxes") or ())
@@ -442,6 +447,37 @@ def percentiles(xs: list[float]) -> dict[str, float]:
             "max_ms": round(float(a.max()), 2)}
 
 
+def warm_up(server: Server, room_preset: str, start: tuple[str, list[int], list[float]],
+            goal: list[int], log: Any, tries: int = 40, in_a_row: int = 6) -> dict[str, Any]:
+    """Make every worker build the preset room's foothold graph (its first walk request in a
+    room does: tens of seconds in the 32 x 32 x 16 room) before the clock starts: walks of
+    one robot in a separate room ``warmup`` (same preset, so the same cached graph), each on a
+    fresh connection (the kernel spreads them over the workers), until ``in_a_row`` answers
+    in a row planned in under 2 s."""
+    t0 = time.monotonic()
+    hdr = {"Authorization": f"Bearer {ADMIN}"}
+    httpx.put(f"{server.url}/v1/rooms/warmup", json={"preset": room_preset}, headers=hdr,
+              timeout=600).raise_for_status()
+    r = httpx.post(f"{server.url}/v1/rooms/warmup/robots", headers=hdr, timeout=600,
+                   json={"name": "w", "fixed": start[0], "site": start[1], "q": start[2]})
+    r.raise_for_status()
+    rid, token = r.json()["id"], r.json()["token"]
+    row, ms = 0, []
+    for _ in range(tries):
+        a = httpx.post(f"{server.url}/v1/rooms/warmup/robots/{rid}/walk", timeout=600,
+                       headers={"Authorization": f"Bearer {token}"},
+                       json={"goal": {"site": goal}})
+        a.raise_for_status()
+        ms.append(float(a.json().get("planning_ms") or 0.0))
+        row = row + 1 if ms[-1] < 2000 else 0
+        if row >= in_a_row:
+            break
+    out = {"s": round(time.monotonic() - t0, 2), "requests": len(ms),
+           "planning_ms": [round(v) for v in ms]}
+    print(f"  warm-up: {out}", file=log, flush=True)
+    return out
+
+
 def http_run(db: Path, room_preset: str, starts: list[tuple[str, list[int], list[float]]],
              goal_sites: np.ndarray, *, workers: int = 2, accel: float = 20.0,
              duration_s: float = 60.0, kills: int = 0, seed: int = 1, goal_dist: int = 4,
@@ -464,6 +500,9 @@ def http_run(db: Path, room_preset: str, starts: list[tuple[str, list[int], list
     try:
         adm = httpx.Client(base_url=server.url, timeout=600.0,
                            headers={"Authorization": f"Bearer {ADMIN}"})
+        g0 = [g for g in goal_sites.tolist() if 0 < abs(g[0] - starts[0][1][0])
+              + abs(g[1] - starts[0][1][1]) <= 2] or goal_sites.tolist()[:1]
+        out["warm_up"] = warm_up(server, room_preset, starts[0], g0[0], log)
         r = adm.put("/v1/rooms/bench", json={"preset": room_preset})
         r.raise_for_status()
         clients: list[Client] = []
@@ -511,7 +550,7 @@ def http_run(db: Path, room_preset: str, starts: list[tuple[str, list[int], list
     finally:
         server.stop()
     events = read_events(world)
-    grants, doubles = double_grants(events)
+    grants, doubles = double_grants(events, "bench")
     answered = sum(len(v) for v in st.lat.values())
     out.update({
         "wall_s": round(wall, 2), "requests": answered,
