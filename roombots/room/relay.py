@@ -525,15 +525,16 @@ def plan_relay(room: Room, robots: Sequence[RobotLike], reservations: Sequence[R
     # No chain even ignoring collisions: too few robots, or a gap.
     reach = max(math.dist(v.pick, v.put) for v in settings.variants)
     dist = math.dist(start[:2], to[:2])
-    if len(cands) * reach < dist:
+    pool = list(forced) if forced is not None else list(cand_ids)
+    if len(pool) * reach < dist:
         return _with(base, why="too_few_robots", reason=(
-            f"{len(cands)} robots can relay (ids {list(cand_ids)}), each carrying the plate "
+            f"{len(pool)} robots can relay (ids {pool}), each carrying the plate "
             f"at most {reach:.2f} boxes: {dist:.2f} boxes from {list(start)} to {list(to)} "
             f"need at least {math.ceil(dist / reach)}"))
-    reached = _reached(edges, start, settings.max_legs)
+    reached = _reached([e for e in edges if int(e.robot.id) in pool], start, settings.max_legs)
     near = min(reached, key=lambda s: (math.dist(s[:2], to[:2]), s))
     return _with(base, why="gap", reason=(
-        f"no chain of the robots {list(cand_ids)} joins {list(start)} to {list(to)}: the "
+        f"no chain of the robots {pool} joins {list(start)} to {list(to)}: the "
         f"nearest spot they bring the plate to is {list(near)}, "
         f"{math.dist(near[:2], to[:2]):.2f} boxes from it (a robot picks the plate up "
         f"{', '.join(str(list(v.pick)) for v in settings.variants)} from its root)"))
