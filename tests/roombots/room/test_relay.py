@@ -191,5 +191,5 @@ def test_spots() -> None:
         spot_from_boxes(np.zeros((0, 3)))
     assert check_spot([9, 5.5, 1]) == (9.0, 5.5, 1.0)
     for bad in ([1, 2], [1.25, 2, 1], [1, 2, 1.5], ["a", 1, 1], [True, 1, 1]):
-        with pytest.raises(ValueError, match="to.at"):
+        with pytest.raises(ValueError, match=r"to\.at"):
             check_spot(bad)
