@@ -347,18 +347,31 @@ class Store:
         conn = self._check_connection(connection)
         if conn.value not in self.fine_levels():
             return None
-        rows = self._query("SELECT key, cloud_size, self_collides, boxes FROM fine_clouds "
-                           "WHERE connection = ? ORDER BY key", (conn.value,))
-        if not rows:
+        # Read in blocks of rows (a peak of one block's Python objects, not the level's).
+        parts: list[tuple[Any, Any, Any, bytes]] = []
+        with self._lock:
+            try:
+                cur = self._con.execute("SELECT key, cloud_size, self_collides, boxes FROM "
+                                        "fine_clouds WHERE connection = ? ORDER BY key",
+                                        (conn.value,))
+                while block := cur.fetchmany(65536):
+                    keys, sizes, sc, blobs = zip(*block, strict=True)
+                    parts.append((np.array(keys, dtype=np.int64),
+                                  np.array(sizes, dtype=np.int64), np.array(sc, dtype=bool),
+                                  b"".join(blobs)))
+            except sqlite3.DatabaseError as exc:
+                raise DatabaseError(f"database {self.path}: corrupt or truncated ({exc}); "
+                                    f"{rebuild_hint(self.path)}") from None
+        if not parts:
             return None
-        keys, sizes, sc, blobs = zip(*rows, strict=True)
-        codes = np.array(keys, dtype=np.int64)
-        offsets = np.concatenate([[0], np.cumsum(np.array(sizes, dtype=np.int64))])
-        boxes = np.frombuffer(b"".join(blobs), dtype=np.int8).reshape(-1, 3)
+        codes = np.concatenate([p[0] for p in parts])
+        offsets = np.concatenate([[0], np.cumsum(np.concatenate([p[1] for p in parts]))])
+        self_collides = np.concatenate([p[2] for p in parts])
+        boxes = np.frombuffer(b"".join(p[3] for p in parts), dtype=np.int8).reshape(-1, 3)
         if len(boxes) != offsets[-1]:
             raise DatabaseError(f"database {self.path}: fine_clouds of {conn.value}: box "
                                 f"counts differ from cloud_size; {rebuild_hint(self.path)}")
-        return codes, offsets.astype(np.int64), boxes, np.array(sc, dtype=bool)
+        return codes, offsets.astype(np.int64), boxes, self_collides
 
     def close(self) -> None:
         """Close the SQLite connection (loaded roadmaps stay usable)."""

@@ -113,10 +113,14 @@ class FineIndex:
         conn = Connection.parse(connection)
         k = len(codes)
         starts = _class_starts()
-        keys = np.empty((N_CLASSES * len(fine.FINE_MOVES), 12), dtype=np.int64)
-        keys[:, :6] = np.repeat(starts, len(fine.FINE_MOVES), axis=0)
-        keys[:, 6:] = np.tile(fine.FINE_MOVES, (N_CLASSES, 1))
-        want = fine.pack_keys(keys)
+        n_moves = len(fine.FINE_MOVES)
+        want = np.empty(N_CLASSES * n_moves, dtype=np.int64)
+        for i in range(0, N_CLASSES, 1024):  # in blocks: bounded temporaries
+            block = starts[i:i + 1024]
+            keys = np.empty((len(block) * n_moves, 12), dtype=np.int64)
+            keys[:, :6] = np.repeat(block, n_moves, axis=0)
+            keys[:, 6:] = np.tile(fine.FINE_MOVES, (len(block), 1))
+            want[i * n_moves:(i + len(block)) * n_moves] = fine.pack_keys(keys)
         pos = np.searchsorted(codes, want)
         pos_c = np.minimum(pos, max(k - 1, 0))
         hit = (pos < k) & (codes[pos_c] == want) if k else np.zeros(len(want), dtype=bool)
@@ -137,8 +141,11 @@ class FineIndex:
         sizes = np.diff(np.asarray(offsets, dtype=np.int64)).astype(np.int32)
         nodes = np.indices(tuple(int(p) for p in fine.PERIOD)).reshape(6, -1).T
         assert np.array_equal(fine.node_code(nodes), np.arange(fine.N_NODES))
-        centres = forward_kinematics(fine.rad_from_steps(nodes), conn).element_centres_root
-        node_boxes = np.rint(centres / model.BOX).astype(np.int8)
+        node_boxes = np.empty((len(nodes), 4, 3), dtype=np.int8)
+        for i in range(0, len(nodes), 8192):  # in blocks: bounded temporaries
+            centres = forward_kinematics(fine.rad_from_steps(nodes[i:i + 8192]),
+                                         conn).element_centres_root
+            node_boxes[i:i + 8192] = np.rint(centres / model.BOX).astype(np.int8)
         return cls(conn, k, bool(hit.all()), keypos, lo, side, bits, self_bits, sizes,
                    node_boxes, int(node_boxes.min()), int(node_boxes.max()) - int(
                        node_boxes.min()) + 1)
