@@ -1,8 +1,18 @@
-"""The online fallback planner: lazy A* over the fine lattice when the roadmap has no path.
+"""The online fallback planner over the fine lattice when the roadmap has no path.
 
 The search space is the fine lattice of :mod:`roombots.planning.fine` (S every π/3, M every
 π/4; from every node its 72 one- and two-joint moves) **plus the roadmap's stored edges** out
-of every node that is a roadmap milestone. Edges are evaluated lazily (lazy weighted A*):
+of every node that is a roadmap milestone. :func:`fallback_search` searches it in one of two
+ways:
+
+- when the :class:`FineClouds` hold a stored level (a database built with ``--resolution
+  fine``), the **indexed search** of :mod:`roombots.planning.fine_search`: every stored move
+  decided at once by bitsets, a compiled flood fill (the ``no_path`` proof) and A*; if the
+  level lacks moves the query needs, the lazy search below goes on with what is left of the
+  budget;
+- otherwise the **lazy search** described here.
+
+In the lazy search, edges are evaluated lazily (lazy weighted A*):
 
 - a successor is pushed with its cost (the move's duration, known from its increments) and
   its cloud is only looked at when the entry reaches the top of the open list;
