@@ -167,6 +167,20 @@ def site_placement(site: object) -> Placement:
 
 @lru_cache(maxsize=1 << 16)
 def _site_placement(site: tuple[int, ...]) -> Placement:
+    # The rotation depends on the side and roll only; the shift is the site's box (the root
+    # box is the site's free box): one reference placement per side and roll.
+    return Placement(_site_rotation(site[3:]), (site[0], site[1], site[2]))
+
+
+@lru_cache(maxsize=64)
+def _site_rotation(side_roll: tuple[int, ...]) -> int:
+    p = _site_placement_of_matrix((0, 0, 0, *side_roll))
+    assert p.shift == (0, 0, 0)
+    return p.rotation_index
+
+
+def _site_placement_of_matrix(site: tuple[int, ...]) -> Placement:
+    """The placement from its definition, ``site2world · inverse(target2root)``."""
     t = target_from_reach(np.asarray(site, dtype=np.float64)) @ np.linalg.inv(_ROOT_TARGET2ROOT)
     return Placement.from_matrix(t)
 

@@ -53,6 +53,7 @@ import heapq
 import math
 import time
 import weakref
+from collections import OrderedDict
 from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import lru_cache
@@ -67,7 +68,7 @@ from roombots.clouds.api import DEFAULT_CLOUD, CloudSettings, compute_clouds
 from roombots.model.constants import BOX, BoolArray, Connection, FloatArray, IntArray
 from roombots.model.ik import target_from_reach
 from roombots.planning.lookup import default_index
-from roombots.planning.planner import free_edges, valid_milestones
+from roombots.planning.planner import valid_milestones
 from roombots.planning.roadmap import Roadmap
 from roombots.programs.docking import (
     DEFAULT_DOCKING,
@@ -133,7 +134,7 @@ class WalkSettings:
     """The search runs in phases: A* with these heuristic weights in turn (key g + w·h; 1.0
     is optimal, w > 1 finds a walk within w times the least cost, ``optimal`` False), each
     started afresh (the prepared footholds are kept) when the one before stops at its ..."""
-    phase_expansions: tuple[int, ...] = (400, 3_000)
+    phase_expansions: tuple[int, ...] = (50, 3_000)
     """... budget of states; the last phase has what is left of ``max_expansions``."""
 
     def __post_init__(self) -> None:
@@ -151,6 +152,10 @@ class WalkSettings:
 
 
 DEFAULT_WALK = WalkSettings()
+OPTIMAL_FIRST: Final = WalkSettings(phase_expansions=(400, 3_000))
+"""Optimal A* for 400 states before the weighted phases (the default budget is 50: the
+weighted phase finds most walks in a few dozen states, where proving the least cost of a long
+walk takes hundreds): more walks proved optimal, slower."""
 
 
 @dataclass(frozen=True)
@@ -380,6 +385,8 @@ class _Tables:
     offsets: IntArray  # (M + 1,) CSR by source
     order: IntArray  # (E,) edge id at each CSR position
     dst: IntArray  # (E,) CSR order
+    words_t: npt.NDArray[np.uint64]  # (n_words, E) edge clouds, CSR order
+    base_free: BoolArray  # (E,) CSR order: the move does not self-collide
     duration: FloatArray  # (E,) CSR order
     rev_row: IntArray  # (M,) row of q[::-1]
     move: IntArray  # (M, 6) milestone joints in move units (integers)
@@ -442,6 +449,9 @@ def _build_tables(rm: Roadmap) -> _Tables:
     return _Tables(
         offsets=rm.out_offsets, order=order,
         dst=np.ascontiguousarray(rm.dst[order]),
+        words_t=np.ascontiguousarray(np.asarray(rm.words)[order].T),
+        base_free=np.ascontiguousarray(~np.asarray(rm.self_collides, dtype=np.bool_)[order])
+        if rm.self_collides is not None else np.ones(len(order), dtype=np.bool_),
         duration=np.ascontiguousarray(np.asarray(rm.duration, dtype=np.float64)[order]),
         rev_row=rev, move=move,
         dock_box=(boxes[0], boxes[1]), dock_side=(sides[0], sides[1]),
@@ -455,6 +465,22 @@ def _build_tables(rm: Roadmap) -> _Tables:
 
 
 # --- The local search -------------------------------------------------------------------
+
+
+@numba.njit(cache=True, nogil=True)
+def _free_kernel(words_t: npt.NDArray[np.uint64], base_free: BoolArray, occ_idx: IntArray,
+                 occ_vals: npt.NDArray[np.uint64]) -> BoolArray:
+    """Whether each CSR edge is usable at a foothold, shape (E,): it does not self-collide
+    and its cloud (``words_t`` (n_words, E)) misses the occupancy (its nonzero words
+    ``occ_idx`` with values ``occ_vals``): one contiguous pass per occupied word."""
+    out = base_free.copy()
+    for k in range(occ_idx.shape[0]):
+        row = words_t[occ_idx[k]]
+        v = occ_vals[k]
+        for e in range(row.shape[0]):
+            if (row[e] & v) != 0:
+                out[e] = False
+    return out
 
 
 @numba.njit(cache=True, nogil=True)
@@ -529,8 +555,23 @@ def _dijkstra_kernel(offsets: IntArray, dst: IntArray, cost: FloatArray, free: B
 
 
 @dataclass(frozen=True, eq=False)
+class _FootholdBase:
+    """What a foothold gives whatever the goal (cached per room, :class:`_RoomCache`)."""
+
+    placement: Placement
+    free_bits: npt.NDArray[np.uint8]  # (ceil(E / 8),) free CSR edges, packed (little)
+    valid: BoolArray  # (M,)
+    dock_rows: IntArray  # (D,) docking milestones (cloud-frame rows)
+    dock_sites: IntArray  # (D, 7) the room site each one's free connector is on
+    dock_fid: IntArray  # (D,) the foothold id (relaxed graph) after lock + unlock
+    dock_states: list[tuple[Fixed, Site, int]]  # (D,) the state after lock + unlock
+    dock_pos: FloatArray  # (D, 3) the docking sites' origins (m)
+
+
+@dataclass(frozen=True, eq=False)
 class _FootholdData:
-    """One foothold prepared: its placement, free edges, and docking milestones."""
+    """One foothold prepared for a query: its placement, free edges, and docking
+    milestones with the goal-dependent parts."""
 
     foothold: Foothold
     placement: Placement
@@ -541,6 +582,7 @@ class _FootholdData:
     dock_states: list[tuple[Fixed, Site, int]]  # (D,) the state after lock + unlock
     dock_h: FloatArray  # (D,) heuristic of each of those states
     dock_goal: BoolArray  # (D,) locking there reaches the goal
+    shared: bool  # its base data is the base room's (no extra solid box in its reach)
 
 
 def _site_lookup(room: Room) -> BoolArray:
@@ -553,6 +595,35 @@ def _site_lookup(room: Room) -> BoolArray:
     return out
 
 
+class _RoomCache:
+    """Per room and roadmap, kept across queries: the site lookup, each foothold's
+    goal-independent data (LRU, :data:`FOOTHOLD_CACHE`) and each (foothold, milestone)'s
+    local Dijkstra distances to its docking milestones (LRU, :data:`DIJKSTRA_CACHE`)."""
+
+    def __init__(self, room: Room) -> None:
+        self.sites = _site_lookup(room)
+        self.footholds: OrderedDict[Foothold, _FootholdBase] = OrderedDict()
+        self.dist: OrderedDict[tuple[Foothold, int], tuple[float, FloatArray]] = OrderedDict()
+
+
+FOOTHOLD_CACHE: Final = 4096
+"""Footholds kept per room (about 11 kB each with the default database)."""
+DIJKSTRA_CACHE: Final = 100_000
+"""(foothold, milestone) local searches kept per room (their docking distances)."""
+
+
+@lru_cache(maxsize=8)
+def _room_cache(room: Room, roadmap: Roadmap) -> _RoomCache:
+    return _RoomCache(room)
+
+
+def clear_room_caches() -> None:
+    """Forget every room's cached footholds and local searches (and relaxed graphs): the
+    next query of a room starts cold (benchmarks measure both)."""
+    _room_cache.cache_clear()
+    _room_graph.cache_clear()
+
+
 class _Search:
     """One walk query (mutable state owned by :func:`plan_walk`)."""
 
@@ -562,16 +633,66 @@ class _Search:
         self.room = room
         self.rm = roadmap
         self.t = tables(roadmap)
-        self.sites = _site_lookup(room)
+        base = base if base is not None else room
+        self.shared = _room_cache(base, roadmap)
+        # Boxes solid here and not in the base room: a foothold whose grid reaches none of
+        # them has the base room's data (the occupancy it masks is the same).
+        self.added = np.argwhere(room.solid & ~base.solid) if base is not room else None
+        self.sites = self.shared.sites if self.added is None else _site_lookup(room)
         self.cache: dict[Foothold, _FootholdData] = {}
+        self.own_dist: dict[tuple[Foothold, int], tuple[float, FloatArray]] = {}
         self.clouds_checked = 0
         self.goal = goal
         self.goal_rows = goal_rows
         self.goal_pos = _site_position(goal.site)
         # The relaxed graph of the base room (cached per room), its sites ``removed`` by the
         # extra solid boxes masked out: the graph of ``room`` itself, numbered as the base's.
-        self.graph = _room_graph(base if base is not None else room, roadmap)
+        self.graph = _room_graph(base, roadmap)
         self.graph_h = _graph_bound(self.graph, goal, self.t.min_duration, removed)
+        g = roadmap.grid
+        self.grid_lo = np.asarray(g.lo, dtype=np.int64)
+        self.grid_hi = self.grid_lo + np.asarray(g.shape, dtype=np.int64) - 1
+
+    def _reaches_added(self, p: Placement) -> bool:
+        """Whether the foothold grid placed by ``p`` holds an added solid box."""
+        if self.added is None or not len(self.added):
+            return False
+        a = p.rotation @ self.grid_lo
+        b = p.rotation @ self.grid_hi
+        lo = np.minimum(a, b) + p.shift_array
+        hi = np.maximum(a, b) + p.shift_array
+        return bool(((self.added >= lo) & (self.added <= hi)).all(axis=1).any())
+
+    def _base(self, f: Foothold, p: Placement, room: Room, sites: BoolArray) -> _FootholdBase:
+        t, rm = self.t, self.rm
+        occ = foothold_occupancy(room, f, rm.grid)
+        valid = valid_milestones(rm, occ)
+        idx = np.flatnonzero(occ)
+        free = _free_kernel(t.words_t, t.base_free, idx, occ[idx])
+        e = _end_index(f.fixed)
+        ok = t.dock_ok[e] & valid
+        rows = np.nonzero(ok)[0]
+        box = t.dock_box[e][rows] @ p.rotation.T + p.shift_array
+        side = _ROT_SIDE[p.rotation_index][t.dock_side[e][rows]]
+        roll = _ROT_ROLL[p.rotation_index, t.dock_side[e][rows], t.dock_roll[e][rows]]
+        inside = room.contains(box)
+        hit = np.zeros(len(rows), dtype=np.bool_)
+        bi = box[inside]
+        hit[inside] = sites[bi[:, 0], bi[:, 1], bi[:, 2], side[inside]]
+        fixed_side = _side_index(f.site[3:6])
+        same = (box == np.asarray(f.site[:3])[None]).all(axis=1) & (side == fixed_side)
+        hit &= ~same
+        dock_sites = np.ascontiguousarray(
+            np.concatenate([box, SIDES[side], roll[:, None]], axis=1)[hit])
+        rows = rows[hit]
+        fid = (self.graph.site_id[dock_sites[:, 0], dock_sites[:, 1], dock_sites[:, 2],
+                                  side[hit]] * 4 + dock_sites[:, 6]) * 2 + (1 - e)
+        other = f.fixed.other
+        states = [(other, tuple(v), r) for v, r in
+                  zip(dock_sites.tolist(), t.rev_row[rows].tolist(), strict=True)]
+        pos = (dock_sites[:, :3] + 0.5 * dock_sites[:, 3:6]) * BOX
+        return _FootholdBase(p, np.packbits(free, bitorder="little"), valid, rows,
+                             dock_sites, fid, states, pos)  # type: ignore[arg-type]
 
     def prepare(self, f: Foothold) -> _FootholdData:
         fd = self.cache.get(f)
@@ -579,46 +700,56 @@ class _Search:
             return fd
         t, rm = self.t, self.rm
         p = cloud2world(f)
-        occ = foothold_occupancy(self.room, f, rm.grid)
-        free = free_edges(rm, occ)[t.order]
         self.clouds_checked += rm.n_edges
-        valid = valid_milestones(rm, occ)
-        e = _end_index(f.fixed)
-        ok = t.dock_ok[e] & valid
-        rows = np.nonzero(ok)[0]
-        box = t.dock_box[e][rows] @ p.rotation.T + p.shift_array
-        side = _ROT_SIDE[p.rotation_index][t.dock_side[e][rows]]
-        roll = _ROT_ROLL[p.rotation_index, t.dock_side[e][rows], t.dock_roll[e][rows]]
-        inside = self.room.contains(box)
-        hit = np.zeros(len(rows), dtype=np.bool_)
-        bi = box[inside]
-        hit[inside] = self.sites[bi[:, 0], bi[:, 1], bi[:, 2], side[inside]]
-        fixed_side = _side_index(f.site[3:6])
-        same = (box == np.asarray(f.site[:3])[None]).all(axis=1) & (side == fixed_side)
-        hit &= ~same
-        sites = np.ascontiguousarray(
-            np.concatenate([box, SIDES[side], roll[:, None]], axis=1)[hit])
-        rows = rows[hit]
-        succ_fid = (self.graph.site_id[sites[:, 0], sites[:, 1], sites[:, 2], side[hit]] * 4
-                    + sites[:, 6]) * 2 + (1 - e)
+        shared = not self._reaches_added(p)
+        if shared:
+            cache = self.shared.footholds
+            fb = cache.get(f)
+            if fb is None:
+                fb = self._base(f, p, self.room, self.sites)
+                cache[f] = fb
+                if len(cache) > FOOTHOLD_CACHE:
+                    cache.popitem(last=False)
+            else:
+                cache.move_to_end(f)
+        else:
+            fb = self._base(f, p, self.room, self.sites)
+        free = np.unpackbits(fb.free_bits, count=len(t.order), bitorder="little").view(
+            np.bool_)
         other = f.fixed.other
-        states = [(other, tuple(v), r) for v, r in
-                  zip(sites.tolist(), t.rev_row[rows].tolist(), strict=True)]
-        site_pos = (sites[:, :3] + 0.5 * sites[:, 3:6]) * BOX
-        dock_h = np.maximum(heuristic_many(site_pos, _site_position(f.site), self.goal_pos,
+        dock_h = np.maximum(heuristic_many(fb.dock_pos, _site_position(f.site), self.goal_pos,
                                            t.reach, t.min_duration, t.end_speed, False),
-                            self.graph_h[succ_fid])
+                            self.graph_h[fb.dock_fid])
         goal = self.goal
         n = len(goal.site)
-        dock_goal = (sites[:, :n] == np.asarray(goal.site)[None]).all(axis=1)
+        dock_goal = (fb.dock_sites[:, :n] == np.asarray(goal.site)[None]).all(axis=1)
         if goal.fixed is not None and goal.fixed is not other:
             dock_goal[:] = False
         if goal.q_rad is not None:
-            dock_goal &= rows == self.goal_rows[f.fixed]
-        fd = _FootholdData(f, p, np.ascontiguousarray(free), valid, rows, sites,
-                           states, dock_h, dock_goal)  # type: ignore[arg-type]
+            dock_goal &= fb.dock_rows == self.goal_rows[f.fixed]
+        fd = _FootholdData(f, p, free, fb.valid, fb.dock_rows, fb.dock_sites,
+                           fb.dock_states, dock_h, dock_goal, shared)
         self.cache[f] = fd
         return fd
+
+    def dock_dist(self, fd: _FootholdData, source: int, cutoff: float) -> FloatArray:
+        """The local Dijkstra's times from ``source`` to each docking milestone of ``fd``
+        (D,), inf beyond ``cutoff``: from the room's cache when a search from there went as
+        far (distances of settled milestones do not depend on the cutoff)."""
+        key = (fd.foothold, source)
+        cache = self.shared.dist if fd.shared else self.own_dist
+        hit = cache.get(key)
+        if hit is not None and hit[0] >= cutoff:
+            if fd.shared:
+                self.shared.dist.move_to_end(key)
+            dd = hit[1]
+            return dd if hit[0] == cutoff else np.where(dd <= cutoff, dd, np.inf)
+        dist, _ = self.local(fd, source, cutoff)
+        dd = dist[fd.dock_rows]
+        cache[key] = (cutoff, dd)
+        if fd.shared and len(self.shared.dist) > DIJKSTRA_CACHE:
+            self.shared.dist.popitem(last=False)
+        return dd
 
     def local(self, fd: _FootholdData, source: int, cutoff: float = math.inf
               ) -> tuple[FloatArray, IntArray]:
@@ -1026,15 +1157,17 @@ def _astar(search: _Search, s0: State, h0: float, weight: float, max_expansions:
                 heapq.heappush(heap, (g, 1, counter, None))
             continue
         fd = search.prepare(f)
-        dist, _ = search.local(fd, m, goal_best - g)
         if at_goal_foothold(f) and goal.q_rad is not None:
+            dist, _ = search.local(fd, m, goal_best - g)
             gr = goal_rows[fixed]
             c = g + float(dist[gr])
             if c < goal_best:
                 goal_best, goal_record = c, (s, gr, "move")
                 counter += 1
                 heapq.heappush(heap, (c, 1, counter, None))
-        dd = dist[fd.dock_rows]
+            dd = dist[fd.dock_rows]
+        else:
+            dd = search.dock_dist(fd, m, goal_best - g)
         reach_ok = np.isfinite(dd)
         if not first:
             reach_ok &= fd.dock_rows != m  # never re-lock where the walk just unlocked
@@ -1422,6 +1555,7 @@ def walk_view(result: WalkResult, units: str = "move") -> dict[str, Any]:
 __all__ = [
     "ANGLE_TOLERANCE",
     "DEFAULT_WALK",
+    "OPTIMAL_FIRST",
     "POSITION_TOLERANCE",
     "LockStep",
     "MoveStep",
@@ -1431,6 +1565,7 @@ __all__ = [
     "WalkSettings",
     "WalkStart",
     "WalkStatus",
+    "clear_room_caches",
     "extra_solid_mask",
     "frame_site_keys",
     "plan_walk",

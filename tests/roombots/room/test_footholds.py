@@ -24,6 +24,7 @@ from roombots.room.footholds import (
     element_centres_world,
     root2world,
     site2world,
+    site_placement,
     submodule_poses_world,
 )
 from roombots.room.placement import CUBE_ROTATIONS, IDENTITY_INDEX, Placement, rotation_index
@@ -136,3 +137,17 @@ def test_sites_checked_in_form_and_in_the_room() -> None:
     with pytest.raises(ValueError, match="only with C0X"):
         root2world(f)
     assert cloud2world(f) != cloud2world(Foothold("C0X", f.site))
+
+
+def test_site_placement_table_equals_its_definition() -> None:
+    """The fast site placement (a rotation per side and roll, the shift the site's box)
+    equals ``site2world · inverse(target2root)`` on every side and roll, at random boxes."""
+    from roombots.room import footholds as fh
+    from roombots.room.room import SIDES
+
+    rng = np.random.default_rng(7)
+    for side in SIDES.tolist():
+        for r in range(4):
+            for box in rng.integers(-40, 70, size=(5, 3)).tolist():
+                site = (*box, *side, r)
+                assert site_placement(site) == fh._site_placement_of_matrix(site)
