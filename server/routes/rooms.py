@@ -42,7 +42,7 @@ from roombots.room.fleet import (
 )
 from roombots.room.reservations import box_keys
 from roombots.room.room import Room
-from roombots.room.walk import WalkSettings
+from roombots.room.walk import WalkSettings, prepare_room
 from server.deps import SettingsDep, SupervisorDep
 from server.schemas import ERROR_RESPONSES, ErrorOut
 from server.settings import ServerSettings
@@ -306,6 +306,26 @@ def _room(request: Request, name: str, world: World) -> tuple[Room, Any]:
     return cache.get(snap.room, snap.version, snap.room_json), snap
 
 
+_prepare_lock = threading.Lock()
+_prepared: set[tuple[Room, int]] = set()
+
+
+def _prepare_once(room: Room, roadmap: Any) -> None:
+    """Build the room's foothold graph once per process before planning in it: the first
+    walk requests after a (re)start come together, and each would build it itself (tens of
+    seconds in a 32 x 32 x 16 room, times the requests sharing the GIL); here one builds it
+    and the others wait for it."""
+    key = (room, id(roadmap))
+    if key in _prepared:
+        return
+    with _prepare_lock:
+        if key not in _prepared:
+            prepare_room(room, roadmap)
+            if len(_prepared) >= 64:
+                _prepared.clear()
+            _prepared.add(key)
+
+
 def _q_move(q: list[float], units: str, name: str) -> list[float]:
     arr = np.asarray(q, dtype=np.float64)
     if arr.shape != (6,) or not np.isfinite(arr).all():
@@ -418,7 +438,9 @@ def walk(room: str, robot: RobotId, body: WalkIn, world: WorldDep, settings: Set
     (``wait`` with ``waiting_for`` when only others' reservations are in the way)."""
     _need_robot(world, room, robot, authorization, settings, admin_ok=True)
     goal = parse_goal(body.goal.model_dump(exclude_none=True), body.units)
-    r, _ = _room(request, room, world)
+    r, snap = _room(request, room, world)
+    with _mapped():
+        _prepare_once(r, sup.connection(snap.robot(robot).connection).roadmap)
     fleet = FleetSettings(walk=WalkSettings(max_ms=settings.room_walk_ms))
     planner = snapshot_planner(goal, lambda c: sup.connection(c).roadmap,
                                request.app.state.room_cache, fleet, sup.cloud_settings)
