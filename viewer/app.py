@@ -39,6 +39,7 @@ from viewer.client import (
     SupervisorClient,
     SupervisorError,
 )
+from viewer.fleet_panel import FleetPanel
 from viewer.obstacles import PRESETS, preset_boxes
 from viewer.picking import pick_box
 from viewer.scene import RobotScene
@@ -275,6 +276,8 @@ class ViewerApp:
                 "/v1/lifts).",
             )
         self.walk = WalkPanel(self)  # the "Walk" folder (issue 14)
+        # the "Room (live)" folder (issue 15)
+        self.fleet = FleetPanel(self.server, self.client, main_scene=lambda: self.scene)
 
         self.reconnect_btn.on_click(lambda _: self._run(self.reload))
         self.connection_dd.on_update(lambda _: self._run(self._change_connection))
@@ -684,6 +687,7 @@ class ViewerApp:
         self._closing = True
         self.player.close()
         self.walk.close()
+        self.fleet.close()
         self.client.close()
 
 
