@@ -9,7 +9,9 @@ site (any roll, or the roll chosen). The walk is played by its own :class:`Playe
 under the servo law with the robot drawn from its current foothold, each lock and unlock
 ``LOCK_S`` long (the connector disc turns green half-way through a lock; half-way through an
 unlock it turns red and the foothold changes: the other end, locked on its site, becomes the
-root), the current move's cloud drawn in the room (the past ones faint). Failures are shown in
+root), the current move's cloud drawn in the room (the past ones, and the last one during a
+lock or unlock, faint). While a room is shown the single-robot scene's metamodules and
+obstacle boxes are hidden ("Close room" shows them again). Failures are shown in
 the viewer's status panel like the rest of the GUI.
 """
 
@@ -85,9 +87,11 @@ class WalkAnimation:
         return self.after[s] if t >= self.switch_s[s] else self.before[s]
 
 
-def walk_animation(reply: WalkReply, start_fixed: Fixed | str, start_site: npt.ArrayLike
-                   ) -> WalkAnimation:
-    """The animation of a found walk starting held at ``start_fixed`` on ``start_site`` [7].
+def walk_animation(reply: WalkReply, start_fixed: Fixed | str, start_site: npt.ArrayLike,
+                   q_start: npt.ArrayLike) -> WalkAnimation:
+    """The animation of a found walk starting held at ``start_fixed`` on ``start_site`` [7]
+    at joints ``q_start`` (rad), shape (6,) (a walk may begin with a lock: the free end
+    already on a site).
 
     ``ValueError`` when the steps do not chain (a move from another foothold than the one
     the previous steps leave, an unlock of an end that is not locked, ...)."""
@@ -97,10 +101,7 @@ def walk_animation(reply: WalkReply, start_fixed: Fixed | str, start_site: npt.A
     site = tuple(int(v) for v in np.asarray(start_site).reshape(-1))
     state = WalkState(fixed, site, frozenset((fixed.value,)))
     lock_sites: dict[str, tuple[int, ...]] = {fixed.value: site}
-    q_now = model.rad_from_move(reply.steps[0].path[0]) if reply.steps[0].kind == "move" \
-        else None
-    if q_now is None:
-        raise ValueError("walk: expected the first step to be a move")
+    q_now = np.asarray(q_start, dtype=np.float64).reshape(6)
     times: list[FloatArray] = [np.zeros(1)]
     qs: list[FloatArray] = [q_now[None]]
     steps: list[IntArray] = [np.zeros(1, dtype=np.int64)]
@@ -115,6 +116,9 @@ def walk_animation(reply: WalkReply, start_fixed: Fixed | str, start_site: npt.A
                 raise ValueError(f"walk: steps[{s}] moves held at {st.fixed} on {st.site}, "
                                  f"expected {state.fixed.value} on {list(state.site)}")
             q = model.rad_from_move(st.path)
+            if not np.allclose(model.wrap_angle(q[0] - q_now), 0.0, atol=1e-6):
+                raise ValueError(f"walk: steps[{s}] starts at {st.path[0].tolist()} (move), "
+                                 "not at the joints the previous steps leave")
             if len(q) > 1:
                 tl = timeline_from_moves(q[:-1], q[1:], wrap=True, label="walk")
                 times.append(tl.times[1:] + t0)
@@ -230,11 +234,15 @@ class WalkPanel:
                                                   initial_value="either")
             self.goal_roll_dd = gui.add_dropdown("Goal roll", ["any", "0", "1", "2", "3"],
                                                  initial_value="any")
+            self.max_ms = gui.add_number("Time limit (ms)", 30_000.0, min=1.0, max=30_000.0,
+                                         step=1000.0, hint="The planner's max_ms")
             self.sites_md = gui.add_markdown("Start: —  \nGoal: —")
             self.plan_btn = gui.add_button("Plan walk", color="blue")
             self.playback = gui.add_button_group("Walk playback", ["Play", "Pause"])
             self.time_slider = gui.add_slider("Walk time (s)", 0.0, 1.0, 0.01, 0.0)
             self.step_md = gui.add_markdown("No walk loaded.")
+            self.close_btn = gui.add_button("Close room", color="gray",
+                                            hint="Back to the single-robot scene")
         run = self.app._run
         self.load_btn.on_click(lambda _: run(self.load_selected))
         self.plan_btn.on_click(lambda _: run(self.plan))
@@ -244,6 +252,7 @@ class WalkPanel:
         self.playback.on_click(
             lambda ev: self.player.play() if ev.target.value == "Play" else self.player.pause())
         self.time_slider.on_update(self._on_scrub)
+        self.close_btn.on_click(lambda _: run(self.close_room))
 
     # --- the room -----------------------------------------------------------------------
     @property
@@ -279,6 +288,7 @@ class WalkPanel:
         handle = self.room_scene.show(room)
         r = handle.room
         self.room_scene.frame_camera(clients=True)
+        self._show_single_robot(False)
         # clicks now pick sites, not obstacle boxes of the single-robot grid
         self.app.click_dd.value = "does nothing"  # type: ignore[misc]
         self.click_dd.value = CLICK_MODES[0]  # type: ignore[misc]
@@ -289,6 +299,33 @@ class WalkPanel:
         self._show_sites()
         self.app.result_md.content = f"*Room {r.name or ''} loaded: click a site to start.*"
         return r
+
+    def close_room(self) -> None:
+        """Remove the room and its walk; show the single-robot scene again."""
+        self.player.pause()
+        self._clear_walk()
+        self.room_scene.clear()
+        self.start_site = self.goal_site = None
+        self._reply = None
+        self.room_md.content = "No room loaded."
+        self.step_md.content = "No walk loaded."
+        self._show_sites()
+        self._show_single_robot(True)
+        if self.app.scene is not None:
+            self.app.scene.frame_camera()
+        self.app.click_dd.value = "adds a box"  # type: ignore[misc]
+
+    def _show_single_robot(self, visible: bool) -> None:
+        """Show or hide the single-robot scene's metamodules (the start and the goal ghost)
+        while a room is shown."""
+        scene = self.app.scene
+        if scene is None:
+            return
+        for rb in scene.robots[:2]:
+            rb.frame.visible = visible
+        obstacles = getattr(scene, "_obstacle_handle", None)  # the grid's obstacle boxes
+        if obstacles is not None:
+            obstacles.visible = visible
 
     # --- start and goal -----------------------------------------------------------------
     def start_fixed(self) -> Fixed:
@@ -406,7 +443,8 @@ class WalkPanel:
         self.app.result_md.content = "*Planning the walk …*"
         reply = self.app.client.walk(
             str(self.app.connection_dd.value), room.to_json(bits=True),
-            self.start_fixed().value, start, self.start_q_move(), goal, goal_fixed)
+            self.start_fixed().value, start, self.start_q_move(), goal, goal_fixed,
+            max_ms=float(self.max_ms.value))
         self.walks_planned += 1
         self.app.state.last_error = None
         n_moves = sum(1 for s in reply.steps if s.kind == "move")
@@ -418,13 +456,16 @@ class WalkPanel:
                 + (", optimal" if reply.optimal else ""))
         self.app.result_md.content = line
         if reply.status == "found" and reply.steps:
-            self.play(reply, self.start_fixed(), start)
+            self.play(reply, self.start_fixed(), start,
+                      model.rad_from_move(self.start_q_move()))
         self.last_walk = reply  # published once the scene and the player have it
         return reply
 
-    def play(self, reply: WalkReply, start_fixed: Fixed, start_site: tuple[int, ...]) -> None:
-        """Load the walk into the player (its clouds into the room) and play it."""
-        anim = walk_animation(reply, start_fixed, start_site)
+    def play(self, reply: WalkReply, start_fixed: Fixed, start_site: tuple[int, ...],
+             q_start: npt.ArrayLike) -> None:
+        """Load the walk from ``q_start`` (rad) into the player (its clouds into the room)
+        and play it."""
+        anim = walk_animation(reply, start_fixed, start_site, q_start)
         self.player.pause()
         self._clear_walk()
         for s, cloud in enumerate(anim.clouds):
@@ -445,11 +486,14 @@ class WalkPanel:
         self.room_scene.set_robot(WALKER, state.fixed, state.site, q,
                                   connection=str(self.app.connection_dd.value),
                                   locked=tuple(sorted(state.locked)))
+        # the cloud of the move under way clear, the past ones (and the last one while the
+        # robot locks or unlocks, sweeping nothing) faint, the later ones hidden
         current = int(anim.move_of_step[step]) if step >= 0 else -1
+        moving = step >= 0 and current == step
         with self.server.atomic():
             for s, h in self._cloud_handles.items():
                 h.visible = s <= current
-                h.opacity = CLOUD_OPACITY if s == current else PAST_CLOUD_OPACITY
+                h.opacity = CLOUD_OPACITY if s == current and moving else PAST_CLOUD_OPACITY
         self.time_slider.value = round(t, 2)  # type: ignore[misc]
         st = self._reply.steps[step] if self._reply is not None and step >= 0 else None
         what = "" if st is None else st.kind + (
