@@ -102,18 +102,30 @@ DEFAULT_RELAY = RelaySettings()
 
 
 class RobotLike(Protocol):
-    id: int
-    connection: str
-    fixed: str
-    site: tuple[int, ...]
-    q: tuple[float, ...]
-    boxes: frozenset[int]
-    state: str
+    """A robot of the room (``db.world.RobotRow`` has these fields): joints in move units,
+    boxes as flat room keys."""
+
+    @property
+    def id(self) -> int: ...
+    @property
+    def connection(self) -> str: ...
+    @property
+    def fixed(self) -> str: ...
+    @property
+    def site(self) -> tuple[int, ...]: ...
+    @property
+    def q(self) -> tuple[float, ...]: ...
+    @property
+    def boxes(self) -> frozenset[int]: ...
+    @property
+    def state(self) -> str: ...
 
 
 class ReservationLike(Protocol):
-    robot: int
-    boxes: frozenset[int]
+    @property
+    def robot(self) -> int: ...
+    @property
+    def boxes(self) -> frozenset[int]: ...
 
 
 # --- the leg templates (root frame) -------------------------------------------------------
@@ -221,6 +233,8 @@ def check_spot(at: object, name: str = "to.at") -> Spot:
                                     and math.isfinite(float(v)) for v in arr.tolist()):
         raise ValueError(f"{name}: expected 3 numbers [x, y, z] (box units), got {at!r}")
     v = [float(x) for x in arr.tolist()]
+    if any(abs(x) > 1e6 for x in v):
+        raise ValueError(f"{name}: expected boxes within 1e6 of the origin, got {at!r}")
     if any(abs(2 * x - round(2 * x)) > 1e-9 for x in v) or abs(v[2] - round(v[2])) > 1e-9:
         raise ValueError(f"{name}: expected whole or half boxes in x and y and a whole box in "
                          f"z, got {at!r}")

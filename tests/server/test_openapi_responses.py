@@ -79,6 +79,10 @@ REQUESTS: list[Request] = [
                                                                    "status": "done"}}),
     ("POST", "/v1/rooms/{room}/robots/{robot}/clear", {}),
     ("POST", "/v1/rooms/{room}/plates", {"json": {"name": "p", "boxes": [[1, 1, 1]]}}),
+    ("POST", "/v1/rooms/{room}/tasks/relay", {"json": {"plate": 999, "to": {"at": [1, 1, 1]}}}),
+    ("POST", "/v1/rooms/{room}/tasks/relay", {"json": {"plate": 1, "to": {"at": [1, 1]}}}),
+    ("POST", "/v1/rooms/{room}/tasks/relay/{task}/advance", {}),
+    ("GET", "/v1/rooms/{room}/tasks/relay/{task}", {}),
 ]
 
 
@@ -118,7 +122,7 @@ def test_every_route_declares_a_response_model(openapi: dict[str, Any]) -> None:
                          ids=[f"{m} {p} {i}" for i, (m, p, _) in enumerate(REQUESTS)])
 def test_real_response_matches_openapi(client: httpx.Client, openapi: dict[str, Any],
                                        method: str, path: str, kwargs: dict[str, Any]) -> None:
-    url = path.replace("{room}", "openapi").replace("{robot}", "1")  # templated routes
+    url = path.replace("{room}", "openapi").replace("{robot}", "1").replace("{task}", "1")
     r = client.request(method, url, **kwargs)
     assert r.status_code < 500, r.text
     schema = declared_schema(openapi, method, path, r.status_code)
