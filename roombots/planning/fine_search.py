@@ -15,12 +15,15 @@ a :class:`FineIndex` is built once per connection type:
 - the **element boxes of every node** (shape (82,944, 4, 3) int8, root frame): a node with
   an element centre in an occupied box is never entered (as in the lazy search).
 
-The search (:func:`indexed_search`) is an indexed-heap best-first search compiled with
-numba: f = g + weight · h (the heuristic of :mod:`roombots.planning.fallback`: weight 1 is
-A* with a consistent heuristic, optimal; > 1 dives towards the goal). Every edge is decided
-by one bit test, so exhausting the start's component is the ``no_path`` proof over the
-lattice (unless the level lacks a key that the component needs: ``unknown`` says so and the
-caller goes on with the lazy search, which computes the missing clouds). It runs in chunks of
+The search (:func:`indexed_search`), compiled with numba, decides every edge by one bit test
+and runs in two steps: a depth-first flood fill from the start over the free edges (no heap,
+no costs: 2-3 times cheaper per node than A*), whose exhausting the start's component without
+reaching the goal is the ``no_path`` proof over the lattice (unless the level lacks a key
+that the component needs: ``unknown`` says so and the caller goes on with the lazy search,
+which computes the missing clouds); then, the goal being reachable, A* from the start (an
+indexed heap; f = g + weight · h with the heuristic of :mod:`roombots.planning.fallback`:
+weight 1 is A* with a consistent heuristic, optimal). (A first chunk of A* before the flood
+fill, for goals close by, was measured: no gain.) Each step runs in chunks of
 ``chunk`` expansions so that the caller checks its time budget between them.
 """
 
@@ -69,6 +72,14 @@ def _fill_bits(offsets: np.ndarray, boxes: np.ndarray, lo: int, side: int,
             c = ((int(boxes[j, 0]) - lo) * side + (int(boxes[j, 1]) - lo)) * side + (
                 int(boxes[j, 2]) - lo)
             bits[c, w] |= m
+
+
+@numba.njit(cache=True, nogil=True, **NO_NRT)
+def _or_rows(bits: np.ndarray, ids: np.ndarray, out: np.ndarray) -> None:
+    """out |= bits[i] for every i of ids (no temporary)."""
+    for i in ids:
+        for w in range(out.shape[0]):
+            out[w] |= bits[i, w]
 
 
 @dataclass(frozen=True, eq=False)
@@ -170,7 +181,7 @@ class FineIndex:
                 c = c[keep]
                 if len(c):
                     ids = np.unique((c[:, 0] * self.side + c[:, 1]) * self.side + c[:, 2])
-                    row |= np.bitwise_or.reduce(self.box_bits[ids], axis=0)
+                    _or_rows(self.box_bits, ids, row)
             out[u] = row
         return out
 
