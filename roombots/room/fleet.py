@@ -38,6 +38,7 @@ from roombots.room.footholds import Fixed, Foothold, check_site, element_boxes_w
 from roombots.room.reservations import box_keys, boxes_of_keys
 from roombots.room.room import Room
 from roombots.room.walk import (
+    FAST_WALK,
     LockStep,
     MoveStep,
     WalkGoal,
@@ -54,8 +55,9 @@ from roombots.room.walk import (
 class FleetSettings:
     """Parameters of planning in a shared room (defaults beside them)."""
 
-    walk: WalkSettings = field(default_factory=lambda: WalkSettings(max_ms=5_000.0))
-    """The walk planner's bounds for one request."""
+    walk: WalkSettings = field(default_factory=lambda: WalkSettings(
+        max_ms=5_000.0, phase_expansions=FAST_WALK.phase_expansions))
+    """The walk planner's bounds for one request (its phases those of ``FAST_WALK``)."""
     decide_wait: bool = True
     """On no walk, re-plan with the others' reserved boxes free to tell ``wait`` from
     ``no_path``."""

@@ -24,7 +24,7 @@ from roombots.room.builders import bridge_8x6x4, floor, preset, wall_5x5x4
 from roombots.room.footholds import ROOT_TARGET, Fixed, connector2world, site2world
 from roombots.room.room import Room
 from roombots.room.walk import (
-    OPTIMAL_FIRST,
+    FAST_WALK,
     LockStep,
     MoveStep,
     UnlockStep,
@@ -167,7 +167,7 @@ def test_found_across_the_bridge_swaps_ends_several_times(store: Store) -> None:
     room = bridge_8x6x4()
     start = WalkStart(Fixed.C0X, (1, 2, 1, 0, 0, -1, 0), U)
     goal = WalkGoal((6, 2, 1, 0, 0, -1))
-    res = plan(store, room, start, goal, OPTIMAL_FIRST)
+    res = plan(store, room, start, goal)
     assert res.status is WalkStatus.FOUND and res.verified and res.optimal
     assert res.n_unlocks >= 2 and res.n_locks == res.n_unlocks + 1
     # the gap (i = 3, 4) is crossed: from i = 1 to i = 6
@@ -193,9 +193,9 @@ def test_wall_climb(store: Store) -> None:
     room = wall_5x5x4()
     start = WalkStart(Fixed.C0X, (4, 2, 1, 0, 0, -1, 0), U)
     goal = WalkGoal((1, 2, 4, -1, 0, 0))
-    res = plan(store, room, start, goal, OPTIMAL_FIRST)
+    res = plan(store, room, start, goal)
     assert res.found and res.optimal and res.n_unlocks >= 2
-    fast = plan(store, room, start, goal)  # the default: at most 3x the least cost
+    fast = plan(store, room, start, goal, FAST_WALK)  # at most 3x the least cost
     assert fast.found and res.cost_s <= fast.cost_s <= 3.0 * res.cost_s + 1e-9
     last = res.steps[-1]
     assert isinstance(last, LockStep) and last.site[:6] == (1, 2, 4, -1, 0, 0)
@@ -211,7 +211,7 @@ def test_c3x_rooted_start(store: Store) -> None:
     room = bridge_8x6x4()
     start = WalkStart(Fixed.C3X, (1, 2, 1, 0, 0, -1, 0), U[::-1].copy())
     goal = WalkGoal((6, 3, 1, 0, 0, -1))
-    res = plan(store, room, start, goal, OPTIMAL_FIRST)
+    res = plan(store, room, start, goal)
     assert res.found and res.verified and res.optimal
     first = next(s for s in res.steps if isinstance(s, MoveStep))
     assert first.fixed is Fixed.C3X and first.site == start.site
@@ -330,7 +330,7 @@ def test_weighted_phase_is_not_optimal_but_close(store: Store) -> None:
     room = bridge_8x6x4()
     start = WalkStart(Fixed.C0X, (1, 2, 1, 0, 0, -1, 0), U)
     goal = WalkGoal((6, 2, 1, 0, 0, -1))
-    best = plan(store, room, start, goal, OPTIMAL_FIRST)
+    best = plan(store, room, start, goal)
     weighted = plan(store, room, start, goal, WalkSettings(weights=(3.0,)))
     assert weighted.found and not weighted.optimal and best.optimal
     assert best.cost_s <= weighted.cost_s <= 3.0 * best.cost_s + 1e-9
@@ -351,7 +351,7 @@ def test_heuristic_is_a_lower_bound(store: Store) -> None:
     for start, g in cases:
         goal = WalkGoal(g)
         base = baseline_walk(room, start, goal, store.roadmap("SRS"), max_s=600)
-        res = plan(store, room, start, goal, OPTIMAL_FIRST)
+        res = plan(store, room, start, goal)
         assert base.status == res.status.value
         if not res.found:
             continue

@@ -1,0 +1,359 @@
+"""What the walk planner precomputes (:mod:`roombots.room.walk`): per roadmap, the CSR edges,
+reversals and free-connector site keys (:func:`tables`); per room, the relaxed foothold graph
+(:func:`prepare_room`); and the lower bounds of the time left (:func:`walk_heuristic`, the
+graph bound)."""
+
+from __future__ import annotations
+
+import math
+import weakref
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Final
+
+import numpy as np
+import numpy.typing as npt
+
+from roombots import model
+from roombots.model.constants import BOX, BoolArray, FloatArray, IntArray
+from roombots.model.ik import target_from_reach
+from roombots.planning.lookup import default_index
+from roombots.planning.roadmap import Roadmap
+from roombots.room.footholds import (
+    ROOT_TARGET,
+    Fixed,
+    Foothold,
+    cloud2world,
+    cloud_q,
+    connector2world,
+)
+from roombots.room.placement import CUBE_ROTATIONS
+from roombots.room.room import SIDES, Room
+from roombots.room.walk_types import (
+    FREE_CONNECTOR,
+    WalkGoal,
+)
+
+# --- Per-roadmap tables -------------------------------------------------------------------
+
+
+def _side_index(side: npt.ArrayLike) -> int:
+    s = np.asarray(side, dtype=np.int64)
+    hit = np.nonzero((SIDES == s[None]).all(axis=1))[0]
+    if not len(hit):
+        raise ValueError(f"side: expected a unit axis, got {s.tolist()}")
+    return int(hit[0])
+
+
+def _site_rotations() -> FloatArray:
+    """Rotation of the frame of ``site 0 0 0 side r`` for each side (6) and roll (4),
+    shape (6, 4, 3, 3)."""
+    out = np.zeros((6, 4, 3, 3))
+    for s, side in enumerate(SIDES):
+        for r in range(4):
+            out[s, r] = target_from_reach(np.array([0, 0, 0, *side.tolist(), r], float))[:3, :3]
+    return out
+
+
+_SITE_ROT: Final = _site_rotations()
+
+
+def _rotation_tables() -> tuple[IntArray, IntArray]:
+    """For each cube rotation R (24), side s (6) and roll r (4): the side and roll of the
+    frame ``R · frame(s, r)``: shapes (24, 6) and (24, 6, 4)."""
+    side_t = np.zeros((24, 6), dtype=np.int64)
+    roll_t = np.zeros((24, 6, 4), dtype=np.int64)
+    for ri, rot in enumerate(CUBE_ROTATIONS):
+        for s in range(6):
+            s2 = _side_index(rot @ SIDES[s])
+            side_t[ri, s] = s2
+            for r in range(4):
+                m = rot @ _SITE_ROT[s, r]
+                err = np.abs(_SITE_ROT[s2] - m[None]).max(axis=(1, 2))
+                r2 = int(np.argmin(err))
+                assert err[r2] < 1e-9
+                roll_t[ri, s, r] = r2
+    return side_t, roll_t
+
+
+_ROT_SIDE, _ROT_ROLL = _rotation_tables()
+
+
+def frame_site_keys(frames: FloatArray, atol: float = 1e-6) -> tuple[IntArray, IntArray,
+                                                                       IntArray, BoolArray]:
+    """Integer site keys of connector frames (N, 4, 4): box (N, 3), side index (N,) into
+    :data:`~roombots.room.room.SIDES`, roll (N,), and whether the frame is a site frame of
+    its grid at all (N,) (on a box side's centre, a site rotation)."""
+    f = np.asarray(frames, dtype=np.float64).reshape(-1, 4, 4)
+    n = len(f)
+    normal = f[:, :3, 0]
+    side_v = np.rint(normal).astype(np.int64)
+    ok = (np.abs(normal - side_v).max(axis=1) < atol) & (np.abs(side_v).sum(axis=1) == 1)
+    side = np.zeros(n, dtype=np.int64)
+    roll = np.zeros(n, dtype=np.int64)
+    box = np.zeros((n, 3), dtype=np.int64)
+    for i in np.nonzero(ok)[0]:
+        s = _side_index(side_v[i])
+        err = np.abs(_SITE_ROT[s] - f[i, :3, :3][None]).max(axis=(1, 2))
+        r = int(np.argmin(err))
+        b = f[i, :3, 3] / BOX - 0.5 * side_v[i]
+        bi = np.rint(b)
+        if err[r] > atol or np.abs(b - bi).max() * BOX > atol:
+            ok[i] = False
+            continue
+        side[i], roll[i], box[i] = s, r, bi.astype(np.int64)
+    return box, side, roll, ok
+
+
+@dataclass(frozen=True, eq=False)
+class _Tables:
+    """What the walk planner precomputes once per roadmap."""
+
+    offsets: IntArray  # (M + 1,) CSR by source
+    order: IntArray  # (E,) edge id at each CSR position
+    dst: IntArray  # (E,) CSR order
+    words_t: npt.NDArray[np.uint64]  # (n_words, E) edge clouds, CSR order
+    base_free: BoolArray  # (E,) CSR order: the move does not self-collide
+    duration: FloatArray  # (E,) CSR order
+    rev_row: IntArray  # (M,) row of q[::-1]
+    move: IntArray  # (M, 6) milestone joints in move units (integers)
+    # free connector site keys in the cloud frame, per fixed end (0: C0X, 1: C3X)
+    dock_box: tuple[IntArray, IntArray]
+    dock_side: tuple[IntArray, IntArray]
+    dock_roll: tuple[IntArray, IntArray]
+    dock_ok: tuple[BoolArray, BoolArray]
+    reach: float  # L: largest distance between the two end connectors (m)
+    min_duration: float  # shortest edge duration (s)
+    end_speed: float  # v*: largest free-connector displacement per second of any edge (m/s)
+
+
+_TABLES: weakref.WeakKeyDictionary[Roadmap, _Tables] = weakref.WeakKeyDictionary()
+
+
+def _end_index(fixed: Fixed) -> int:
+    return 0 if fixed is Fixed.C0X else 1
+
+
+def tables(roadmap: Roadmap) -> _Tables:
+    """The per-roadmap tables (built once per roadmap)."""
+    t = _TABLES.get(roadmap)
+    if t is None:
+        t = _build_tables(roadmap)
+        _TABLES[roadmap] = t
+    return t
+
+
+def _build_tables(rm: Roadmap) -> _Tables:
+    order = rm.out_edges
+    move = np.rint(model.move_from_rad(rm.q_rad)).astype(np.int64)
+    if np.abs(model.rad_from_move(move) - rm.q_rad).max() > 1e-9:
+        raise ValueError("roadmap: the walk planner expects milestones at shape positions "
+                         "(whole move units)")
+    index = default_index(rm)
+    rev = np.empty(rm.n_milestones, dtype=np.int64)
+    for r in range(rm.n_milestones):
+        row = index.row_of_q(rm.q_rad[r, ::-1].copy())
+        if row is None:
+            raise ValueError("roadmap: the milestones are not closed under reversal")
+        rev[r] = row
+    boxes, sides, rolls, oks = [], [], [], []
+    reach = 0.0
+    ref = ROOT_TARGET
+    for fixed in (Fixed.C0X, Fixed.C3X):
+        f = Foothold(fixed, ref)
+        q_held = cloud_q(f, rm.q_rad)  # cloud_q is its own inverse
+        free = connector2world(f, q_held, rm.connection, FREE_CONNECTOR[fixed])
+        held = connector2world(f, q_held[:1], rm.connection,
+                               FREE_CONNECTOR[fixed.other])[0]
+        to_cloud = cloud2world(f).inverse().matrix()
+        kb, ks, kr, ok = frame_site_keys(to_cloud[None] @ free)
+        boxes.append(kb)
+        sides.append(ks)
+        rolls.append(kr)
+        oks.append(ok)
+        reach = max(reach, float(np.linalg.norm(free[:, :3, 3] - held[None, :3, 3],
+                                                axis=1).max()))
+    return _Tables(
+        offsets=rm.out_offsets, order=order,
+        dst=np.ascontiguousarray(rm.dst[order]),
+        words_t=np.ascontiguousarray(np.asarray(rm.words)[order].T),
+        base_free=np.ascontiguousarray(~np.asarray(rm.self_collides, dtype=np.bool_)[order])
+        if rm.self_collides is not None else np.ones(len(order), dtype=np.bool_),
+        duration=np.ascontiguousarray(np.asarray(rm.duration, dtype=np.float64)[order]),
+        rev_row=rev, move=move,
+        dock_box=(boxes[0], boxes[1]), dock_side=(sides[0], sides[1]),
+        dock_roll=(rolls[0], rolls[1]), dock_ok=(oks[0], oks[1]),
+        reach=reach * (1 + 1e-9) + 1e-12,
+        min_duration=float(np.min(rm.duration)) if rm.n_edges else 0.0,
+        end_speed=float(np.max(np.linalg.norm(rm.end_position[rm.dst] - rm.end_position[
+            rm.src], axis=1) / np.asarray(rm.duration))) * (1 + 1e-9) + 1e-12
+        if rm.n_edges else math.inf,
+    )
+
+
+
+
+def _site_position(site: tuple[int, ...]) -> FloatArray:
+    return (np.asarray(site[:3], dtype=np.float64) + 0.5 * np.asarray(site[3:6])) * BOX
+
+
+def walk_heuristic(fixed_pos: FloatArray, free_pos: FloatArray, goal_pos: FloatArray,
+                   reach: float, min_move_s: float, end_speed: float, first: bool) -> float:
+    """A lower bound of the time left from a state whose fixed connector is at
+    ``fixed_pos`` and free connector at ``free_pos`` to a lock on (or a foothold at) the
+    goal site at ``goal_pos`` (metres, room).
+
+    - Locks: each swap moves the fixed connector by at most ``reach`` = L, so with
+      ``d = |fixed - goal| > 0`` at least ``k = ceil(d / L)`` locks, ``k - 1`` unlocks and
+      ``k`` moves (each of at least ``min_move_s``, but for the first from the start, which
+      may lock at once) remain.
+    - Travel: phase i moves the free end from b_i to the next dock a_(i+1), and after a swap
+      the free end is the old fixed one (b_i = a_(i-1)); the docks a_1, a_3, ... chain from
+      b_0 and a_0, a_2, ... from a_0; one chain ends at the goal, the other within L of it.
+      So the free connector travels at least ``min(|b0 - g| + max(0, |a0 - g| - L),
+      |a0 - g| + max(0, |b0 - g| - L))``, at most ``end_speed`` m per second of edge time
+      (the largest displacement per second of any edge).
+
+    Both terms count different parts of the cost (lock time, move time), so their sum is a
+    lower bound; 0 when the fixed connector is on the goal site."""
+    return float(heuristic_many(np.asarray(fixed_pos)[None], free_pos, goal_pos, reach,
+                                min_move_s, end_speed, first)[0])
+
+
+def heuristic_many(fixed_pos: FloatArray, free_pos: FloatArray, goal_pos: FloatArray,
+                   reach: float, min_move_s: float, end_speed: float, first: bool
+                   ) -> FloatArray:
+    """:func:`walk_heuristic` of N states, fixed connectors at ``fixed_pos`` (N, 3), free
+    connectors at ``free_pos`` (N, 3) or (3,), shape (N,)."""
+    d_a = np.linalg.norm(fixed_pos - goal_pos[None], axis=1)
+    d_b = np.linalg.norm(np.broadcast_to(free_pos, fixed_pos.shape) - goal_pos[None], axis=1)
+    k = np.maximum(1, np.ceil(d_a / reach - 1e-9))
+    locks = (2 * k - 1) * model.LOCK_S
+    travel = np.minimum(d_b + np.maximum(0.0, d_a - reach),
+                        d_a + np.maximum(0.0, d_b - reach)) / end_speed
+    moves = np.maximum(k * min_move_s - (min_move_s if first else 0.0), travel)
+    out: FloatArray = np.where(d_a <= 1e-9, 0.0, (locks + moves) * (1 - 1e-9))
+    return out
+
+
+# --- The relaxed foothold graph (a lower bound per foothold) -------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class _RoomGraph:
+    """Every foothold of a room and the swaps between them that the geometry allows,
+    ignoring collisions and the milestones' reachability (a relaxation of the walk).
+
+    Foothold ids: ``(site index * 4 + roll) * 2 + end`` (end 0: C0X held, 1: C3X held) over
+    ``room.sites()``. An edge ``u -> v``: some milestone held at ``u`` has its free connector
+    on ``v``'s site with ``v``'s roll (``v`` holds the other end)."""
+
+    sites: IntArray  # (S, 6)
+    site_id: IntArray  # (nx, ny, nz, 6) index into sites, or -1
+    src: IntArray  # (G,)
+    dst: IntArray  # (G,)
+
+    @property
+    def n_footholds(self) -> int:
+        return len(self.sites) * 8
+
+    def fid(self, f: Foothold) -> int:
+        sid = int(self.site_id[(*f.site[:3], _side_index(f.site[3:6]))])
+        return (sid * 4 + f.site[6]) * 2 + _end_index(f.fixed)
+
+
+@lru_cache(maxsize=8)
+def _room_graph(room: Room, roadmap: Roadmap) -> _RoomGraph:
+    t = tables(roadmap)
+    sites = room.sites()
+    site_id = np.full((*room.shape, 6), -1, dtype=np.int64)
+    if len(sites):
+        si = (SIDES[None] == sites[:, None, 3:6]).all(axis=2).argmax(axis=1)
+        site_id[sites[:, 0], sites[:, 1], sites[:, 2], si] = np.arange(len(sites))
+    srcs: list[IntArray] = []
+    dsts: list[IntArray] = []
+    n_f = len(sites) * 8
+    fid = np.arange(n_f)
+    sid_of, roll_of, end_of = fid // 8, (fid // 2) % 4, fid % 2
+    # A foothold's placement: the rotation depends on (end, side, roll) only, the shift is
+    # the site's box (docs/room.md), so 48 reference placements give them all.
+    rot_table = np.zeros((2, 6, 4), dtype=np.int64)
+    for e, fixed in enumerate((Fixed.C0X, Fixed.C3X)):
+        for si, side in enumerate(SIDES.tolist()):
+            for r in range(4):
+                p = cloud2world(Foothold(fixed, (0, 0, 0, *side, r)))
+                assert p.shift == (0, 0, 0)
+                rot_table[e, si, r] = p.rotation_index
+    site_side = (SIDES[None] == sites[:, None, 3:6]).all(axis=2).argmax(axis=1)
+    rot_of = rot_table[end_of, site_side[sid_of], roll_of]
+    shift_of = sites[sid_of, :3]
+    shape = np.asarray(room.shape)
+    for e in (0, 1):
+        keys = np.unique(np.concatenate(
+            [t.dock_box[e], t.dock_side[e][:, None], t.dock_roll[e][:, None]],
+            axis=1)[t.dock_ok[e]], axis=0)  # (K, 5) distinct free-connector keys
+        for ri in range(24):
+            us = np.nonzero((end_of == e) & (rot_of == ri))[0]
+            if not len(us):
+                continue
+            rot = CUBE_ROTATIONS[ri]
+            box = (keys[:, :3] @ rot.T)[None] + shift_of[us][:, None, :]  # (U, K, 3)
+            side = np.broadcast_to(_ROT_SIDE[ri][keys[:, 3]], box.shape[:2])
+            r2 = np.broadcast_to(_ROT_ROLL[ri, keys[:, 3], keys[:, 4]], box.shape[:2])
+            inside = ((box >= 0) & (box < shape)).all(axis=2)
+            ui, ki = np.nonzero(inside)
+            b = box[ui, ki]
+            target = site_id[b[:, 0], b[:, 1], b[:, 2], side[ui, ki]]
+            ok = (target >= 0) & (target != sid_of[us][ui])
+            srcs.append(us[ui[ok]])
+            dsts.append((target[ok] * 4 + r2[ui, ki][ok]) * 2 + (1 - e))
+    src = np.concatenate([np.zeros(0, dtype=np.int64), *srcs])
+    dst = np.concatenate([np.zeros(0, dtype=np.int64), *dsts])
+    pairs = np.unique(src * max(n_f, 1) + dst)
+    return _RoomGraph(sites, site_id, pairs // max(n_f, 1), pairs % max(n_f, 1))
+
+
+def prepare_room(room: Room, roadmap: Roadmap) -> int:
+    """Build (and cache, per room and roadmap) the relaxed foothold graph now, instead of on
+    the room's first query; returns its number of footholds."""
+    tables(roadmap)
+    return _room_graph(room, roadmap).n_footholds
+
+
+def _graph_bound(graph: _RoomGraph, goal: WalkGoal, min_move_s: float,
+                 removed: BoolArray | None = None) -> FloatArray:
+    """For every foothold id, a lower bound of the time to the goal (inf: unreachable even
+    in the relaxed graph), shape (n_footholds,): a reversed Dijkstra from the footholds
+    that hold the goal site; a swap costs at least ``2 LOCK_S`` and one move, the last lock
+    ``LOCK_S`` and one move. ``removed`` (S,): sites of the graph that are no sites of the
+    room planned in (their free box made solid): their footholds and swaps are left out."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    n = graph.n_footholds
+    fid = np.arange(n)
+    site = graph.sites[fid // 8]
+    roll = (fid // 2) % 4
+    full = np.concatenate([site, roll[:, None]], axis=1)
+    k = len(goal.site)
+    is_goal = (full[:, :k] == np.asarray(goal.site)[None]).all(axis=1)
+    if goal.fixed is not None:
+        is_goal &= (fid % 2) == _end_index(goal.fixed)
+    src, dst = graph.src, graph.dst
+    if removed is not None:
+        is_goal &= ~removed[fid // 8]
+        keep = ~(removed[src // 8] | removed[dst // 8])
+        src, dst = src[keep], dst[keep]
+    if not is_goal.any():
+        return np.full(n, np.inf)
+    lock_s = model.LOCK_S
+    w = np.where(is_goal[dst], lock_s + min_move_s, 2 * lock_s + min_move_s)
+    # reversed edges plus a virtual source n joined to every goal foothold at cost 0
+    gi = np.nonzero(is_goal)[0]
+    rows = np.concatenate([dst, np.full(len(gi), n)])
+    cols = np.concatenate([src, gi])
+    data = np.concatenate([w, np.full(len(gi), 1e-300)])
+    mat = csr_matrix((data, (rows, cols)), shape=(n + 1, n + 1))
+    dist = dijkstra(mat, directed=True, indices=n, min_only=False)
+    out: FloatArray = np.maximum(0.0, np.asarray(dist[:n]) - 1e-300) * (1 - 1e-9)
+    return out
