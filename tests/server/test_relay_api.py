@@ -5,6 +5,11 @@ reservations never overlap (the event-log replay) and every step's clouds are fr
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -19,7 +24,7 @@ from roombots.room.relay import spot_boxes
 from roombots.room.reservations import box_keys, replay_events
 from roombots.room.room import Room
 from server.settings import ServerSettings
-from tests.server.conftest import LiveServer, start_server
+from tests.server.conftest import LiveServer, free_port, start_server
 
 ADMIN = {"Authorization": "Bearer admin-secret"}
 ROOM = floor(Room.empty((14, 13, 6)))
@@ -193,3 +198,81 @@ def test_relay_statuses_and_errors(http: httpx.Client) -> None:
     assert http.post("/v1/rooms/relayerr/tasks/relay/12345/advance", headers=ADMIN
                      ).status_code == 404
     assert http.get("/v1/rooms/relayerr/tasks/relay/12345", headers=ADMIN).status_code == 404
+
+
+def _serve(db: Path, world: Path, port: int) -> subprocess.Popen[bytes]:
+    env = {**os.environ, "ROOMBOTS_PRELOAD": "false", "ROOMBOTS_TOKEN": "admin-secret",
+           "ROOMBOTS_LEASE_S": "600"}
+    proc = subprocess.Popen([sys.executable, "-m", "cli", "serve", "--db", str(db), "--world",
+                             str(world), "--port", str(port), "--no-viewer"], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        try:
+            if httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=2).status_code == 200:
+                return proc
+        except httpx.HTTPError:
+            time.sleep(0.2)
+    proc.kill()
+    raise RuntimeError("roombots serve did not start")
+
+
+def _state(c: httpx.Client, room: str) -> dict[str, object]:
+    s = c.get(f"/v1/rooms/{room}", headers=ADMIN).json()
+    return {"robots": s["robots"], "plates": s["plates"], "last_event": s["last_event"],
+            "reservations": [{k: v for k, v in r.items() if k != "expires_at"}
+                             for r in s["reservations"]]}
+
+
+def test_relay_survives_sigkill(tmp_path: Path, db_path: Path) -> None:
+    """SIGKILL a real `roombots serve` twice in the middle of a relay (after the grab of the
+    first leg, and after the second leg was granted): the restarted state is what the last
+    answers said, and the relay completes with the same tokens and task."""
+    world = tmp_path / "world.sqlite"
+    port = free_port()
+    proc = _serve(db_path, world, port)
+    try:
+        c = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=300)
+        tokens, plate = setup_room(c, "kill")
+        ans = c.post("/v1/rooms/kill/tasks/relay", headers=ADMIN,
+                     json={"plate": plate, "to": {"at": TO}, "steps": True}).json()
+        assert ans["status"] == "started", ans
+        task, legs = ans["task"], ans["legs"]
+        kills = {(0, [s["kind"] for s in legs[0]["steps"]].index("grab")), (1, -1)}
+        for k, leg in enumerate(legs):
+            rid = leg["robot"]
+            if k > 0:
+                adv = c.post(f"/v1/rooms/kill/tasks/relay/{task}/advance", headers=ADMIN).json()
+                assert adv["status"] == "granted" and adv["robot"] == rid, adv
+            for i in range(-1, len(leg["steps"])):
+                if i >= 0:
+                    r = c.post(f"/v1/rooms/kill/robots/{rid}/progress",
+                               headers={"Authorization": f"Bearer {tokens[rid]}"},
+                               json={"step": i, "status": "done"})
+                    assert r.status_code == 200, r.text
+                if (k, i) in kills:
+                    acked = _state(c, "kill")
+                    c.close()
+                    proc.send_signal(signal.SIGKILL)
+                    proc.wait(timeout=30)
+                    proc = _serve(db_path, world, port)
+                    c = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=300)
+                    assert _state(c, "kill") == acked
+                    if i == -1:  # a granted leg not yet started: advance says it runs
+                        adv = c.post(f"/v1/rooms/kill/tasks/relay/{task}/advance",
+                                     headers=ADMIN).json()
+                        assert adv["status"] == "running" and adv["robot"] == rid, adv
+        done = c.post(f"/v1/rooms/kill/tasks/relay/{task}/advance", headers=ADMIN).json()
+        assert done["status"] == "done", done
+        (pl,) = c.get("/v1/rooms/kill", headers=ADMIN).json()["plates"]
+        assert pl["state"] == "lying" and sorted(pl["boxes"]) == spot_boxes(
+            (9.0, 5.5, 1.0), ROOM).tolist()
+        c.close()
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    w = World(world)
+    try:
+        assert replay_events(w.all_events()) == []
+    finally:
+        w.close()
