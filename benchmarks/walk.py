@@ -51,9 +51,13 @@ from roombots.room.builders import PRESETS, preset  # noqa: E402
 from roombots.room.footholds import Fixed, Foothold, cloud_q  # noqa: E402
 from roombots.room.occupancy import foothold_occupancy  # noqa: E402
 from roombots.room.walk import (  # noqa: E402
+    DEFAULT_WALK,
+    FAST_WALK,
     MoveStep,
     WalkGoal,
+    WalkSettings,
     WalkStart,
+    clear_room_caches,
     plan_walk,
     prepare_room,
     run_walk_program,
@@ -91,8 +95,14 @@ def pct(values: list[float], q: float) -> float | None:
     return float(np.percentile(values, q)) if values else None
 
 
+SETTINGS = {"default": DEFAULT_WALK, "fast": FAST_WALK}
+"""``--settings``: the planner's default (optimal A* for 400 states first) or ``FAST_WALK``
+(50 states, then weighted A* w = 3; the fleet's)."""
+
+
 def run_room(name: str, store: Any, n: int, seed: int, baseline_s: float,
-             log: Any) -> dict[str, Any]:
+             log: Any, settings: WalkSettings = DEFAULT_WALK, cold: bool = False
+             ) -> dict[str, Any]:
     roadmap = store.roadmap("SRS")
     room = preset(name)
     t = time.perf_counter()
@@ -101,7 +111,10 @@ def run_room(name: str, store: Any, n: int, seed: int, baseline_s: float,
     pairs = pairs_for(room, roadmap, n, seed)
     rows: list[dict[str, Any]] = []
     for k, (start, goal) in enumerate(pairs):
-        res = plan_walk(room, start, goal, roadmap, cloud_settings=store.cloud_settings)
+        if cold:  # nothing cached from the pairs before (the room's graph rebuilt, untimed)
+            clear_room_caches()
+            prepare_room(room, roadmap)
+        res = plan_walk(room, start, goal, roadmap, settings, store.cloud_settings)
         base = (baseline_walk(room, start, goal, roadmap, max_s=baseline_s) if baseline_s > 0
                 else BaselineResult("skipped", math.inf, 0, 0.0))
         row: dict[str, Any] = {
@@ -153,6 +166,7 @@ def run_room(name: str, store: Any, n: int, seed: int, baseline_s: float,
         "time_ms_p50": pct(times, 50), "time_ms_p99": pct(times, 99),
         "time_ms_max": max(times) if times else None,
         "found_time_ms_p50": pct(ftimes, 50), "found_time_ms_p99": pct(ftimes, 99),
+        "found_states_p50": pct([r["states"] for r in found], 50),
         "walk_s_p50": pct([r["duration_s"] for r in found], 50),
         "walk_s_max": max((r["duration_s"] for r in found), default=None),
         "locks_max": max((r["locks"] for r in found), default=None),
@@ -182,16 +196,20 @@ def markdown(out: dict[str, Any]) -> str:
         "",
         "Start: a random site, roll and held end, and a random milestone valid there (its "
         "elements meet no solid box; many such starts cannot move at all: `no_path` in "
-        "a few ms). Goal: a random site, any roll, either end. The planner runs with its "
-        "default settings (optimal A* for 400 states, then weighted A* w = 3 for 3,000, then "
-        "w = 8; `optimal` counts the walks proved optimal) and a 10 s limit. The baseline is "
-        "a plain single-level Dijkstra over (foothold, milestone) states "
+        "a few ms). Goal: a random site, any roll, either end. The planner runs with the "
+        f"settings `{out.get('settings', 'default')}` (default: optimal A* for 400 states, "
+        "fast: for 50; then weighted A* w = 3 for 3,000, then w = 8; `optimal` counts the "
+        "walks proved optimal) and a 10 s limit"
+        + (", every query cold (the per-room caches cleared before it)" if out.get("cold")
+           else ", the per-room caches kept from pair to pair")
+        + ". The baseline is a plain single-level Dijkstra over (foothold, milestone) states "
         "(`roombots/room/walk_baseline.py`).",
         "",
         "| room | footholds | prepare ms | found | optimal | no_path | limit | baseline "
         "found / no_path / capped | mismatches | cost / baseline (mean, max) | p50 ms | "
-        "p99 ms | p50 ms (found) | walk s p50 / max | runs: problems | peer (s) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "p99 ms | p50 ms (found) | p99 ms (found) | walk s p50 / max | runs: problems | "
+        "peer (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in out["rooms"]:
         s = r["summary"]
@@ -205,6 +223,7 @@ def markdown(out: dict[str, Any]) -> str:
             f"{s['baseline_found']} / {s['baseline_no_path']} / {s['baseline_limit']} | "
             f"{s['mismatches']} | {f(s['cost_ratio_mean'], 3)}, {f(s['cost_ratio_max'], 3)} | "
             f"{f(s['time_ms_p50'])} | {f(s['time_ms_p99'])} | {f(s['found_time_ms_p50'])} | "
+            f"{f(s['found_time_ms_p99'])} | "
             f"{f(s['walk_s_p50'], 1)} / {f(s['walk_s_max'], 1)} | {s['run_problems']} | "
             f"{'–' if s['peer_s'] is None else s['peer_s']} |")
     rechecked = [r["summary"] for r in out["rooms"] if "recheck" in r["summary"]]
@@ -272,6 +291,11 @@ def main() -> int:
     ap.add_argument("--baseline-s", type=float, default=20.0,
                     help="the baseline's time cap per pair (0: no baseline)")
     ap.add_argument("--rooms", nargs="+", default=list(PRESETS), choices=list(PRESETS))
+    ap.add_argument("--settings", choices=list(SETTINGS), default="default",
+                    help="the planner's phases: default (optimal A* for 400 states first) or "
+                    "fast (FAST_WALK: 50)")
+    ap.add_argument("--cold", action="store_true",
+                    help="clear the per-room caches before every query (each query cold)")
     ap.add_argument("--db", default=str(REPO / "db" / "roombots.sqlite"))
     ap.add_argument("--out", default=str(REPO / "benchmarks" / "out" / "walk.json"))
     ap.add_argument("--md", default=str(REPO / "docs" / "results" / "walk.md"))
@@ -306,9 +330,11 @@ def main() -> int:
     # warm up: the compiled kernels and the per-roadmap tables (not timed)
     wr = preset("wall-5x5x4")
     plan_walk(wr, WalkStart(Fixed.C0X, (3, 2, 1, 0, 0, -1, 0), np.zeros(6)),
-              WalkGoal((3, 2, 4, 0, 0, 1)), roadmap, cloud_settings=store.cloud_settings)
+              WalkGoal((3, 2, 4, 0, 0, 1)), roadmap, SETTINGS[args.settings],
+              store.cloud_settings)
     out: dict[str, Any] = {
         "pairs": args.pairs, "seed": args.seed, "baseline_s": args.baseline_s,
+        "settings": args.settings, "cold": args.cold,
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs",
         "load_start": [round(v, 2) for v in os.getloadavg()], "rooms": [],
     }
@@ -316,7 +342,8 @@ def main() -> int:
     try:
         for name in args.rooms:
             log(f"{name} ...")
-            r = run_room(name, store, args.pairs, args.seed, args.baseline_s, log)
+            r = run_room(name, store, args.pairs, args.seed, args.baseline_s, log,
+                         SETTINGS[args.settings], args.cold)
             out["rooms"].append(r)
             log(json.dumps(r["summary"]))
     except KeyboardInterrupt:
