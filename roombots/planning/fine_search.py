@@ -63,11 +63,15 @@ def _class_starts() -> IntArray:
 
 @numba.njit(cache=True, nogil=True, **NO_NRT)
 def _fill_bits(offsets: np.ndarray, boxes: np.ndarray, lo: int, side: int,
-               bits: np.ndarray) -> None:
-    """bits[cube id of boxes[j], i >> 6] |= 1 << (i & 63) for every box j of key i."""
+               bitpos: np.ndarray, bits: np.ndarray) -> None:
+    """bits[cube id of boxes[j], b >> 6] |= 1 << (b & 63) for every box j of stored key i
+    with bit b = bitpos[i] (none when b < 0)."""
     for i in range(offsets.shape[0] - 1):
-        w = i >> 6
-        m = np.uint64(1) << np.uint64(i & 63)
+        b = bitpos[i]
+        if b < 0:
+            continue
+        w = b >> 6
+        m = np.uint64(1) << np.uint64(b & 63)
         for j in range(offsets[i], offsets[i + 1]):
             c = ((int(boxes[j, 0]) - lo) * side + (int(boxes[j, 1]) - lo)) * side + (
                 int(boxes[j, 2]) - lo)
@@ -90,13 +94,15 @@ class FineIndex:
         connection: the connection type.
         n_keys: stored keys K.
         complete: the level holds every one of the 663,552 fine keys.
-        keypos: stored row of each (class, move), shape (9216 · 72,) int32, -1 if absent.
+        keypos: the bit of each (class, move), shape (9216 · 72,) int32: its rank among the
+            stored keys that do not self-collide; -2 for a self-colliding move (never free),
+            -1 for a key the level lacks.
+        rows: the stored row (in the level's sorted keys) of each bit, shape (B,) int32.
         box_lo: lowest box coordinate of the cube the canonical clouds reach.
         side: side of that cube (boxes).
-        box_bits: stored keys whose canonical cloud holds each cube box, shape (side³, W)
-            uint64, W = ⌈K/64⌉.
-        self_bits: stored keys that self-collide, shape (W,) uint64.
-        sizes: cloud size of each stored key, shape (K,) int32.
+        box_bits: the bits whose canonical cloud holds each cube box, shape (side³, W)
+            uint64, W = ⌈B/64⌉ (self-colliding keys have no bit: 40 % of SRS's level).
+        sizes: cloud size of each bit's key, shape (B,) int32.
         node_boxes: element box of each element of each lattice node (root frame), shape
             (82,944, 4, 3) int8.
         node_lo, node_side: the cube of boxes that ``node_boxes`` reach.
@@ -106,10 +112,10 @@ class FineIndex:
     n_keys: int
     complete: bool
     keypos: npt.NDArray[np.int32]
+    rows: npt.NDArray[np.int32]
     box_lo: int
     side: int
     box_bits: npt.NDArray[np.uint64]
-    self_bits: npt.NDArray[np.uint64]
     sizes: npt.NDArray[np.int32]
     node_boxes: npt.NDArray[np.int8]
     node_lo: int = 0
@@ -135,21 +141,21 @@ class FineIndex:
         pos = np.searchsorted(codes, want)
         pos_c = np.minimum(pos, max(k - 1, 0))
         hit = (pos < k) & (codes[pos_c] == want) if k else np.zeros(len(want), dtype=bool)
-        keypos = np.where(hit, pos_c, -1).astype(np.int32)
+        free = ~np.asarray(self_collides, dtype=bool)
+        rows = np.flatnonzero(free).astype(np.int32)
+        bitpos = np.full(k, -2, dtype=np.int64)
+        bitpos[rows] = np.arange(len(rows))
+        keypos = np.where(hit, bitpos[pos_c] if k else -1, -1).astype(np.int32)
         b = np.asarray(boxes).reshape(-1, 3)
         lo = int(b.min()) if len(b) else 0
         hi = int(b.max()) if len(b) else 0
         side = hi - lo + 1
-        n_words = max(1, (k + 63) // 64)
+        n_words = max(1, (len(rows) + 63) // 64)
         bits = np.zeros((side ** 3, n_words), dtype=np.uint64)
         if len(b):
             _fill_bits(np.asarray(offsets, dtype=np.int64), np.ascontiguousarray(b), lo, side,
-                       bits)
-        self_bits = np.zeros(n_words, dtype=np.uint64)
-        sc = np.flatnonzero(np.asarray(self_collides, dtype=bool))
-        np.bitwise_or.at(self_bits, sc >> 6, np.left_shift(np.uint64(1), (sc & 63).astype(
-            np.uint64)))
-        sizes = np.diff(np.asarray(offsets, dtype=np.int64)).astype(np.int32)
+                       bitpos, bits)
+        sizes = np.diff(np.asarray(offsets, dtype=np.int64))[rows].astype(np.int32)
         nodes = np.indices(tuple(int(p) for p in fine.PERIOD)).reshape(6, -1).T
         assert np.array_equal(fine.node_code(nodes), np.arange(fine.N_NODES))
         node_boxes = np.empty((len(nodes), 4, 3), dtype=np.int8)
@@ -157,24 +163,24 @@ class FineIndex:
             centres = forward_kinematics(fine.rad_from_steps(nodes[i:i + 8192]),
                                          conn).element_centres_root
             node_boxes[i:i + 8192] = np.rint(centres / model.BOX).astype(np.int8)
-        return cls(conn, k, bool(hit.all()), keypos, lo, side, bits, self_bits, sizes,
-                   node_boxes, int(node_boxes.min()), int(node_boxes.max()) - int(
-                       node_boxes.min()) + 1)
+        n_lo, n_hi = int(node_boxes.min()), int(node_boxes.max())
+        return cls(conn, k, bool(hit.all()), keypos, rows, lo, side, bits, sizes, node_boxes,
+                   n_lo, n_hi - n_lo + 1)
 
     @property
     def nbytes(self) -> int:
         """Bytes of the index's arrays."""
-        return int(self.keypos.nbytes + self.box_bits.nbytes + self.self_bits.nbytes
+        return int(self.keypos.nbytes + self.rows.nbytes + self.box_bits.nbytes
                    + self.sizes.nbytes + self.node_boxes.nbytes)
 
     def blocked_bits(self, occupied: IntArray) -> npt.NDArray[np.uint64]:
-        """The stored keys whose move is not free in the occupancy of boxes ``occupied``
-        (K, 3) root frame, per turn of joint 0: shape (3, W) uint64 (bit i of row u: key i's
-        cloud turned u times meets the occupancy, or it self-collides)."""
+        """The bits (stored keys that do not self-collide) whose move is not free in the
+        occupancy of boxes ``occupied`` (K, 3) root frame, per turn of joint 0: shape (3, W)
+        uint64 (bit i of row u: bit i's cloud turned u times meets the occupancy)."""
         occ = np.asarray(occupied, dtype=np.int64).reshape(-1, 3)
         out = np.empty((3, self.box_bits.shape[1]), dtype=np.uint64)
         for u in range(3):
-            row = self.self_bits.copy()
+            row = np.zeros(self.box_bits.shape[1], dtype=np.uint64)
             if len(occ):
                 c = rotate_boxes(occ, (3 - u) % 3) - self.box_lo
                 keep = ((c >= 0) & (c < self.side)).all(axis=1)
@@ -357,7 +363,8 @@ def _search_chunk(
                 continue
             pos = keypos[cls * n_moves + k]
             if pos < 0:
-                unknown_to[code] = True
+                if pos == -1:
+                    unknown_to[code] = True
                 continue
             ng = gn + (float(sizes[pos]) if use_size else move_cost[k])
             if ng >= g[code]:
@@ -491,7 +498,8 @@ def _flood_chunk(
                 continue
             pos = keypos[cls * n_moves + k]
             if pos < 0:
-                unknown_to[code] = True
+                if pos == -1:
+                    unknown_to[code] = True
                 continue
             counters[2] += 1
             if (blocked[turn, pos >> 6] >> np.uint64(pos & 63)) & np.uint64(1):
@@ -569,29 +577,11 @@ def indexed_search(
     occ_idx = np.flatnonzero(occ_words).astype(np.int64)
     occ_vals = np.asarray(occ_words, dtype=np.uint64)[occ_idx]
 
-    g = np.full(n, np.inf)
-    parent = np.full(n, -1, dtype=np.int64)
-    pkind = np.full(n, -1, dtype=np.int64)
-    pedge = np.full(n, -1, dtype=np.int64)
-    closed = np.zeros(n, dtype=np.bool_)
-    node_state = np.zeros(n, dtype=np.int8)
-    unknown_to = np.zeros(n, dtype=np.bool_)
-    hkey = np.empty(n, dtype=np.float64)
-    hnode = np.empty(n, dtype=np.int64)
-    hpos = np.full(n, -1, dtype=np.int64)
     s_code = int(fine.node_code(s_steps))
     goal = int(fine.node_code(g_steps))
-    g[s_code] = 0.0
-    hkey[0] = 0.0
-    hnode[0] = s_code
-    hpos[s_code] = 0
-    counters = np.array([1, 0, 0], dtype=np.int64)  # heap size, expanded, checked
+    node_state = np.zeros(n, dtype=np.int8)
+    unknown_to = np.zeros(n, dtype=np.bool_)
     node_state[s_code] = 1
-    mc = np.ascontiguousarray(move_cost, dtype=np.float64)
-    rc = np.ascontiguousarray(rm_cost, dtype=np.float64)
-    hs = np.ascontiguousarray(h_scale, dtype=np.float64)
-    gs = np.ascontiguousarray(g_steps, dtype=np.int64)
-    status = "limit"
     work = np.zeros((2, 6), dtype=np.int64)
     # 1. flood fill from the start: the goal unreachable over the free edges is the no_path
     # proof (when every edge the component met was decided), without a heap
@@ -616,7 +606,24 @@ def indexed_search(
             return IndexedOutcome("exhausted", [], math.inf, int(fc[1]), int(fc[2]), unknown)
     # 2. the goal is reachable: A* (weight 1: the least cost) from the start
     unknown_to[:] = False
-    counters[2] = fc[2]
+    g = np.full(n, np.inf)
+    parent = np.full(n, -1, dtype=np.int64)
+    pkind = np.full(n, -1, dtype=np.int64)
+    pedge = np.full(n, -1, dtype=np.int64)
+    closed = np.zeros(n, dtype=np.bool_)
+    hkey = np.empty(n, dtype=np.float64)
+    hnode = np.empty(n, dtype=np.int64)
+    hpos = np.full(n, -1, dtype=np.int64)
+    g[s_code] = 0.0
+    hkey[0] = 0.0
+    hnode[0] = s_code
+    hpos[s_code] = 0
+    counters = np.array([1, 0, fc[2]], dtype=np.int64)  # heap size, expanded, checked
+    mc = np.ascontiguousarray(move_cost, dtype=np.float64)
+    rc = np.ascontiguousarray(rm_cost, dtype=np.float64)
+    hs = np.ascontiguousarray(h_scale, dtype=np.float64)
+    gs = np.ascontiguousarray(g_steps, dtype=np.int64)
+    status = "limit"
     while True:
         if int(counters[1]) >= max_expansions or time.perf_counter() > deadline:
             break

@@ -267,7 +267,7 @@ def stored(level: tuple[np.ndarray, ...]) -> FineClouds:
 def test_index_decides_moves_as_the_kernel(two_milestones: Roadmap) -> None:
     """For random lattice moves (joint 0 and 5 away from their canonical class), the index's
     key of the move and its blocked bit in a random occupancy equal what the move's own
-    kernel cloud says (self-collision or a box in the occupancy)."""
+    kernel cloud says (a box in the occupancy); a self-colliding move has no bit (-2)."""
     rng = np.random.default_rng(5)
     n = 60
     start = rng.integers(0, 8, (n, 6)) % fine.PERIOD
@@ -292,15 +292,22 @@ def test_index_decides_moves_as_the_kernel(two_milestones: Roadmap) -> None:
            + start[:, 4]) * 2 + start[:, 5] % 2
     move = [int(np.flatnonzero((fine.FINE_MOVES == d).all(axis=1))[0]) for d in inc]
     pos = index.keypos[cls * 72 + np.array(move)]
-    assert np.array_equal(codes[pos], fine.pack_keys(keys))
+    assert (pos >= -2).all()
+    own = fine.pack_keys(keys)
     outcomes = set()
     for i, c in enumerate(direct):
-        bit = bool((int(bits[turns[i], pos[i] >> 6]) >> int(pos[i] & 63)) & 1)
-        meets = c.self_collision is not None or bool(
-            occupied & {tuple(x) for x in c.boxes.tolist()})
-        assert bit == meets
-        outcomes.add(bit)
+        if pos[i] == -2:  # self-colliding: no bit, never free
+            assert c.self_collision is not None
+            assert bool(level[3][np.searchsorted(codes, own[i])])
+            blocked = True
+        else:
+            assert codes[index.rows[pos[i]]] == own[i]
+            assert c.self_collision is None
+            blocked = bool((int(bits[turns[i], pos[i] >> 6]) >> int(pos[i] & 63)) & 1)
+            assert blocked == bool(occupied & {tuple(x) for x in c.boxes.tolist()})
+        outcomes.add(blocked)
     assert outcomes == {True, False}
+    assert index.rows.shape == (int((~level[3]).sum()),)
     # a key the level lacks is -1
     assert (index.keypos == -1).sum() == 9216 * 72 - len(codes)
 
