@@ -28,6 +28,11 @@ constraint error between waypoints.
 Writes benchmarks/out/lift.json, docs/results/lift.md and docs/results/lift_error.png.
 
     python benchmarks/lift.py --n 60 --seed 0
+
+**Before / after**: ``--before DIR`` first runs the same tasks with the benchmark and the
+``roombots`` package of an older tree in DIR (e.g. ``git archive COMMIT roombots benchmarks
+| tar -x -C DIR``), in a subprocess, and puts its times beside ours (same run, same machine,
+load average of each part printed).
 """
 
 from __future__ import annotations
@@ -41,6 +46,8 @@ import argparse  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
 import platform  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -330,6 +337,37 @@ def write_markdown(result: dict[str, Any], path: Path) -> None:
         ("lift duration p50", f"{s['lift_duration_s_p50']:.2f} s", "—"),
     ]
     table = "\n".join("| " + " | ".join(r) + " |" for r in rows)
+    before = result.get("before")
+    speed = ""
+    if isinstance(before, dict):
+        b = before["summary"]
+        srows = [
+            ("", f"before ({before['label']}, load {before['machine']['load_average'][0]:.1f})",
+             f"after (this code, load {m['load_average'][0]:.1f})"),
+            ("---", "---", "---"),
+            ("solve time per lift waypoint p50 / p99",
+             f"{b['waypoint_ms_p50']:.1f} / {b['waypoint_ms_p99']:.1f} ms",
+             f"{s['waypoint_ms_p50']:.1f} / {s['waypoint_ms_p99']:.1f} ms"),
+            ("grip search per waypoint p50 / p99",
+             f"{b['grip_search_ms_per_waypoint_p50']:.1f} / "
+             f"{b['grip_search_ms_per_waypoint_p99']:.1f} ms",
+             f"{s['grip_search_ms_per_waypoint_p50']:.1f} / "
+             f"{s['grip_search_ms_per_waypoint_p99']:.1f} ms"),
+            ("servo steps per waypoint p50 / p99",
+             f"{b['servo_ms_per_waypoint_p50']:.1f} / {b['servo_ms_per_waypoint_p99']:.1f} ms",
+             f"{s['servo_ms_per_waypoint_p50']:.1f} / {s['servo_ms_per_waypoint_p99']:.1f} ms"),
+            ("clouds + collision checks per lift, p50", f"{b['clouds_s_p50'] * 1e3:.0f} ms",
+             f"{s['clouds_s_p50'] * 1e3:.0f} ms"),
+            ("tasks `ok`", f"{b['ok']} / {b['tasks']}", f"{s['ok']} / {s['tasks']}"),
+            ("largest position / angle error",
+             f"{b['max_position_error_m'] * 1e3:.4f} mm / {deg(b['max_angle_error_rad']):.5f}°",
+             f"{s['max_position_error_m'] * 1e3:.4f} mm / {deg(s['max_angle_error_rad']):.5f}°"),
+        ]
+        speed = ("\n## Speed: before and after the compiled kernels (same run)\n\n"
+                 "The same tasks, first with the older tree (`--before`), then with this code, "
+                 "one after the other on the same shared machine (load averages above: other "
+                 "engineers' jobs ran at the same time, so both are upper bounds).\n\n"
+                 + "\n".join("| " + " | ".join(r) + " |" for r in srows) + "\n")
     text = f"""# Cooperative lift (issue 16): results
 
 `python benchmarks/lift.py --n {result['n']} --seed {result['seed']}` (one core; load average
@@ -357,7 +395,7 @@ between steps under the servo law.
 The plot shows the larger of the two robots' errors at every servo step (values under 1e-9
 are drawn at 1e-9); the table's maxima also include the points half-way between servo steps,
 where the joints are interpolated linearly between two exact samples (about 10 µm).
-"""
+{speed}"""
     path.write_text(text)
 
 
@@ -366,10 +404,26 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=60)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-docs", action="store_true", help="write only benchmarks/out/lift.json")
+    ap.add_argument("--before", metavar="DIR", help="an older tree (roombots/ and "
+                    "benchmarks/) to run first on the same tasks, for a before/after table")
+    ap.add_argument("--before-label", default="older tree", help="its name in the table")
     args = ap.parse_args()
     if not 1 <= args.n <= 10_000:
         raise SystemExit(f"--n: expected 1..10000, got {args.n}")
+    before = None
+    if args.before:
+        d = Path(args.before).resolve()
+        print(f"before: {d}, load average {os.getloadavg()}", flush=True)
+        subprocess.run([sys.executable, str(d / "benchmarks" / "lift.py"), "--n", str(args.n),
+                        "--seed", str(args.seed), "--no-docs"], check=True,
+                       env={**os.environ, "PYTHONPATH": str(d)}, cwd=d)
+        old = json.loads((d / "benchmarks" / "out" / "lift.json").read_text())
+        before = {"label": args.before_label, "summary": old["summary"],
+                  "machine": old["machine"]}
+    print(f"after: load average {os.getloadavg()}", flush=True)
     result = run(args.n, args.seed)
+    if before is not None:
+        result["before"] = before
     out = REPO / "benchmarks" / "out"
     out.mkdir(parents=True, exist_ok=True)
     (out / "lift.json").write_text(json.dumps(result, indent=1))

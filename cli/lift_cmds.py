@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -18,6 +19,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                        "holding the body of POST /v1/lifts ('-' reads standard input).")
     p.add_argument("file", help="request JSON file, or - for standard input")
     p.add_argument("--json", action="store_true", help="print the answer as one JSON object")
+    p.add_argument("--db", default=None,
+                   help="cloud database whose roadmap serves the walks of a lift in legs "
+                   "(target.allow_regrip; default $ROOMBOTS_DB or the default database)")
     p.set_defaults(handler=run_lift)
 
 
@@ -31,7 +35,16 @@ def run_lift(args: argparse.Namespace) -> int:
         raise ValueError(f"{args.file}: expected a JSON object ({exc})") from None
     if not isinstance(body, dict):
         raise ValueError(f"{args.file}: expected a JSON object")
-    out = plan_lift_json(body)
+    target = body.get("target")
+    if isinstance(target, dict) and target.get("allow_regrip"):
+        from db import DEFAULT_DB_PATH
+        from db.store import open_store
+
+        path = args.db or os.environ.get("ROOMBOTS_DB") or str(DEFAULT_DB_PATH)
+        with open_store(path) as store:
+            out = plan_lift_json(body, roadmap=lambda conn: store.roadmap(conn))
+    else:
+        out = plan_lift_json(body)
     if args.json:
         print_json(out)
     else:

@@ -471,6 +471,9 @@ class LiftTargetIn(Strict):
     turn: Annotated[float, Field(ge=-100, le=100, allow_inf_nan=False)] | None = None
     poses: Annotated[list[list[list[float]]], Field(min_length=1, max_length=64)] | None = None
     program: Annotated[str, Field(max_length=20000)] | None = None
+    allow_regrip: bool | None = Field(
+        None, description="with {lift, carry?, turn?}: when the robots' footholds cannot do "
+        "it, plan it in legs with walks between them (docs/lift.md, 'Lift in legs')")
 
     @model_validator(mode="after")
     def _one_kind(self) -> LiftTargetIn:
@@ -519,15 +522,24 @@ class LiftOut(BaseModel):
                     "violation_over_tolerance"]
     reason: str
     units: str
-    trajectory: LiftTrajectoryOut
-    grip: list[float] | None
-    plate_poses: list[list[list[float]]]
-    key_poses: list[list[list[float]]]
+    trajectory: LiftTrajectoryOut | None = Field(
+        None, description="a single lift (absent in a lift in legs: see legs)")
+    grip: list[float] | None = None
+    plate_poses: list[list[list[float]]] | None = None
+    key_poses: list[list[list[float]]] | None = None
     max_constraint_error: LiftErrorOut
-    connectors: list[str]
-    grip_rolls: list[int]
-    phases: list[LiftPhaseOut]
-    clouds: list[LiftCloudOut]
-    collisions: list[str]
+    connectors: list[str] | None = None
+    grip_rolls: list[int] | None = None
+    phases: list[LiftPhaseOut] | None = None
+    clouds: list[LiftCloudOut] | None = None
+    collisions: list[str] | None = None
     program: str
     solve_time_s: float
+    regrip: bool | None = Field(None, description="only with target.allow_regrip: whether "
+                                "the answer is a lift in legs")
+    legs: list[dict[str, Any]] | None = Field(
+        None, description="a lift in legs: each leg's lift (the fields above) with its plate "
+        "and the robots' footholds")
+    regrips: list[dict[str, Any]] | None = Field(
+        None, description="a lift in legs: per regrip, each robot's move back to a milestone, "
+        "its walk (the steps of POST /v1/walk), the end it unlocks, its new foothold")

@@ -75,11 +75,14 @@ class LargePlate:
         size: (lx, ly, t) in metres, lx the long side.
         at: the box (x, y, z) it lies under (room box units, may be half-integers).
         roll: turn about +z in π/2 units (0..3).
+        yaw: a further turn about the vertical through the plate's centre (rad, |yaw| <= π):
+            where a lift in legs put it down (:mod:`roombots.room.lift_regrip`).
     """
 
     size: tuple[float, float, float] = (0.44, 0.22, PLATE_THICKNESS)
     at: tuple[float, float, float] = (0.0, 0.0, 1.0)
     roll: int = 0
+    yaw: float = 0.0
 
     def __post_init__(self) -> None:
         size = tuple(float(v) for v in np.asarray(self.size, dtype=np.float64).ravel())
@@ -103,6 +106,11 @@ class LargePlate:
         object.__setattr__(self, "size", size)
         object.__setattr__(self, "at", at)
         object.__setattr__(self, "roll", int(self.roll) % 4)
+        yaw = float(self.yaw)
+        if not (math.isfinite(yaw) and abs(yaw) <= math.pi + 1e-9):
+            raise ValueError(f"plate.yaw: expected a finite angle in [-π, π] rad, got "
+                             f"{self.yaw!r}")
+        object.__setattr__(self, "yaw", yaw)
 
     @property
     def thickness(self) -> float:
@@ -130,7 +138,8 @@ class LargePlate:
 
     def rest2world(self) -> FloatArray:
         """``plate2world`` (4, 4) of the plate lying where it is."""
-        return plate_on_floor(self.at, self.roll, PlateSettings(thickness=self.thickness))
+        out = plate_on_floor(self.at, self.roll, PlateSettings(thickness=self.thickness))
+        return turn_about_z(out, self.yaw) if self.yaw else out
 
     def connectors_world(self, plate2world: npt.ArrayLike | None = None) -> dict[str, FloatArray]:
         """Every connector's frame (4, 4) in the room for a plate pose (default: lying)."""
@@ -162,6 +171,7 @@ class LargePlate:
     def describe(self) -> dict[str, object]:
         """JSON view: size, at, roll, the connectors' positions in the room (lying)."""
         return {"size": list(self.size), "at": list(self.at), "roll": self.roll,
+                **({"yaw": self.yaw} if self.yaw else {}),
                 "connectors": {n: np.round(t[:3, 3], 9).tolist()
                                for n, t in self.connectors_world().items()}}
 

@@ -2,13 +2,19 @@
 
 Request: ``{connection, units, room: {shape, solid, sites}, plate: {size: [lx, ly, t], at: [x,
 y, z], roll?}, robots: [{fixed, site, q, connector?}, {...}], target: {lift: h, carry?: [dx,
-dy], turn?: rad} | {poses: [4x4, ...]} | {program: text}, clouds?: bool}``; the answer is
-:func:`roombots.room.lift.lift_result_to_dict`. Every field error is a ``ValueError`` naming it.
+dy], turn?: rad, allow_regrip?: bool} | {poses: [4x4, ...]} | {program: text}, clouds?: bool}``;
+the answer is :func:`roombots.room.lift.lift_result_to_dict`. With ``allow_regrip: true`` a
+task the robots' footholds cannot do is planned in legs with walks between them
+(:func:`roombots.room.lift_regrip.plan_regrip_lift`; the answer is
+:func:`regrip_result_to_dict`, ``regrip: true``); a task they can do is answered as without
+it, with ``regrip: false``. Every field error is a ``ValueError`` naming it.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -16,12 +22,19 @@ import numpy as np
 from roombots import model
 from roombots.clouds.api import DEFAULT_CLOUD, CloudSettings
 from roombots.model.constants import Connection
+from roombots.planning.roadmap import Roadmap
 from roombots.programs.instructions import ProgramError
 from roombots.room.footholds import Foothold
 from roombots.room.lift import LiftRobot, LiftSettings, lift_result_to_dict, plan_lift
 from roombots.room.lift_plate import LargePlate, check_pose
 from roombots.room.lift_program import task_program
+from roombots.room.lift_regrip import (
+    DEFAULT_REGRIP,
+    RegripResult,
+    plan_regrip_lift,
+)
 from roombots.room.room import Room
+from roombots.room.walk import walk_view
 
 MAX_POSES = 64
 """Largest number of plate poses of a ``{poses}`` target."""
@@ -51,9 +64,64 @@ def _pose_program(poses: object, plate: LargePlate) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _r(a: Any, digits: int = 9) -> Any:
+    return (np.round(np.asarray(a, dtype=np.float64), digits) + 0.0).tolist()
+
+
+def regrip_result_to_dict(result: RegripResult, units: str = "move",
+                          include_clouds: bool = True) -> dict[str, object]:
+    """The JSON view of a lift in legs: every leg (the single-lift view of
+    :func:`roombots.room.lift.lift_result_to_dict` plus where the plate lay and the robots'
+    footholds), every regrip between legs (per robot: the servo move back to a milestone, the
+    walk's view (:func:`roombots.room.walk.walk_view`: its steps), the end unlocked after it,
+    the new foothold), the largest constraint error over all legs and the program."""
+
+    def q_out(q: Any) -> Any:
+        q = np.asarray(q, dtype=np.float64)
+        return _r(model.move_from_rad(q) if units == "move" else q)
+
+    legs = []
+    for leg in result.legs:
+        view = lift_result_to_dict(leg.lift, units, include_clouds)
+        view["plate"] = leg.plate.describe()
+        view["robots"] = [{"fixed": r.foothold.fixed.value, "site": list(r.foothold.site),
+                           "q": q_out(r.q), "connector": r.connector} for r in leg.robots]
+        legs.append(view)
+    regrips = []
+    for k, walks in enumerate(result.regrips):
+        regrips.append({"before_leg": k + 1 + (len(result.legs) - len(result.regrips)),
+                        "robots": [{
+                            "robot": w.robot,
+                            "back": {"path": q_out(w.return_q),
+                                     "cloud": np.asarray(w.return_cloud).tolist()},
+                            "walk": walk_view(w.walk, units) if w.walk.steps else None,
+                            "unlock": None if w.unlock is None else w.unlock.value,
+                            "foothold": {"fixed": w.foothold.fixed.value,
+                                         "site": list(w.foothold.site)},
+                            "q": q_out(w.q)} for w in walks]})
+    finite = math.isfinite(result.max_position_error)
+    return {
+        "status": result.status.value,
+        "reason": result.reason,
+        "units": units,
+        "regrip": True,
+        "legs": legs,
+        "regrips": regrips,
+        "max_constraint_error": {
+            "position_m": result.max_position_error if finite else None,
+            "angle_rad": result.max_angle_error if finite else None},
+        "program": result.program,
+        "solve_time_s": result.solve_time_s,
+    }
+
+
 def plan_lift_json(body: dict[str, Any], cloud: CloudSettings = DEFAULT_CLOUD,
-                   max_duration_s: float = 120.0) -> dict[str, object]:
-    """Run a lift request (see the module docstring) and return its JSON view."""
+                   max_duration_s: float = 120.0,
+                   roadmap: Callable[[Connection], Roadmap] | None = None
+                   ) -> dict[str, object]:
+    """Run a lift request (see the module docstring) and return its JSON view.
+    ``roadmap``: gives the milestone roadmap of a connection (the walks of a regrip need
+    it; without it a regrip is refused as ``out_of_reach``)."""
     units = body.get("units", "move")
     if units not in ("move", "rad"):
         raise ValueError(f"units: expected 'move' or 'rad', got {units!r}")
@@ -85,6 +153,10 @@ def plan_lift_json(body: dict[str, Any], cloud: CloudSettings = DEFAULT_CLOUD,
     target = body.get("target")
     if not isinstance(target, dict):
         raise ValueError("target: expected {lift, carry?, turn?}, {poses} or {program}")
+    regrip = bool(target.get("allow_regrip", False))
+    if regrip and ("program" in target or "poses" in target):
+        raise ValueError("target.allow_regrip: expected with {lift, carry?, turn?} only")
+    h = carry = turn = None
     if "program" in target:
         program = str(target["program"])
     elif "poses" in target:
@@ -104,4 +176,15 @@ def plan_lift_json(body: dict[str, Any], cloud: CloudSettings = DEFAULT_CLOUD,
         result = plan_lift(room, plate, (robots[0], robots[1]), program, settings)
     except ProgramError as exc:
         raise ValueError(f"target.program: {exc}") from None
-    return lift_result_to_dict(result, units)
+    if not regrip:
+        return lift_result_to_dict(result, units)
+    if result.ok:
+        return {**lift_result_to_dict(result, units), "regrip": False}
+    assert h is not None
+    reg = plan_regrip_lift(
+        room, plate, (robots[0], robots[1]), float(h),
+        (0.0, 0.0) if carry is None else (float(carry[0]), float(carry[1])),
+        0.0 if turn is None else float(turn),
+        None if roadmap is None else roadmap(conn),
+        replace(DEFAULT_REGRIP, lift=settings))
+    return regrip_result_to_dict(reg, units)

@@ -84,3 +84,18 @@ def test_cli_prints_the_same_object(client: httpx.Client, tmp_path: Path,
     for k in ("status", "trajectory", "grip", "plate_poses", "max_constraint_error", "program"):
         assert cli[k] == http[k] if k != "max_constraint_error" else \
             cli[k]["position_m"] == pytest.approx(http[k]["position_m"], abs=1e-12)
+
+
+def test_allow_regrip_keeps_a_lift_the_footholds_can_do_and_refuses_it_with_a_program(
+        client: httpx.Client) -> None:
+    plain = client.post("/v1/lifts", json=body({"lift": 0.1}, clouds=False)).json()
+    assert "regrip" not in plain and "legs" not in plain  # the old answer, unchanged
+    r = client.post("/v1/lifts", json=body({"lift": 0.1, "allow_regrip": True}, clouds=False))
+    assert r.status_code == 200, r.text[:300]
+    out = r.json()
+    assert out["status"] == "ok" and out["regrip"] is False
+    assert out["trajectory"] == plain["trajectory"] and out["program"] == plain["program"]
+    r = client.post("/v1/lifts", json=body({"program": "lift 0.1\nput\n",
+                                            "allow_regrip": True}, clouds=False))
+    assert r.status_code == 422
+    assert "target.allow_regrip" in r.text
