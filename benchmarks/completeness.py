@@ -6,9 +6,12 @@ obstacle boxes from the workspace), our seed. For each query:
 
 1. today's planner: A* over the stored roadmap (``roombots.planning.planner.astar``);
 2. the new planner: the same, then, when the roadmap proves ``no_path``, the fallback
-   (``roombots.planning.fallback.fallback_search``) with the server's budget (default 200 ms)
-   and one fine-cloud cache shared by the run's queries (as the server keeps it), or with the
-   stored fine level (``--fine-db``: a database built with ``--resolution fine``);
+   (``roombots.planning.fallback.fallback_search``) with the server's budget (default 200 ms):
+   the lazy search with one fine-cloud cache shared by the run's queries (as the server keeps
+   it), and with the stored fine level (``--fine-db``: a database built with
+   ``--resolution fine``) both the lazy search over it (the first version, weight 2) and the
+   indexed search (``roombots.planning.fine_search``, the server's default when a level is
+   stored), side by side in the same run;
 3. the reference (this file's own code, NOT the product's planner, lattice or cache): a
    best-first search over the joint lattice S every π/3, M every π/4 with every one- and
    two-joint move plus the roadmap's stored edges, expanding a node by computing the clouds
@@ -48,7 +51,14 @@ from db.store import open_store  # noqa: E402
 from roombots import model  # noqa: E402
 from roombots.clouds.api import compute_clouds  # noqa: E402
 from roombots.model.kinematics import forward_kinematics  # noqa: E402
-from roombots.planning.fallback import FallbackSettings, FineClouds, fallback_search  # noqa: E402
+from roombots.planning.fallback import (  # noqa: E402
+    INDEXED_WEIGHT,
+    LAZY_WEIGHT,
+    FallbackSettings,
+    FineClouds,
+    fallback_search,
+    warm_up,
+)
 from roombots.planning.planner import PathStatus, astar, path_steps, prepare  # noqa: E402
 from roombots.planning.roadmap import Roadmap  # noqa: E402
 
@@ -198,6 +208,33 @@ def fmt(x: float | None, unit: str = "") -> str:
     return "–" if x is None else f"{x:.3g}{unit}"
 
 
+def measure_server(fine_db: Path) -> dict[str, Any]:
+    """Start-up of the server's state on ``fine_db`` in a fresh process
+    (``server.state.Supervisor.open`` with preload: the roadmaps, the fine level, its index and
+    the fallback's warm-up): wall time and resident memory before and after."""
+    import subprocess
+
+    code = (
+        "import json, time, resource\n"
+        "def rss():\n"
+        "    for line in open('/proc/self/status'):\n"
+        "        if line.startswith('VmRSS:'):\n"
+        "            return int(line.split()[1]) * 1024\n"
+        "from server.settings import ServerSettings\n"
+        "from server.state import Supervisor\n"
+        "r0 = rss(); t0 = time.perf_counter()\n"
+        f"sup = Supervisor.open(ServerSettings(db={str(fine_db)!r}))\n"
+        "t = time.perf_counter() - t0\n"
+        "print(json.dumps({'open_s': t, 'rss_before_bytes': r0, 'rss_after_bytes': rss(),\n"
+        "                  'max_rss_bytes': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss"
+        " * 1024, 'info': sup.fine_info()}))\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                         text=True, check=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    res: dict[str, Any] = json.loads(out.stdout.strip().splitlines()[-1])
+    res["load_average"] = os.getloadavg()
+    return res
+
+
 def measure_build(full_db: Path | None, limit: int, out: Path) -> dict[str, Any]:
     """The fine level's build: a fraction (``limit`` start classes of SRS) on the local pool
     (2 workers) and on a Dask ``LocalCluster`` (2 worker processes), and the figures of a full
@@ -295,8 +332,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--build-limit", type=int, default=128)
     ap.add_argument("--build-json", type=Path,
                     default=ROOT / "benchmarks" / "out" / "fine_build.json")
-    ap.add_argument("--weight", type=float, default=FallbackSettings().weight,
-                    help="the fallback's weight (1: optimal A*)")
+    ap.add_argument("--weight", type=float, default=None,
+                    help="the indexed search's weight (default the product's: 1, optimal A*)")
+    ap.add_argument("--lazy-weight", type=float, default=None,
+                    help="the lazy search's weight (default the product's: 2)")
+    ap.add_argument("--skip-computed", action="store_true",
+                    help="leave out the lazy search without a stored level")
     ap.add_argument("--reference-from", type=Path, default=None,
                     help="reuse the reference's outcomes of an earlier run of the same "
                     "queries (same seed, count and obstacles; the reference does not depend "
@@ -323,7 +364,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     rm = store.roadmap(args.connection)
     prepare(rm)
     queries = make_queries(rm, args.queries, args.min_obstacles, args.max_obstacles, args.seed)
-    budget = FallbackSettings(budget_s=args.budget_ms / 1e3, weight=args.weight)
+    budget_s = args.budget_ms / 1e3
+    lazy = FallbackSettings(budget_s=budget_s, weight=args.lazy_weight, method="lazy")
     earlier: dict[int, dict[str, Any]] = {}
     if args.reference_from is not None:
         old = json.loads(args.reference_from.read_text())
@@ -331,7 +373,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         if (o["seed"], o["queries"]) != (args.seed, args.queries):
             raise SystemExit("--reference-from: another seed or number of queries")
         earlier = {r["query"]: r for r in old["rows"]}
-    levels: dict[str, FineClouds] = {"computed": FineClouds(args.connection, store.cloud_settings)}
+    levels: dict[str, tuple[FineClouds, FallbackSettings]] = {}
+    if not args.skip_computed:
+        levels["computed"] = (FineClouds(args.connection, store.cloud_settings), lazy)
     fine_load: dict[str, Any] = {}
     if args.fine_db is not None:
         rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -339,19 +383,30 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         fstore = open_store(args.fine_db)
         level = fstore.fine_level(args.connection)
         assert level is not None, f"{args.fine_db} has no fine level of {args.connection}"
+        t_read = time.perf_counter() - t0
         fc = FineClouds(args.connection, fstore.cloud_settings)
         fc.load(*level)
-        fine_load = {"load_s": time.perf_counter() - t0, "keys": fc.stored,
+        assert fc.index is not None
+        fine_load = {"load_s": time.perf_counter() - t0, "read_s": t_read,
+                     "index_s": time.perf_counter() - t0 - t_read, "keys": fc.stored,
+                     "complete": fc.index.complete,
                      "array_bytes": int(sum(np.asarray(a).nbytes for a in level)),
+                     "index_bytes": fc.index.nbytes,
                      "file_bytes": args.fine_db.stat().st_size,
                      "max_rss_growth_bytes": int(
                          (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0) * 1024)}
-        levels["stored"] = fc
-    # warm-up (JIT, kernel)
+        del level
+        fine_load["server"] = measure_server(args.fine_db)
+        levels["stored_lazy"] = (fc, lazy)
+        levels["stored"] = (fc, FallbackSettings(budget_s=budget_s, weight=args.weight))
+    # warm-up (JIT, kernel; the server does the fallback's with warm_up when it loads a level)
     for qu in queries[:3]:
         astar(rm, qu.start, qu.goal, qu.words)
+    for fc_, _ in levels.values():
+        warm_up(rm, fc_)
     ref = Reference(rm)
     rows = []
+    load_start = os.getloadavg()
     t_run = time.perf_counter()
     for k, qu in enumerate(queries):
         occupied = {tuple(b) for b in np.asarray(qu.boxes).tolist()}
@@ -362,8 +417,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             q = path_steps(rm, r.edge_ids, rm.q_rad[qu.start])
             assert sweep_free(q, rm.connection, occupied), f"query {k}: roadmap path collides"
         if r.status is PathStatus.NO_PATH:
-            for name, clouds in levels.items():
-                f = fallback_search(rm, qu.start, qu.goal, qu.words, clouds, "time", budget)
+            for name, (clouds, settings) in levels.items():
+                c0 = time.thread_time()
+                f = fallback_search(rm, qu.start, qu.goal, qu.words, clouds, "time", settings)
+                row[f"fine_{name}_cpu_ms"] = (time.thread_time() - c0) * 1e3
                 row[f"fine_{name}"] = f.status.value
                 row[f"fine_{name}_ms"] = f.elapsed_s * 1e3
                 row[f"fine_{name}_computed"] = f.clouds_computed
@@ -394,9 +451,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     solvable = [r for r in no_path if r["reference"] == "solved"]
     summary: dict[str, Any] = {
         "queries": len(rows), "seed": args.seed, "budget_ms": args.budget_ms,
-        "weight": args.weight, "reference_reused": args.reference_from is not None,
+        "weight": args.weight if args.weight is not None else INDEXED_WEIGHT,
+        "lazy_weight": args.lazy_weight if args.lazy_weight is not None else LAZY_WEIGHT,
+        "reference_reused": args.reference_from is not None,
         "ref_cap_s": args.ref_cap, "wall_s": wall, "cpus": os.cpu_count(),
-        "load_average": os.getloadavg(),
+        "load_average": os.getloadavg(), "load_average_start": load_start,
         "roadmap": {s: sum(r["roadmap"] == s for r in rows) for s in
                     sorted({r["roadmap"] for r in rows})},
         "roadmap_ms_p50": pct([r["roadmap_ms"] for r in rows], 50),
@@ -426,6 +485,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             "found_ms_p50": pct([r[f"{key}_ms"] for r in no_path if r[key] == "found"], 50),
             "no_path_ms_p50": pct([r[f"{key}_ms"] for r in no_path if r[key] == "no_path"], 50),
             "computed_p50": pct([r[f"{key}_computed"] for r in no_path], 50),
+            "ms_max": max([r[f"{key}_ms"] for r in no_path], default=None),
+            "cpu_ms_p50": pct([r[f"{key}_cpu_ms"] for r in no_path], 50),
+            "cpu_ms_p90": pct([r[f"{key}_cpu_ms"] for r in no_path], 90),
             "duration_vs_reference_p50": pct(ratios, 50),
             "duration_vs_reference_max": max(ratios) if ratios else None,
         }
@@ -449,18 +511,21 @@ def markdown(s: dict[str, Any], compare: dict[str, Any] | None = None) -> str:
         "`benchmarks/completeness.py` (written by it), "
         f"{s['queries']} cluttered queries of `benchmarks/planning.py`'s generator (SRS, "
         f"10..60 obstacle boxes, seed {s['seed']}), fallback budget {s['budget_ms']:.0f} ms, "
-        f"fallback weight {s.get('weight', 1.0):g}, "
+        f"indexed search weight {s.get('weight', 1.0):g}, lazy search weight "
+        f"{s.get('lazy_weight', s.get('weight', 1.0)):g}, "
         f"reference cap {s['ref_cap_s']:.0f} s per query; {s['cpus']} CPUs shared with other "
-        f"work (load average at the end {s['load_average'][0]:.1f}); run took "
+        f"engineers' work (load average {s.get('load_average_start', [0.0])[0]:.1f} at the "
+        f"start, {s['load_average'][0]:.1f} at the end); run took "
         f"{s['wall_s']:.0f} s. Every path of every planner was swept again with "
         "`compute_clouds` and found free (the run asserts it).",
         "",
         "Reproduce: `roombots build-db --out fine.sqlite --connection SRS --resolution fine` "
         "(11 min on 2 CPUs), then `python benchmarks/completeness.py --fine-db fine.sqlite` "
         "(about 15 min, most of it the reference; `--reference-from` reuses the reference's "
-        "outcomes of an earlier run of the same queries, `--weight 1` runs plain A*, "
-        "`--compare-with` adds another run's rows, `--measure-build` the build figures "
-        "below).",
+        "outcomes of an earlier run of the same queries, `--weight` / `--lazy-weight` set the "
+        "searches' weights, `--compare-with` adds another run's rows, `--measure-build` the "
+        "build figures below). Times are wall times of single queries, one at a time, on the "
+        "shared machine.",
         "",
         "## The roadmap alone (today's planner)",
         "",
@@ -481,56 +546,92 @@ def markdown(s: dict[str, Any], compare: dict[str, Any] | None = None) -> str:
            if s.get("reference_reused") else "."),
         "",
         "| new planner (roadmap, then the fallback) | found | found / reference-solved | "
-        "no_path (proved) | limit_reached | p50 ms | p90 ms | p50 ms found | "
-        "p50 clouds computed | servo time vs reference (p50, max) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "no_path (proved) | limit_reached | p50 ms | p90 ms | max ms | p50 ms found | "
+        "p50 ms no_path | CPU ms p50, p90 | p50 clouds computed | "
+        "servo time vs reference (p50, max) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     runs = [(s, name, v) for name, v in s["levels"].items()]
     if compare is not None:
         runs += [(compare, name, v) for name, v in compare["levels"].items()]
     for run, name, v in runs:
         o = v["outcomes"]
-        label = {"computed": "clouds computed online (shared cache)",
-                 "stored": "stored fine level"}[name] + f", weight {run.get('weight', 1.0):g}"
+        lw = run.get("lazy_weight", run.get("weight", 1.0))
+        label = {"computed": f"lazy A*, clouds computed online (shared cache), weight {lw:g}",
+                 "stored_lazy": f"lazy A* over the stored fine level (before), weight {lw:g}",
+                 "stored": "indexed search over the stored fine level (now), weight "
+                           f"{run.get('weight', 1.0):g}"}[name]
+        if run is compare:
+            label += " (another run)"
         share = (f"{v['found_of_reference_solved']} / {v['reference_solved']}"
                  if v["reference_solved"] else "–")
         lines.append(
             f"| {label} | {o['found']} | {share} | {o['no_path']} | {o['limit_reached']} | "
-            f"{fmt(v['ms_p50'])} | {fmt(v['ms_p90'])} | {fmt(v['found_ms_p50'])} | "
+            f"{fmt(v['ms_p50'])} | {fmt(v['ms_p90'])} | {fmt(v.get('ms_max'))} | "
+            f"{fmt(v['found_ms_p50'])} | {fmt(v['no_path_ms_p50'])} | "
+            f"{fmt(v.get('cpu_ms_p50'))}, {fmt(v.get('cpu_ms_p90'))} | "
             f"{fmt(v['computed_p50'])} | {fmt(v['duration_vs_reference_p50'])}, "
             f"{fmt(v['duration_vs_reference_max'])} |")
-    best = s["levels"].get("stored") or s["levels"]["computed"]
+    best_name = "stored" if "stored" in s["levels"] else "computed"
+    best = s["levels"][best_name]
     solved = best["reference_solved"]
     share = best["found_of_reference_solved"] / solved if solved else float("nan")
+    o = best["outcomes"]
+
+    def met(ok: bool) -> str:
+        return "met" if ok else "**not met**"
+
     lines += [
         "",
-        "Against the issue's goals (the best configuration above, "
-        f"{'the stored fine level' if 'stored' in s['levels'] else 'computed clouds'}, "
-        f"weight {s.get('weight', 1.0):g}):",
+        "Against the issue's goals (the server's configuration: "
+        + ("the indexed search over the stored fine level"
+           if best_name == "stored" else "the lazy search, clouds computed") + "):",
         "",
         f"- found in {best['found_of_reference_solved']} of the {solved} queries the reference "
-        f"solves ({100 * share:.0f} %; goal >= 95 %: **not met**); it also found "
-        f"{best['found_not_solved_by_reference']} that the reference left undecided, and never "
+        f"solves ({100 * share:.0f} %; goal >= 95 %: {met(share >= 0.95)}); it also found "
+        f"{best['found_not_solved_by_reference']} that the reference left undecided, and "
         f"answered `no_path` where the reference found a path "
-        f"({best['no_path_where_reference_solved']}).",
-        f"- p50 of the fallback's answers {fmt(best['ms_p50'], ' ms')} (goal <= 50 ms: **not "
-        "met**: about half of the roadmap's `no_path` queries run the whole 200 ms budget and "
-        f"end `limit_reached`); p50 of the fallback's `found` {fmt(best['found_ms_p50'], ' ms')}"
-        f", of its `no_path` {fmt(best['no_path_ms_p50'], ' ms')}.",
-        f"- roadmap answers p50 {fmt(s['roadmap_ms_p50'], ' ms')} (goal <= 1 ms: met; "
+        f"{best['no_path_where_reference_solved']} times.",
+        f"- {o['found']} found, {o['no_path']} proved `no_path` (the lattice exhausted), "
+        f"{o['limit_reached']} `limit_reached` of the {n_np} roadmap `no_path` queries.",
+        f"- p50 of the fallback's answers {fmt(best['ms_p50'], ' ms')} (goal <= 50 ms: "
+        f"{met(best['ms_p50'] is not None and best['ms_p50'] <= 50)}), p90 "
+        f"{fmt(best['ms_p90'], ' ms')}, max {fmt(best.get('ms_max'), ' ms')}; p50 of its "
+        f"`found` {fmt(best['found_ms_p50'], ' ms')} (the whole-path sweep by the kernel "
+        f"included), of its `no_path` {fmt(best['no_path_ms_p50'], ' ms')}. These are wall "
+        "times on a machine shared with other engineers' work (see the load averages); the "
+        "CPU time of the query's thread, p50 "
+        f"{fmt(best.get('cpu_ms_p50'), ' ms')}, p90 {fmt(best.get('cpu_ms_p90'), ' ms')}, is "
+        "closer to what a quiet machine would show (wall time >= CPU time).",
+        f"- roadmap answers p50 {fmt(s['roadmap_ms_p50'], ' ms')} (goal <= 1 ms: "
+        f"{met(s['roadmap_ms_p50'] is not None and s['roadmap_ms_p50'] <= 1)}; "
         "`resolution=roadmap` and roadmap-solvable `auto` queries run the roadmap's A* only).",
         "- no path of any planner collides (every path swept again here; the fallback also "
         "sweeps every path itself before returning it).",
-        "- without a stored fine level the fallback computes its clouds (about 1 ms each on "
-        "this machine, batches of 16) and finds far fewer paths within 200 ms: the fine level "
-        "is what makes the budget workable.",
+        "- servo time of the found paths against the reference's (the reference is a greedy "
+        "best-first search, not optimal): see the last column; the indexed search with weight "
+        "1 is A* with a consistent heuristic, so its paths are the least servo time over the "
+        "lattice.",
     ]
     if s.get("fine_level"):
         f = s["fine_level"]
-        lines += ["", f"Stored fine level: {f['keys']:,} clouds, file "
-                  f"{f['file_bytes'] / 1e6:.1f} MB, "
-                  f"loaded in {f['load_s']:.2f} s, {f['array_bytes'] / 1e6:.1f} MB of arrays "
-                  f"(max RSS grew {f['max_rss_growth_bytes'] / 1e6:.0f} MB while loading)."]
+        lines += ["", f"Stored fine level: {f['keys']:,} clouds (complete: "
+                  f"{f.get('complete', '?')}), file {f['file_bytes'] / 1e6:.1f} MB, read in "
+                  f"{f.get('read_s', f['load_s']):.2f} s, {f['array_bytes'] / 1e6:.1f} MB of "
+                  "arrays"
+                  + (f"; its index built in {f['index_s']:.2f} s, {f['index_bytes'] / 1e6:.1f} "
+                     "MB" if "index_s" in f else "")
+                  + f" (this process's max RSS grew {f['max_rss_growth_bytes'] / 1e6:.0f} MB "
+                  "while loading)."]
+        if "server" in f:
+            sv = f["server"]
+            lines += ["", "Server start-up on that database (a fresh process, "
+                      "`Supervisor.open` with preload: the roadmap, the fine level, its index, "
+                      f"the fallback's warm-up): {sv['open_s']:.2f} s; resident memory "
+                      f"{sv['rss_before_bytes'] / 1e6:.0f} MB before, "
+                      f"{sv['rss_after_bytes'] / 1e6:.0f} MB after (peak "
+                      f"{sv['max_rss_bytes'] / 1e6:.0f} MB; load average "
+                      f"{sv['load_average'][0]:.1f})."]
     lines.append("")
     return "\n".join(lines)
 
