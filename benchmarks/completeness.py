@@ -572,6 +572,19 @@ def markdown(s: dict[str, Any], compare: dict[str, Any] | None = None) -> str:
             f"{fmt(v.get('cpu_ms_p50'))}, {fmt(v.get('cpu_ms_p90'))} | "
             f"{fmt(v['computed_p50'])} | {fmt(v['duration_vs_reference_p50'])}, "
             f"{fmt(v['duration_vs_reference_max'])} |")
+    if "stored" in s["levels"]:
+        lines += [
+            "",
+            "*Before* is the first version of the fallback (issue 13's lazy weighted A*, a "
+            "cloud looked up per edge when the edge reaches the top of the open list); *now* "
+            "is the indexed search (`roombots/planning/fine_search.py`): at load time, per "
+            "box of the canonical cloud cube, a bitset of the stored keys whose cloud holds "
+            "it (self-colliding keys have no bit); per query, the OR of its occupied boxes' "
+            "bitsets once per turn of joint 0 decides every stored move, then a compiled "
+            "flood fill from the start either exhausts the start's component (`no_path`, "
+            "proved for the lattice) or reaches the goal, and then A* (weight 1) finds the "
+            "path of least servo time, which is swept again by the kernel before it is "
+            "returned."]
     best_name = "stored" if "stored" in s["levels"] else "computed"
     best = s["levels"][best_name]
     solved = best["reference_solved"]
