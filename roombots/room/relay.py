@@ -574,8 +574,7 @@ def _with(plan: RelayPlan, **kw: Any) -> RelayPlan:
     return replace(plan, **kw)
 
 
-def relay_view(plan: RelayPlan, shape: Sequence[int] | None = None,
-               steps: bool = True) -> dict[str, Any]:
+def relay_view(plan: RelayPlan, steps: bool = True) -> dict[str, Any]:
     """The one JSON view of a relay plan (HTTP answers it, a CLI would print it): steps
     without their flat keys and ``after`` (the database keeps those)."""
     legs = []

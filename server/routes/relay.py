@@ -120,8 +120,8 @@ def relay(room: str, body: RelayIn, world: WorldDep, settings: SettingsDep, requ
         raise HTTPException(409, f"plate: {body.plate} is being relayed (task {busy})")
     start = tuple(pose["at"]) if pose else spot_from_boxes(boxes_of_keys(boxes, r.shape))
     plan = plan_relay(r, snap.robots, snap.reservations, snap.lying_plates(), body.plate,
-                      start, to, body.robots)  # type: ignore[arg-type]
-    out = relay_view(plan, r.shape, body.steps)
+                      start, to, body.robots)
+    out = relay_view(plan, body.steps)
     out.update(task=None, reservation=None)
     if plan.status != "planned" or body.dry_run:
         return out
