@@ -4,12 +4,15 @@ of ``POST /v1/lifts``; exit status 1 when the lift is refused (its status says w
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
 from pathlib import Path
 
 from cli.common import print_json
+from roombots.model.constants import Connection
+from roombots.planning.roadmap import Roadmap
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -35,16 +38,18 @@ def run_lift(args: argparse.Namespace) -> int:
         raise ValueError(f"{args.file}: expected a JSON object ({exc})") from None
     if not isinstance(body, dict):
         raise ValueError(f"{args.file}: expected a JSON object")
-    target = body.get("target")
-    if isinstance(target, dict) and target.get("allow_regrip"):
-        from db import DEFAULT_DB_PATH
-        from db.store import open_store
+    with contextlib.ExitStack() as stack:
 
-        path = args.db or os.environ.get("ROOMBOTS_DB") or str(DEFAULT_DB_PATH)
-        with open_store(path) as store:
-            out = plan_lift_json(body, roadmap=lambda conn: store.roadmap(conn))
-    else:
-        out = plan_lift_json(body)
+        def roadmap(conn: Connection) -> Roadmap:
+            """The database's roadmap, opened only when a regrip's walks need it."""
+            from db import DEFAULT_DB_PATH
+            from db.store import open_store
+
+            path = args.db or os.environ.get("ROOMBOTS_DB") or str(DEFAULT_DB_PATH)
+            store = stack.enter_context(open_store(path))
+            return store.roadmap(conn)
+
+        out = plan_lift_json(body, roadmap=roadmap)
     if args.json:
         print_json(out)
     else:

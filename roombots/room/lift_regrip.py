@@ -421,6 +421,12 @@ def _regrip(room: Room, roadmap: Roadmap, plate: LargePlate, program: str,
         why = ""
         options = [ms[i]] + [m for m in nearest_milestones(roadmap, feet[i], q_now[i], 8)
                              if np.abs(m - ms[i]).max() > 1e-9]
+        # and the upright I shape, then the U shape (end back on the floor), if milestones
+        for shape in ((0, 0, 0, 0, 0, 0), (0, 0, 1, 1, 0, 0)):
+            m_s: FloatArray = np.asarray(q_now[i] + model.wrap_angle(
+                model.rad_from_move(np.array(shape, dtype=float)) - q_now[i]))
+            if is_milestone(roadmap, feet[i], m_s):
+                options.append(m_s)
         for m in options:
             samples, cloud, clean = _servo_cloud(feet[i], q_now[i], m, settings.lift)
             hit = _solid_or_taken(room, cloud, taken)

@@ -99,3 +99,13 @@ def test_allow_regrip_keeps_a_lift_the_footholds_can_do_and_refuses_it_with_a_pr
                                             "allow_regrip": True}, clouds=False))
     assert r.status_code == 422
     assert "target.allow_regrip" in r.text
+
+
+def test_cli_allow_regrip_needs_no_database_when_the_footholds_reach(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    b = body({"lift": 0.05, "allow_regrip": True}, clouds=False)
+    f = tmp_path / "lift.json"
+    f.write_text(json.dumps(b))
+    assert cli_main(["lift", str(f), "--json", "--db", str(tmp_path / "absent.sqlite")]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["status"] == "ok" and out["regrip"] is False
