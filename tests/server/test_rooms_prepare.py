@@ -9,7 +9,7 @@ import threading
 import pytest
 
 from db.store import open_store
-from roombots.room import builders, walk
+from roombots.room import builders, walk, walk_tables
 from roombots.room.room import Room
 from server.routes import rooms
 from tests.roombots.room.test_walk import full_srs_db
@@ -21,7 +21,7 @@ def test_concurrent_first_walks_build_the_graph_once(
     base = builders.preset("furniture-8x8x4")
     room = Room(base.shape, base.solid, base.site_carrying, "prepare-once-test")
     walk.prepare_room(builders.preset("wall-5x5x4"), roadmap)  # the roadmap's tables first
-    before = walk._room_graph.cache_info()
+    before = walk_tables._room_graph.cache_info()
     go = threading.Barrier(6)
 
     def first_walk() -> None:
@@ -33,9 +33,9 @@ def test_concurrent_first_walks_build_the_graph_once(
         t.start()
     for t in threads:
         t.join()
-    after = walk._room_graph.cache_info()
+    after = walk_tables._room_graph.cache_info()
     assert after.misses - before.misses == 1  # built once, not once per request
     assert (room, id(roadmap)) in rooms._prepared
     # and the graph is there: planning in the room finds it in the cache
     n = walk.prepare_room(room, roadmap)
-    assert n > 0 and walk._room_graph.cache_info().misses == after.misses
+    assert n > 0 and walk_tables._room_graph.cache_info().misses == after.misses
