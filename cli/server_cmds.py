@@ -236,11 +236,11 @@ def run_serve(args: argparse.Namespace) -> int:
                       f"type", file=sys.stderr)
 
         threading.Thread(target=watch, name="first-start-watch", daemon=True).start()
-    from server.fasthttp import OneWriteHttpToolsProtocol  # one write per response
+    from server.fasthttp import LeanHttpProtocol  # hot requests answered in the parser
 
     config = uvicorn.Config(app, host=settings.host, port=settings.port,
                             log_level="info", access_log=args.access_log,
-                            http=OneWriteHttpToolsProtocol)
+                            http=LeanHttpProtocol)
     server = uvicorn.Server(config)
     viewers: list[Any] = []
 

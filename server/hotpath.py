@@ -32,6 +32,11 @@ parameter's name, at most once each, and the value is made of letters, digits an
 leading zero); anything else (an unknown or repeated name, an empty value, an encoded
 character) goes to FastAPI, which decides as before.
 
+The decisions are the plain steps of :class:`FrontDoor` (one per app), which the lean
+protocol of :mod:`server.fasthttp` also uses to answer the same requests in uvicorn's parser
+callbacks, before any ASGI machinery (a request it hands on is marked :data:`DECLINED`, so
+that the front door does not run its endpoint again).
+
 Cost (``benchmarks/server.py``): FastAPI's request handling (routing, the body limit
 wrappers, dependency solving, ``json.loads`` + pydantic validation, the error and exit-stack
 middleware) was ~60 % of the ASGI time of a /v1/check; see docs/results/server.md.
@@ -44,7 +49,7 @@ import inspect
 import time
 import types
 import typing
-from collections.abc import Awaitable, Callable, Mapping
+from collections.abc import Callable, Coroutine, Mapping
 from dataclasses import dataclass
 from enum import Enum
 from typing import Any
@@ -163,7 +168,7 @@ class HotRoute:
     ``model`` passed as ``body_name``, or the ``query`` parameters by name)."""
 
     template: str
-    endpoint: Callable[..., Awaitable[Any]]
+    endpoint: Callable[..., Coroutine[Any, Any, Any]]
     supervisor_name: str
     model: type[BaseModel] | None = None
     body_name: str = ""
@@ -203,21 +208,32 @@ def hot_route(route: APIRoute, path: str) -> HotRoute | None:
     return HotRoute(path, route.endpoint, dep.name, model, body.name)
 
 
-class HotPathMiddleware:
-    """The front door (see the module docstring): the outermost of the app's own middleware,
-    so that a request it does not serve meets the token guard and the metrics as before."""
+DECLINED = "roombots.front_door_declined"
+"""A scope key: set (by :mod:`server.fasthttp`'s lean protocol) on a request the front door
+has already tried and handed to FastAPI, so that :class:`HotPathMiddleware` does not run
+its endpoint a second time."""
 
-    def __init__(self, app: ASGIApp) -> None:
+
+class FrontDoor:
+    """The front door's decisions for one FastAPI app, in plain (synchronous) steps shared by
+    :class:`HotPathMiddleware` (inside the ASGI app) and the lean protocol of
+    :mod:`server.fasthttp` (in uvicorn's parser callbacks): :meth:`route`, :meth:`admit`,
+    :meth:`start` (the endpoint's coroutine), :meth:`record`. One per app
+    (:func:`front_door`)."""
+
+    def __init__(self, app: FastAPI) -> None:
         self.app = app
         self._hot: dict[tuple[str, str], HotRoute] | None = None
         self.served = 0
-        """Requests answered here (the others went through FastAPI)."""
+        """Requests answered by the front door (the others went through FastAPI)."""
+        self.served_in_parser = 0
+        """Of those, the ones :mod:`server.fasthttp`'s lean protocol answered itself."""
 
-    def hot_routes(self, app: FastAPI) -> dict[tuple[str, str], HotRoute]:
-        """The hot routes found among ``app``'s routes (looked up once, on first use)."""
+    def hot_routes(self) -> dict[tuple[str, str], HotRoute]:
+        """The hot routes found among the app's routes (looked up once, on first use)."""
         if self._hot is None:
             found: dict[tuple[str, str], HotRoute] = {}
-            for ctx in iter_route_contexts(app.router.routes):
+            for ctx in iter_route_contexts(self.app.router.routes):
                 route = ctx.original_route
                 if not isinstance(route, APIRoute) or ctx.path is None:
                     continue
@@ -230,27 +246,19 @@ class HotPathMiddleware:
             self._hot = found
         return self._hot
 
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] == "http":
-            hot = self.hot_routes(scope["app"]).get((scope["method"], scope["path"]))
-            if hot is not None:
-                replay = await self._serve(hot, scope, receive, send)
-                if replay is None:
-                    return
-                receive = replay
-        await self.app(scope, receive, send)
+    def route(self, method: str, path: str) -> HotRoute | None:
+        """The hot route of (method, path), or ``None``."""
+        return self.hot_routes().get((method, path))
 
-    async def _serve(self, hot: HotRoute, scope: Scope, receive: Receive,
-                     send: Send) -> Receive | None:
-        """Serve ``scope`` on the fast path: ``None`` when answered, else the ``receive``
-        FastAPI must use (the original, or one replaying what was read)."""
-        t0 = time.perf_counter()
-        state = scope["app"].state
-        settings = state.settings
-        token = settings.token
+    def admit(self, hot: HotRoute, headers: Any) -> bool:
+        """Whether the request's headers (lower-case names, as in an ASGI scope) let the
+        front door serve it: the token if one is set; for a body route an
+        ``application/json`` body with a ``Content-Length`` within the limit, for a query
+        route no body; no ``Transfer-Encoding``."""
+        settings = self.app.state.settings
         length = -1
         content_type = auth = None
-        for key, value in scope["headers"]:
+        for key, value in headers:
             # the first of each, as Starlette's Headers.get and the token guard read them
             if key == b"content-length":
                 if length == -1:
@@ -262,66 +270,112 @@ class HotPathMiddleware:
                 if auth is None:
                     auth = value
             elif key == b"transfer-encoding":
-                return receive
+                return False
+        token = settings.token
         if token is not None and (
                 auth is None or not hmac.compare_digest(auth, f"Bearer {token}".encode())):
-            return receive
+            return False
+        if hot.query is not None:  # a query route: no body
+            return length in (-1, 0)
+        return content_type == _JSON and 0 <= length <= settings.max_body_bytes
+
+    def start(self, hot: HotRoute, query: bytes,
+              body: bytes) -> Coroutine[Any, Any, Any] | None:
+        """The endpoint's coroutine (not started) for an admitted request with its query
+        string and whole body, or ``None`` when FastAPI must answer (no database open, a
+        query or body the front door does not take)."""
+        state = self.app.state
         sup = state.supervisor
         if sup is None:
-            return receive
-        if hot.query is not None:  # a query route: no body
-            if length not in (-1, 0):
-                return receive
-            args = decode_query(hot.query, scope["query_string"])
-            if args is None:
-                return receive
-            args[hot.supervisor_name] = sup
-            try:
-                response = await hot.endpoint(**args)
-            except Exception:  # FastAPI runs it again and answers with the error handlers
-                return receive
-            if not isinstance(response, Response):
-                return receive
-            await self._respond(hot, response, scope, receive, send, t0)
             return None
-        if content_type != _JSON or length < 0 or length > settings.max_body_bytes:
-            return receive
-        # The body (uvicorn has already framed it by Content-Length).
-        messages: list[Message] = []
-        chunks: list[bytes] = []
-        while True:
-            message = await receive()
-            messages.append(message)
-            if message["type"] != "http.request":
-                return _replay(messages, receive)
-            chunks.append(message.get("body", b""))
-            if not message.get("more_body", False):
-                break
-        raw = chunks[0] if len(chunks) == 1 else b"".join(chunks)
-        if len(raw) > settings.max_body_bytes:
-            return _replay(messages, receive)
+        if hot.query is not None:
+            args = decode_query(hot.query, query)
+            if args is None:
+                return None
+            args[hot.supervisor_name] = sup
+            return hot.endpoint(**args)
+        if len(body) > state.settings.max_body_bytes:
+            return None
         assert hot.model is not None
-        model = DECODERS[hot.model](raw)
+        model = DECODERS[hot.model](body)
         if model is None:
+            return None
+        return hot.endpoint(**{hot.body_name: model, hot.supervisor_name: sup})
+
+    def record(self, method: str, hot: HotRoute, status: int, t0: float) -> None:
+        """Count an answered request (here and in the metrics, under the route's template)."""
+        self.served += 1
+        metrics: Metrics = self.app.state.metrics
+        metrics.record(method, hot.template, status, time.perf_counter() - t0)
+
+
+def front_door(app: FastAPI) -> FrontDoor:
+    """The app's :class:`FrontDoor` (made on first use, kept in ``app.state``)."""
+    door: FrontDoor | None = getattr(app.state, "front_door", None)
+    if door is None:
+        door = app.state.front_door = FrontDoor(app)
+    return door
+
+
+class HotPathMiddleware:
+    """The front door (see the module docstring): the outermost of the app's own middleware,
+    so that a request it does not serve meets the token guard and the metrics as before."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+        self._door: FrontDoor | None = None
+
+    @property
+    def served(self) -> int:
+        """Requests answered by the front door (the others went through FastAPI)."""
+        return 0 if self._door is None else self._door.served
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http" and DECLINED not in scope:
+            door = self._door
+            if door is None:
+                door = self._door = front_door(scope["app"])
+            hot = door.route(scope["method"], scope["path"])
+            if hot is not None:
+                replay = await self._serve(door, hot, scope, receive, send)
+                if replay is None:
+                    return
+                receive = replay
+        await self.app(scope, receive, send)
+
+    async def _serve(self, door: FrontDoor, hot: HotRoute, scope: Scope, receive: Receive,
+                     send: Send) -> Receive | None:
+        """Serve ``scope`` on the fast path: ``None`` when answered, else the ``receive``
+        FastAPI must use (the original, or one replaying what was read)."""
+        t0 = time.perf_counter()
+        if not door.admit(hot, scope["headers"]):
+            return receive
+        messages: list[Message] = []
+        raw = b""
+        if hot.query is None:
+            # The body (uvicorn has already framed it by Content-Length).
+            chunks: list[bytes] = []
+            while True:
+                message = await receive()
+                messages.append(message)
+                if message["type"] != "http.request":
+                    return _replay(messages, receive)
+                chunks.append(message.get("body", b""))
+                if not message.get("more_body", False):
+                    break
+            raw = chunks[0] if len(chunks) == 1 else b"".join(chunks)
+        coro = door.start(hot, scope["query_string"], raw)
+        if coro is None:
             return _replay(messages, receive)
         try:
-            response = await hot.endpoint(**{hot.body_name: model,
-                                             hot.supervisor_name: sup})
+            response = await coro
         except Exception:  # FastAPI runs it again and answers with the error handlers
             return _replay(messages, receive)
         if not isinstance(response, Response):
             return _replay(messages, receive)
-        await self._respond(hot, response, scope, receive, send, t0)
-        return None
-
-    async def _respond(self, hot: HotRoute, response: Response, scope: Scope,
-                       receive: Receive, send: Send, t0: float) -> None:
-        """Send ``response`` and count it under the route's template."""
         await response(scope, receive, send)
-        self.served += 1
-        metrics: Metrics = scope["app"].state.metrics
-        metrics.record(scope["method"], hot.template, response.status_code,
-                       time.perf_counter() - t0)
+        door.record(scope["method"], hot, response.status_code, t0)
+        return None
 
 
 def _replay(messages: list[Message], receive: Receive) -> Receive:

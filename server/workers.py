@@ -54,10 +54,10 @@ def _worker_main(host: str, port: int, access_log: bool) -> None:  # pragma: no 
     import uvicorn
 
     sock = reuse_port_socket(host, port)
-    from server.fasthttp import OneWriteHttpToolsProtocol  # one write per response
+    from server.fasthttp import LeanHttpProtocol  # hot requests answered in the parser
 
     config = uvicorn.Config("server.app:app_from_env", factory=True, log_level="info",
-                            access_log=access_log, http=OneWriteHttpToolsProtocol)
+                            access_log=access_log, http=LeanHttpProtocol)
     # uvicorn re-raises the stop signal after its clean shutdown: note it (a KeyboardInterrupt
     # in the closing loop would print a traceback for a requested stop)
     for sig in (signal.SIGINT, signal.SIGTERM):

@@ -1,6 +1,6 @@
 """The hot path: the msgspec mirrors of the hot request models, the front door that serves
 /v1/check, /v1/path and /v1/cloud without FastAPI's machinery, and the one-write HTTP
-protocol.
+protocol with the lean lane for the hot routes.
 
 The contract is that nothing a client sees changes: the mirrors accept only what pydantic
 accepts (with the same values), and the front door answers byte for byte what FastAPI
@@ -12,10 +12,12 @@ from __future__ import annotations
 import asyncio
 import copy
 import json
+import re
 import socket
 import threading
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -30,8 +32,8 @@ from db.store import open_store
 from roombots import model
 from server.app import create_app
 from server.fastbody import DECODERS, decode
-from server.fasthttp import OneWriteHttpToolsProtocol, OneWriteTransport
-from server.hotpath import HotPathMiddleware
+from server.fasthttp import LeanHttpProtocol, OneWriteHttpToolsProtocol, OneWriteTransport
+from server.hotpath import HotPathMiddleware, front_door
 from server.schemas import CheckIn, PathIn
 from server.settings import ServerSettings
 
@@ -418,3 +420,141 @@ def test_row_of_q_memo_answers_as_the_index(db_path: Path) -> None:
         assert index.row_of_q(q.astype(np.float32).astype(np.float64)) == index._row_of_q(
             q.astype(np.float32).astype(np.float64))
     assert any(index.row_of_q(q) is None for q in qs)
+
+
+@contextmanager
+def _uvicorn(app: Any, protocol: type) -> Iterator[int]:
+    """``app`` served by uvicorn with ``protocol`` in a thread (no access log, as
+    ``roombots serve``); yields the port, stops the server after."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    config = uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning",
+                            access_log=False, http=protocol)
+    server = uvicorn.Server(config)
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    try:
+        deadline = time.monotonic() + 60
+        while not server.started:
+            assert thread.is_alive() and time.monotonic() < deadline
+            time.sleep(0.02)
+        yield port
+    finally:
+        server.should_exit = True
+        thread.join(10)
+        assert not thread.is_alive()
+
+
+class _Conn:
+    """A raw keep-alive HTTP/1.1 connection that reads whole responses (by length)."""
+
+    def __init__(self, port: int) -> None:
+        self.sock = socket.create_connection(("127.0.0.1", port), timeout=30)
+        self.buf = b""
+
+    def response(self) -> bytes:
+        while b"\r\n\r\n" not in self.buf:
+            data = self.sock.recv(65536)
+            assert data, "connection closed"
+            self.buf += data
+        head, rest = self.buf.split(b"\r\n\r\n", 1)
+        length = next((int(line.split(b":")[1]) for line in head.split(b"\r\n")
+                       if line.lower().startswith(b"content-length:")), 0)
+        while len(rest) < length:
+            data = self.sock.recv(65536)
+            assert data, "connection closed"
+            rest += data
+        self.buf = rest[length:]
+        return head + b"\r\n\r\n" + rest[:length]
+
+    def closed(self) -> bool:
+        return self.sock.recv(1) == b""
+
+
+def _post(path: bytes, body: Any, extra: bytes = b"",
+          content_type: bytes = b"application/json") -> bytes:
+    raw = body if isinstance(body, bytes) else json.dumps(body).encode()
+    return (b"POST %s HTTP/1.1\r\nhost: x\r\ncontent-type: %s\r\n%scontent-length: %d\r\n\r\n"
+            % (path, content_type, extra, len(raw)) + raw)
+
+
+def _comparable(response: bytes) -> bytes:
+    """A response without what differs from one answer to the next: the date, and a
+    path's ``elapsed_ms`` (a measurement, and so its length)."""
+    response = re.sub(rb"\r\ndate: [^\r]*", b"\r\ndate: -", response)
+    if b'"elapsed_ms":' in response:
+        response = re.sub(rb'"elapsed_ms":[-+.e0-9]+', b'"elapsed_ms":-', response)
+        response = re.sub(rb"\r\ncontent-length: \d+", b"\r\ncontent-length: -", response)
+    return response
+
+
+def test_lean_protocol_answers_as_uvicorn(db_path: Path) -> None:
+    """The same raw requests on one keep-alive connection to uvicorn with the lean protocol
+    and with the one-write protocol (uvicorn's own handling, one write): the same bytes.
+    The hot well-formed requests are answered in the parser; everything else (errors, other
+    routes, HTTP/1.0, pipelined requests behind one in flight, a move computed in a
+    thread, ``Connection: close``) is answered by uvicorn and FastAPI as before."""
+    checks, paths = _roadmap_bodies(db_path)
+    clouds, _ = _cloud_queries(db_path)
+    # checks[-2:]: moves not all in the tiny database (a cloud computed in a thread)
+    hot = ([_post(b"/v1/check", b) for b in checks[:-2]]
+           + [_post(b"/v1/path", b) for b in paths[:6]]
+           + [b"GET /v1/cloud?%s HTTP/1.1\r\nhost: x\r\n\r\n" % q.encode() for q in clouds[:6]])
+    others = [
+        _post(b"/v1/check", checks[-2]),  # computed moves: FastAPI's, in a task
+        _post(b"/v1/check", checks[-1]),
+        _post(b"/v1/check", {**CHECK, "units": "deg"}),  # 422 naming the field
+        _post(b"/v1/check", b"{"),  # 400
+        _post(b"/v1/check", {"path": [[0] * 6, [0, 0, 1, 0, 0, 0]] * 40,
+                             "occupancy": {"boxes": []}}),  # the endpoint's ValueError: 422
+        _post(b"/v1/check", checks[0], content_type=b"application/json; charset=utf-8"),
+        _post(b"/v1/check", checks[0]).replace(b"HTTP/1.1", b"HTTP/1.0", 1),
+        b"GET /v1/cloud?from_id=0&to_id=0&to_id=1 HTTP/1.1\r\nhost: x\r\n\r\n",
+        b"GET /healthz HTTP/1.1\r\nhost: x\r\n\r\n",
+    ]
+    pipelined = hot[0] + others[2] + hot[1] + hot[-1] + others[8] + hot[2]
+    last = _post(b"/v1/path", paths[0], extra=b"connection: close\r\n")
+
+    def exchange(protocol: type) -> tuple[list[bytes], int, int]:
+        app = create_app(ServerSettings(db=db_path))
+        with _uvicorn(app, protocol) as port:
+            conn = _Conn(port)
+            try:
+                got = []
+                for raw in [*hot, *others[:6]]:
+                    conn.sock.sendall(raw)
+                    got.append(conn.response())
+                conn.sock.sendall(pipelined)
+                got += [conn.response() for _ in range(6)]
+                conn.sock.sendall(last)
+                got.append(conn.response())
+                assert conn.closed()
+                one_oh = _Conn(port)  # HTTP/1.0: answered, then closed
+                one_oh.sock.sendall(others[6])
+                got.append(one_oh.response())
+                assert one_oh.closed()
+                one_oh.sock.close()
+            finally:
+                conn.sock.close()
+            door = front_door(app)
+            return got, door.served, door.served_in_parser
+
+    lean, served, in_parser = exchange(LeanHttpProtocol)
+    plain, served_plain, in_parser_plain = exchange(OneWriteHttpToolsProtocol)
+    assert len(lean) == len(plain) == len(hot) + 6 + 6 + 2
+    for a, b in zip(lean, plain, strict=True):
+        assert _comparable(a) == _comparable(b)
+    statuses = [r[9:12] for r in lean]
+    assert set(statuses[:len(hot)]) == {b"200"}
+    assert statuses[len(hot):len(hot) + 5] == [b"200", b"200", b"422", b"400", b"422"]
+    assert statuses[len(hot) + 6:len(hot) + 12] == [b"200", b"422", b"200", b"200", b"200",
+                                                    b"200"]
+    assert b"connection: close" in lean[-2] and b"connection: close" in lean[-1]
+    # in the parser: every hot request sent alone, and the first pipelined one (the others
+    # wait behind the 422, which is FastAPI's, and take uvicorn's queue)
+    assert in_parser == len(hot) + 1 and in_parser_plain == 0
+    # the front door in the ASGI app: the same hot requests, the computed moves (in a
+    # task), the request over HTTP/1.0 and the one with Connection: close
+    assert served_plain == len(hot) + 4 + 2 + 2
+    assert served == served_plain - 2  # the computed moves are FastAPI's with the lean one
