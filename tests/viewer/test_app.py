@@ -3,37 +3,14 @@ API says; failures are shown."""
 
 from __future__ import annotations
 
-import time
-from collections.abc import Iterator
-
 import httpx
 import numpy as np
 import pytest
 
 from roombots import model
-from tests.viewer.conftest import RunningSupervisor, free_port
-from viewer.app import ViewerHandle, ViewerSettings, start_viewer
+from tests.viewer.conftest import RunningSupervisor, free_port, wait_for
+from viewer.app import ViewerHandle
 from viewer.client import SupervisorClient, SupervisorError
-
-
-def wait_for(predicate, timeout: float = 30.0) -> None:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError("timed out waiting")
-        time.sleep(0.05)
-
-
-@pytest.fixture
-def viewer(supervisor: RunningSupervisor) -> Iterator[ViewerHandle]:
-    handle = start_viewer(supervisor.url, port=free_port(),
-                          settings=ViewerSettings(start_move=supervisor.start,
-                                                  goal_move=supervisor.goal))
-    try:
-        wait_for(lambda: handle.app.state.connected)
-        yield handle
-    finally:
-        handle.stop()
 
 
 def test_client_reports_an_unreachable_supervisor() -> None:

@@ -7,35 +7,19 @@ Set ``ROOMBOTS_LIFT_SCREENSHOT=docs/images/lift_demo.png`` to keep the screensho
 
 from __future__ import annotations
 
-import base64
-import io
 import os
 import shutil
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from roombots.room.lift_plate import LargePlate, grip2connector
-from tests.viewer.conftest import RunningSupervisor, free_port
-from tests.viewer.test_app import wait_for
-from tests.viewer.test_browser import ARGS, CHROMIUM, _colour_fraction, _wait
-from viewer.app import ViewerHandle, ViewerSettings, lift_demo, start_viewer
+from tests.viewer.conftest import Browser, needs_chromium, rgb_of, wait_for
+from tests.viewer.conftest import colour_fraction as _colour_fraction
+from viewer.app import ViewerHandle, lift_demo
 
 END = 17  # the free end connector of a C0X-held robot
-
-
-@pytest.fixture
-def viewer(supervisor: RunningSupervisor) -> Iterator[ViewerHandle]:
-    handle = start_viewer(supervisor.url, port=free_port(),
-                          settings=ViewerSettings(start_move=supervisor.start,
-                                                  goal_move=supervisor.goal))
-    try:
-        wait_for(lambda: handle.app.state.connected)
-        yield handle
-    finally:
-        handle.stop()
 
 
 def test_the_lift_demo_draws_both_robots_and_the_plate_where_the_api_says(
@@ -96,66 +80,40 @@ def test_the_lift_demo_draws_both_robots_and_the_plate_where_the_api_says(
 
 @pytest.mark.browser
 @pytest.mark.slow
-@pytest.mark.skipif(not Path(CHROMIUM).exists(),
-                    reason=f"Debian's chromium is not installed at {CHROMIUM}")
-def test_the_lift_demo_in_the_browser(supervisor: RunningSupervisor, tmp_path: Path) -> None:
-    sync_api = pytest.importorskip("playwright.sync_api")
-    from PIL import Image
-
-    handle = start_viewer(supervisor.url, port=free_port(),
-                          settings=ViewerSettings(start_move=supervisor.start,
-                                                  goal_move=supervisor.goal))
-    app = handle.app
-    try:
-        _wait(lambda: app.state.connected, 30.0, "the viewer to reach the supervisor")
-        assert app.scene is not None
-        cam = app.server.initial_camera
-        cam.look_at = (0.0, 0.0, 0.08)
-        cam.position = (0.3, -0.8, 0.85)
-        cam.up = (0.0, 0.0, 1.0)
-        with sync_api.sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-            try:
-                context = browser.new_context(viewport={"width": 1280, "height": 800})
-                page = context.new_page()
-                page.goto(handle.url)
-                page.get_by_text("Program").first.click(timeout=60_000)
-                button = page.get_by_role("button", name="Cooperative lift")
-                button.wait_for(state="visible", timeout=60_000)
-                _wait(lambda: len(handle.server.get_clients()) >= 1, 30.0, "the page's socket")
-                button.click(timeout=90_000, no_wait_after=True)
-                _wait(lambda: app.state.last_lift is not None, 120.0, "the lift")
-                reply = app.state.last_lift
-                assert reply is not None and reply.status == "ok", app.state.last_error
-                page.get_by_text("Cooperative lift: ok").wait_for(timeout=30_000)
-                # stop at the top of the turn: both robots hold the raised plate
-                app.player.pause()
-                turn = next(ph for ph in reply.phases if ph["name"] == "turn")
-                app.player.seek(float(turn["t_end"]))
-                # only the current chunk's cloud (the past ones, faint, pile up in front)
-                rs = app.scene
-                with app.server.atomic():
-                    for i, h in enumerate(rs.step_handles):
-                        h.visible = i == rs.shown_step
-                page.evaluate("document.querySelectorAll('.mantine-Notification-root')"
-                              ".forEach(e => e.remove())")
-                page.wait_for_timeout(1500)
-                # straight from the DevTools protocol: under load Playwright's screenshot can
-                # wait for web fonts longer than its timeout
-                shot = context.new_cdp_session(page).send("Page.captureScreenshot",
-                                                          {"format": "png"})
-                png = base64.b64decode(shot["data"])
-            finally:
-                browser.close()
-    finally:
-        handle.stop()
+@needs_chromium
+def test_the_lift_demo_in_the_browser(viewer: ViewerHandle, browser: Browser,
+                                      tmp_path: Path) -> None:
+    app = viewer.app
+    assert app.scene is not None
+    cam = app.server.initial_camera
+    cam.look_at = (0.0, 0.0, 0.08)
+    cam.position = (0.3, -0.8, 0.85)
+    cam.up = (0.0, 0.0, 1.0)
+    page = browser.open(viewer)
+    page.get_by_text("Program").first.click(timeout=60_000)
+    button = page.get_by_role("button", name="Cooperative lift")
+    button.wait_for(state="visible", timeout=60_000)
+    button.click(timeout=90_000, no_wait_after=True)
+    wait_for(lambda: app.state.last_lift is not None, 120.0, "the lift")
+    reply = app.state.last_lift
+    assert reply is not None and reply.status == "ok", app.state.last_error
+    page.get_by_text("Cooperative lift: ok").wait_for(timeout=30_000)
+    # stop at the top of the turn: both robots hold the raised plate
+    app.player.pause()
+    turn = next(ph for ph in reply.phases if ph["name"] == "turn")
+    app.player.seek(float(turn["t_end"]))
+    # only the current chunk's cloud (the past ones, faint, pile up in front)
+    rs = app.scene
+    with app.server.atomic():
+        for i, h in enumerate(rs.step_handles):
+            h.visible = i == rs.shown_step
     out = tmp_path / "lift_demo.png"
-    out.write_bytes(png)
+    png = browser.screenshot(page, out)
     keep = os.environ.get("ROOMBOTS_LIFT_SCREENSHOT")
     if keep:
         Path(keep).parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(out, keep)
-    rgb = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+    rgb = rgb_of(png)
     scene = rgb[int(0.1 * rgb.shape[0]):, : int(0.66 * rgb.shape[1])]
     assert scene.astype(np.float64).std() > 10.0, "the scene looks blank"
     assert _colour_fraction(scene, "blue") > 0.0005, "module 0 (blue) is not in the picture"

@@ -311,19 +311,18 @@ def test_the_walk_in_the_browser(walk_viewer: ViewerHandle, browser: Browser,
     reply = panel.last_walk
     assert reply is not None and reply.status == "found", app.state.last_error
     page.get_by_text("Walk: found").wait_for(timeout=30_000)
-    # pause half-way through the move held at C3X in the gap (after the first swap)
+    # pause while the robot bridges the gap with both ends locked (the second lock: C0X on
+    # the far side, C3X still on the gap's side site), the docking move's cloud faint
     anim = panel.animation
     assert anim is not None
-    s = next(n for n, st in enumerate(reply.steps) if st.kind == "move" and st.fixed == "C3X")
-    t = 0.5 * (anim.timeline.step_starts[s] + anim.timeline.step_starts[s + 1])
-    state = panel.seek(float(t))
-    assert state is not None and state.fixed is Fixed.C3X
-    # the camera on the bridge, from the front right
-    rb = panel.room_scene.robots["walker"]
-    centre = panel.room_scene.origin + rb.sub_centres.mean(axis=0)
+    s = [n for n, st in enumerate(reply.steps) if st.kind == "lock"][1]
+    state = panel.seek(float(anim.timeline.step_starts[s]) + 0.75 * LOCK_S)
+    assert state is not None and state.locked == frozenset(("C0X", "C3X"))
+    # the camera on the gap, from the front (the room on the left of the GUI panel)
+    centre = panel.room_scene.origin + np.array([3.5 * BOX + 0.2, 2.5 * BOX, 0.05])
     for client in walk_viewer.server.get_clients().values():
-        client.camera.look_at = tuple(centre - np.array([0.0, 0.0, 0.1]))
-        client.camera.position = tuple(centre + np.array([0.55, -0.75, 0.45]))
+        client.camera.look_at = tuple(centre)
+        client.camera.position = tuple(centre + np.array([0.15, -0.8, 0.55]))
         client.camera.up_direction = (0.0, 0.0, 1.0)
     out = tmp_path / "walk_viewer.png"
     png = browser.screenshot(page, out, settle_ms=2500)
