@@ -36,8 +36,8 @@ boxes and pose) which the progress report applies in the same transaction.
 
 from __future__ import annotations
 
+import heapq
 import math
-from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -47,16 +47,19 @@ import numpy as np
 import numpy.typing as npt
 
 from roombots import model
-from roombots.clouds.api import Attachment, compute_clouds
+from roombots.clouds.api import DEFAULT_CLOUD, Attachment, CloudSettings, compute_clouds
 from roombots.model.constants import Connection, FloatArray, IntArray
+from roombots.planning.roadmap import Roadmap
 from roombots.programs.handover import HandoverSettings, handover_program
 from roombots.programs.instructions import parse_program
 from roombots.programs.plates import PLATE_SIDE, PLATE_THICKNESS, plate_boxes, plate_on_floor
 from roombots.programs.runner import ProgramSettings, run_program
-from roombots.room.footholds import check_site, site_placement
+from roombots.room.fleet import walk_steps, with_solid
+from roombots.room.footholds import Fixed, check_site, site_placement
 from roombots.room.placement import Placement
 from roombots.room.reservations import box_keys
 from roombots.room.room import Room
+from roombots.room.walk import WalkGoal, WalkSettings, WalkStart, plan_walk
 
 Spot = tuple[float, float, float]
 """Where a plate lies: the box under which it lies on the floor (box units, halves allowed)."""
@@ -88,6 +91,15 @@ class RelaySettings:
     """At most this many legs in a chain."""
     max_robots: int = 256
     """At most this many candidate robots are considered (checked before any work)."""
+    turns: bool = True
+    """With a roadmap, a robot may turn on its own site between two of its legs (a walk from
+    its site to the same box with another roll, planned around the others and the plate), so
+    it can do several legs: that is what makes a straight relay possible (docs/fleet.md)."""
+    max_turn_plans: int = 8
+    """Turn walks that fail before the search gives up on turning (each failure excludes that
+    turn and searches again)."""
+    turn_walk: WalkSettings = field(default_factory=lambda: WalkSettings(max_ms=5_000.0))
+    """The walk planner's bounds for one turn."""
     plate_method: str = "vc"
     """The plate approach of the hand-over programs (``ProgramSettings.plate_method``)."""
 
@@ -280,6 +292,10 @@ class RelayLeg:
     put: Spot
     steps: tuple[dict[str, Any], ...]
     duration_s: float
+    turn_steps: int = 0
+    """The first ``turn_steps`` steps are a walk turning the robot on its site."""
+    roll: int = 0
+    """The roll of the robot's site during the hand-over."""
 
 
 @dataclass(frozen=True)
@@ -329,14 +345,17 @@ class _Edge:
     pick: Spot
     put: Spot
     placement: Placement
+    site: tuple[int, ...]
+    """The robot's site for this leg: its own box, turned to ``roll``."""
+    roll: int
 
 
-def _leg_steps(edge: _Edge, tpl: LegTemplate, room: Room, plate: int
-               ) -> tuple[dict[str, Any], ...]:
+def _leg_steps(edge: _Edge, tpl: LegTemplate, room: Room, plate: int,
+               prefix: tuple[dict[str, Any], ...] = ()) -> tuple[dict[str, Any], ...]:
     p = edge.placement
     shape = room.shape
-    site = [int(v) for v in edge.robot.site]
-    out: list[dict[str, Any]] = []
+    site = [int(v) for v in edge.site]
+    out: list[dict[str, Any]] = [*prefix]
     put_keys = sorted(box_keys(p.apply(tpl.put_boxes), shape))
     for st in tpl.steps:
         q_move = (np.round(model.move_from_rad(st.q_to), 12) + 0.0).tolist()
@@ -366,12 +385,15 @@ def _leg_steps(edge: _Edge, tpl: LegTemplate, room: Room, plate: int
 def plan_relay(room: Room, robots: Sequence[RobotLike], reservations: Sequence[ReservationLike],
                plates: Mapping[int, frozenset[int]], plate: int, start: Spot, to: Spot,
                forced: Sequence[int] | None = None,
-               settings: RelaySettings = DEFAULT_RELAY) -> RelayPlan:
+               settings: RelaySettings = DEFAULT_RELAY, roadmap: Roadmap | None = None,
+               cloud_settings: CloudSettings = DEFAULT_CLOUD) -> RelayPlan:
     """Choose the chain and plan every leg (see the module docstring).
 
     ``robots``: every robot of the room (current boxes as flat keys); ``reservations``: the
     active ones; ``plates``: the lying plates (id -> flat keys), ``plate`` the one to relay,
-    lying at ``start``; ``forced``: the robots of the chain, in order (else chosen)."""
+    lying at ``start``; ``forced``: the robots of the chain, in order, one leg each (else
+    chosen). With ``roadmap`` (and ``settings.turns``) a robot may turn on its site between
+    its legs (a walk, planned with that roadmap)."""
     if len(robots) > settings.max_robots:
         raise ValueError(f"robots: expected at most {settings.max_robots} robots in the room, "
                          f"got {len(robots)}")
@@ -400,7 +422,8 @@ def plan_relay(room: Room, robots: Sequence[RobotLike], reservations: Sequence[R
         missing = [i for i in forced if i not in by_id]
         if missing:
             return _with(base, reason=f"robots: no robots {missing} in the room", why="invalid")
-        if len(set(forced)) != len(forced):
+        turning_ok = settings.turns and roadmap is not None
+        if len(set(forced)) != len(forced) and not turning_ok:
             return _with(base, reason=f"robots: a robot appears twice in {list(forced)}",
                          why="invalid")
         bad = {i: excuses[i] for i in forced if excuses[i]}
@@ -421,15 +444,20 @@ def plan_relay(room: Room, robots: Sequence[RobotLike], reservations: Sequence[R
             templates.append(leg_template(v, Connection.SRS, settings.plate_method))
         except ValueError:
             templates.append(None)
+    turning = settings.turns and roadmap is not None
     edges: list[_Edge] = []
     for r in cands:
         if r.connection != "SRS":
             continue
-        p = site_placement(check_site(list(r.site)))
-        for vi, v in enumerate(settings.variants):
-            if templates[vi] is None:
-                continue
-            edges.append(_Edge(r, vi, _place_spot(p, v.pick), _place_spot(p, v.put), p))
+        here = check_site(list(r.site))
+        for roll in (range(4) if turning else (here[6],)):
+            site = (*here[:6], roll)
+            p = site_placement(site)
+            for vi, v in enumerate(settings.variants):
+                if templates[vi] is None:
+                    continue
+                edges.append(_Edge(r, vi, _place_spot(p, v.pick), _place_spot(p, v.put), p,
+                                   site, roll))
     current = {int(r.id): set(r.boxes) for r in robots}
     reserved: dict[int, set[int]] = {}
     for res in reservations:
@@ -472,39 +500,71 @@ def plan_relay(room: Room, robots: Sequence[RobotLike], reservations: Sequence[R
             verdict[i] = check(edges[i])
         return verdict[i]
 
+    order = [int(r.id) for r in cands]
+    start_rolls = tuple(int(check_site(list(r.site))[6]) for r in cands)
+    bad_turns: set[tuple[int, int, int, tuple[int, int, int]]] = set()
+
     def search(mode: str) -> list[int] | None:
-        """Fewest legs from start to to; mode 'free' (no collision, no reservation),
-        'wait' (reservations allowed), 'geometry' (anything)."""
+        """Fewest legs (then fewest turns) from start to to; mode 'free' (no collision, no
+        reservation), 'wait' (reservations allowed), 'geometry' (anything)."""
         goal = _skey(to)
-        if forced is not None:
-            path: list[int] = []
-            spot = _skey(start)
-            for rid in forced:
-                opts = [i for i, e in enumerate(edges) if int(e.robot.id) == rid
-                        and _skey(e.pick) == spot and ok(i, mode)]
-                if not opts:
-                    return None
-                path.append(opts[0])
-                spot = _skey(edges[opts[0]].put)
-            return path if spot == goal else None
-        q: deque[tuple[tuple[int, int, int], tuple[int, ...]]] = deque([(_skey(start), ())])
-        seen = {_skey(start)}
-        while q:
-            spot, path_t = q.popleft()
-            if spot == goal:
+        heap: list[tuple[int, int, int, tuple[int, int, int], tuple[int, ...],
+                         tuple[int, ...]]] = [(0, 0, 0, _skey(start), start_rolls, ())]
+        seen: set[tuple[tuple[int, int, int], tuple[int, ...], frozenset[int]]] = set()
+        tick = 0
+        while heap:
+            n_legs, n_turns, _, spot, rolls, path_t = heapq.heappop(heap)
+            if spot == goal and (forced is None or len(path_t) == len(forced)):
                 return list(path_t)
-            if len(path_t) >= settings.max_legs:
+            used = frozenset(int(edges[i].robot.id) for i in path_t)
+            key = (spot, rolls, used if not turning else frozenset())
+            if key in seen:
                 continue
-            used = {int(edges[i].robot.id) for i in path_t}
+            seen.add(key)
+            if len(path_t) >= (settings.max_legs if forced is None else len(forced)):
+                continue
             for i, e in enumerate(edges):
-                if _skey(e.pick) != spot or int(e.robot.id) in used:
+                rid = int(e.robot.id)
+                if _skey(e.pick) != spot:
                     continue
-                nxt = _skey(e.put)
-                if nxt in seen or not ok(i, mode):
+                if forced is not None and rid != forced[len(path_t)]:
                     continue
-                seen.add(nxt)
-                q.append((nxt, (*path_t, i)))
+                if not turning and rid in used:
+                    continue
+                x = order.index(rid)
+                turn = int(rolls[x] != e.roll)
+                if turn and (rid, rolls[x], e.roll, spot) in bad_turns:
+                    continue
+                if not ok(i, mode):
+                    continue
+                tick += 1
+                nr = (*rolls[:x], e.roll, *rolls[x + 1:])
+                heapq.heappush(heap, (n_legs + 1, n_turns + turn, tick, _skey(e.put), nr,
+                                      (*path_t, i)))
         return None
+
+    def turn_walk(e: _Edge, site_from: tuple[int, ...], spot: Spot
+                  ) -> tuple[dict[str, Any], ...] | None:
+        """The walk turning ``e``'s robot from ``site_from`` to ``e.site`` (the plate lying
+        at ``spot``, the other robots, plates and reservations solid), or None."""
+        assert roadmap is not None
+        me = int(e.robot.id)
+        blocked: set[int] = set(box_keys(spot_boxes(spot, room), room.shape))
+        for rid, cur in current.items():
+            if rid != me:
+                blocked |= cur
+        for pk in other_plates.values():
+            blocked |= pk
+        for rid, rk in reserved.items():
+            if rid != me:
+                blocked |= rk
+        res = plan_walk(with_solid(room, blocked), WalkStart(Fixed.C0X, site_from,  # type: ignore[arg-type]
+                                                             np.zeros(6)),
+                        WalkGoal(tuple(e.site), Fixed.C0X, np.zeros(6)), roadmap,
+                        settings.turn_walk, cloud_settings)
+        if not res.found:
+            return None
+        return walk_steps(res, roadmap.connection, room.shape)
 
     def ok(i: int, mode: str) -> bool:
         if mode == "geometry":
@@ -515,16 +575,40 @@ def plan_relay(room: Room, robots: Sequence[RobotLike], reservations: Sequence[R
         return mode == "wait" or not waits
 
     found = search("free")
-    if found is not None:
+    turn_failures: list[str] = []
+    while found is not None:
         legs = []
+        sites = {int(r.id): tuple(check_site(list(r.site))) for r in cands}
+        failed = False
         for i in found:
             e = edges[i]
             tpl = templates[e.variant]
             assert tpl is not None
-            legs.append(RelayLeg(int(e.robot.id), e.variant, e.pick, e.put,
-                                 _leg_steps(e, tpl, room, plate), tpl.duration_s))
-        return RelayPlan("planned", tuple(legs), "", "", (), start, to, cand_ids,
-                         {"legs_checked": len(verdict)})
+            rid = int(e.robot.id)
+            prefix: tuple[dict[str, Any], ...] = ()
+            extra_s = 0.0
+            if sites[rid] != tuple(e.site):
+                walk = turn_walk(e, sites[rid], e.pick)
+                if walk is None:
+                    bad_turns.add((rid, sites[rid][6], e.roll, _skey(e.pick)))
+                    turn_failures.append(f"robot {rid} cannot turn from roll {sites[rid][6]} "
+                                         f"to {e.roll} with the plate at {list(e.pick)}")
+                    failed = True
+                    break
+                prefix = walk
+                extra_s = float(sum(float(st.get("duration_s", 0.0)) for st in walk))
+            sites[rid] = tuple(e.site)
+            legs.append(RelayLeg(rid, e.variant, e.pick, e.put,
+                                 _leg_steps(e, tpl, room, plate, prefix),
+                                 tpl.duration_s + extra_s, len(prefix), e.roll))
+        if not failed:
+            return RelayPlan("planned", tuple(legs), "", "", (), start, to, cand_ids,
+                             {"legs_checked": len(verdict), "turns": sum(
+                                 1 for leg in legs if leg.turn_steps)})
+        if len(turn_failures) >= settings.max_turn_plans:
+            return _with(base, why="collision", reason="chains need turns that cannot be "
+                         "walked: " + "; ".join(turn_failures[:3]))
+        found = search("free")
     via_res = search("wait")
     if via_res is not None:
         waiting = sorted(set().union(*(verdict_of(i)[1] for i in via_res)))
@@ -581,6 +665,7 @@ def relay_view(plan: RelayPlan, steps: bool = True) -> dict[str, Any]:
     for leg in plan.legs:
         legs.append({"robot": leg.robot, "variant": leg.variant, "pick": list(leg.pick),
                      "put": list(leg.put), "duration_s": leg.duration_s,
+                     "turn_steps": leg.turn_steps, "roll": leg.roll,
                      "steps": [{k: v for k, v in st.items() if k not in ("boxes", "after")}
                                for st in leg.steps] if steps else [],
                      "n_steps": len(leg.steps)})

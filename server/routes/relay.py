@@ -23,9 +23,16 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from db import relay as tasks
 from roombots.room.fleet import keys_to_boxes
-from roombots.room.relay import check_spot, plan_relay, relay_view, spot_from_boxes
+from roombots.room.relay import (
+    RelaySettings,
+    check_spot,
+    plan_relay,
+    relay_view,
+    spot_from_boxes,
+)
 from roombots.room.reservations import boxes_of_keys
-from server.deps import SettingsDep
+from roombots.room.walk import WalkSettings
+from server.deps import SettingsDep, SupervisorDep
 from server.routes.rooms import (
     ROOM_ERRORS,
     AuthHeader,
@@ -37,6 +44,7 @@ from server.routes.rooms import (
     _need_reader,
     _room,
 )
+from server.state import ConnectionBuilding
 
 router = APIRouter(prefix="/v1/rooms", tags=["rooms"], responses=ROOM_ERRORS)
 
@@ -105,8 +113,8 @@ def _res(res: dict[str, Any] | None, shape: tuple[int, int, int], robot: int | N
 
 
 @router.post("/{room}/tasks/relay", response_model=RelayOut)
-def relay(room: str, body: RelayIn, world: WorldDep, settings: SettingsDep, request: Request,
-          authorization: AuthHeader = None) -> dict[str, Any]:
+def relay(room: str, body: RelayIn, world: WorldDep, settings: SettingsDep, sup: SupervisorDep,
+          request: Request, authorization: AuthHeader = None) -> dict[str, Any]:
     """Relay a lying plate to ``to`` by a chain of metamodules standing along the way."""
     _need_admin(settings, authorization)
     to = check_spot(body.to.at, "to.at")
@@ -119,8 +127,13 @@ def relay(room: str, body: RelayIn, world: WorldDep, settings: SettingsDep, requ
     if busy is not None:
         raise HTTPException(409, f"plate: {body.plate} is being relayed (task {busy})")
     start = tuple(pose["at"]) if pose else spot_from_boxes(boxes_of_keys(boxes, r.shape))
+    try:  # the turns between a robot's legs are walks over the SRS roadmap
+        roadmap = sup.connection("SRS").roadmap
+    except (ValueError, ConnectionBuilding):
+        roadmap = None
+    settings_r = RelaySettings(turn_walk=WalkSettings(max_ms=settings.room_walk_ms))
     plan = plan_relay(r, snap.robots, snap.reservations, snap.lying_plates(), body.plate,
-                      start, to, body.robots)
+                      start, to, body.robots, settings_r, roadmap, sup.cloud_settings)
     out = relay_view(plan, body.steps)
     out.update(task=None, reservation=None)
     if plan.status != "planned" or body.dry_run:
