@@ -601,6 +601,8 @@ def _indexed(ctx: _Ctx, settings: FallbackSettings, s_steps: IntArray, q0: Float
     index = ctx.clouds.index
     assert index is not None
     rm = ctx.roadmap
+    if ctx.cost == "volume":  # a roadmap edge costs its cloud's size (a move: its key's)
+        rm_cost = np.asarray(rm.cloud_size, dtype=np.float64)
     out = indexed_search(index, rm, s_steps, ctx.goal_steps, ctx.occ.boxes, ctx.occ_words,
                          move_cost, rm_cost, ctx.cost == "volume", ctx.h_scale, ctx.weight,
                          settings.use_roadmap_edges, t0 + settings.budget_s,

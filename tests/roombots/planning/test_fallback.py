@@ -333,6 +333,13 @@ def test_indexed_search_finds_the_lazy_optimum(two_milestones: Roadmap) -> None:
     for leg, boxes in zip(legs, res.clouds, strict=True):
         assert leg.self_collision is None and list(OBSTACLE) not in leg.boxes.tolist()
         assert sorted_rows(leg.boxes) == sorted_rows(boxes)
+    # the other costs: hops and volume (each step's cloud size), as the lazy search finds them
+    for cost in ("hops", "volume"):
+        got = fallback_search(rm, Row(0), Row(1), occ, clouds, cost,
+                              FallbackSettings(budget_s=30.0))
+        assert got.found and got.verified and got.clouds_computed == 0
+        per_step = [len(b) for b in got.clouds] if cost == "volume" else [1] * len(got.clouds)
+        assert got.cost == pytest.approx(float(sum(per_step)))
     # the same stored clouds searched lazily: the same cost
     lazy_again = fallback_search(rm, Row(0), Row(1), occ, clouds, "time",
                                  FallbackSettings(budget_s=30.0, weight=1.0, method="lazy"))
