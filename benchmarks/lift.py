@@ -184,6 +184,7 @@ def run(n: int, seed: int) -> dict[str, Any]:
     per_waypoint: list[float] = []
     grip_per_wp: list[float] = []
     servo_per_wp: list[float] = []
+    cpu_per_wp: list[float] = []
     trace: dict[str, Any] | None = None
     for t_i, task in enumerate(tasks):
         st = stance(bool(task["turned"]), tuple(task["offset"]),
@@ -222,6 +223,14 @@ def run(n: int, seed: int) -> dict[str, Any]:
                          "baseline_position_m": bpe.max(axis=1).tolist(),
                          "baseline_angle_rad": bae.max(axis=1).tolist(),
                          "phases": [[p.name, p.start, p.end] for p in r.phases]}
+        # the same solve once more, clouds off, in process CPU time (what the load of other
+        # jobs on the shared machine does not inflate)
+        c0 = time.process_time()
+        r_cpu = plan_lift(ROOM, plate, robots, str(task["program"]), LiftSettings(clouds=False))
+        cpu = time.process_time() - c0
+        if len(r_cpu.waypoint_times_s):
+            cpu_per_wp += [cpu / len(r_cpu.waypoint_times_s)] * len(r_cpu.waypoint_times_s)
+        row["solve_cpu_s"] = cpu
         rows.append(row)
         print(f"{t_i:3d} {r.status.value:24s} solve {r.solve_time_s * 1e3:6.0f} ms  "
               f"clouds {(wall - r.solve_time_s) * 1e3:6.0f} ms  "
@@ -245,6 +254,8 @@ def run(n: int, seed: int) -> dict[str, Any]:
                            <= GOAL_ANGLE_ERROR),
         "waypoint_ms_p50": percentile(per_waypoint, 50) * 1e3,
         "waypoint_ms_p99": percentile(per_waypoint, 99) * 1e3,
+        "waypoint_cpu_ms_p50": percentile(cpu_per_wp, 50) * 1e3,
+        "waypoint_cpu_ms_p99": percentile(cpu_per_wp, 99) * 1e3,
         "grip_search_ms_per_waypoint_p50": percentile(grip_per_wp, 50) * 1e3,
         "grip_search_ms_per_waypoint_p99": percentile(grip_per_wp, 99) * 1e3,
         "servo_ms_per_waypoint_p50": percentile(servo_per_wp, 50) * 1e3,
@@ -327,6 +338,9 @@ def write_markdown(result: dict[str, Any], path: Path) -> None:
          f"{s['baseline_over_tolerance']} / {s['measured']}"),
         ("solve time per lift waypoint p50 / p99",
          f"{s['waypoint_ms_p50']:.1f} / {s['waypoint_ms_p99']:.1f} ms", "—"),
+        ("solve CPU time per waypoint p50 / p99 (process time, clouds off)",
+         f"{s['waypoint_cpu_ms_p50']:.1f} / {s['waypoint_cpu_ms_p99']:.1f} ms"
+         if "waypoint_cpu_ms_p50" in s else "—", "—"),
         ("of which grip search (candidates + continuation) p50 / p99",
          f"{s['grip_search_ms_per_waypoint_p50']:.1f} / "
          f"{s['grip_search_ms_per_waypoint_p99']:.1f} ms", "—"),
@@ -348,6 +362,10 @@ def write_markdown(result: dict[str, Any], path: Path) -> None:
             ("solve time per lift waypoint p50 / p99",
              f"{b['waypoint_ms_p50']:.1f} / {b['waypoint_ms_p99']:.1f} ms",
              f"{s['waypoint_ms_p50']:.1f} / {s['waypoint_ms_p99']:.1f} ms"),
+            ("solve CPU time per waypoint p50 / p99 (process time, clouds off)",
+             f"{b['waypoint_cpu_ms_p50']:.1f} / {b['waypoint_cpu_ms_p99']:.1f} ms"
+             if "waypoint_cpu_ms_p50" in b else "— (not measured by the older script)",
+             f"{s['waypoint_cpu_ms_p50']:.1f} / {s['waypoint_cpu_ms_p99']:.1f} ms"),
             ("grip search per waypoint p50 / p99",
              f"{b['grip_search_ms_per_waypoint_p50']:.1f} / "
              f"{b['grip_search_ms_per_waypoint_p99']:.1f} ms",
@@ -379,8 +397,11 @@ inside a 15 × 15 × 6 floored room, 0.44 × 0.22 or 0.44 × 0.44 plate, lift 3�
 
 {table}
 
-The solve time per waypoint is the lift's solve time (everything but the clouds) divided over
-its plate legs (lift, carry, turn, put); the grip search's share is spread evenly over the legs.
+The solve time per waypoint is the lift's solve time (everything but the clouds, wall clock)
+divided over its plate legs (lift, carry, turn, put); the grip search's share is spread evenly
+over the legs. The CPU time row solves each task once more with the clouds off and counts the
+process's CPU time: on a machine shared by many jobs the wall-clock p99 mostly measures how
+long the process waited for a core.
 The baseline's waypoint IK failed {s['baseline_ik_failures']} times (each waypoint is reachable;
 `solve_ik` from the previous waypoint's joints).
 
