@@ -263,6 +263,18 @@ class _Prepared:
         """(W, E) CSR order, word-major, for the vectorised mask (built on first use)."""
         return np.ascontiguousarray(self.words.T)
 
+    @cached_property
+    def heuristics(self) -> dict[tuple[int, str], FloatArray]:
+        """Memo of :func:`heuristic` by (goal row, cost), at most
+        :data:`HEURISTIC_MEMO_BYTES` of arrays (then it starts again)."""
+        return {}
+
+
+HEURISTIC_MEMO_BYTES = 32 * 2**20
+"""Bound of a roadmap's memo of heuristic arrays (8 bytes per milestone each): the bound
+depends only on the goal and the cost, and computing it over every milestone was ~40 µs of
+a ~300 µs /v1/path on the default database (``benchmarks/server.py``)."""
+
 
 _CACHE: weakref.WeakKeyDictionary[Roadmap, _Prepared] = weakref.WeakKeyDictionary()
 
@@ -370,12 +382,23 @@ def heuristic(roadmap: Roadmap, goal: int, cost: Cost) -> FloatArray:
 
     Each term satisfies h(i) <= c(i, k) + h(k) over every edge (triangle inequality on
     the circle and in space), and so does their maximum.
+
+    Computed once per (goal, cost) and roadmap (:data:`HEURISTIC_MEMO_BYTES`); each call
+    returns its own copy.
     """
     prep = _prepared(roadmap)
     mode = {"hops": 0, "volume": 1, "time": 2}[cost]
-    return _heuristic_kernel(roadmap.q_rad, roadmap.end_position, goal, prep.max_joint_step,
-                             prep.max_end_step, model.MAX_SPEED, prep.time_alpha,
-                             prep.min_cost[cost], mode)
+    memo = prep.heuristics
+    key = (int(goal), cost)
+    h = memo.get(key)
+    if h is None:
+        h = _heuristic_kernel(roadmap.q_rad, roadmap.end_position, goal, prep.max_joint_step,
+                              prep.max_end_step, model.MAX_SPEED, prep.time_alpha,
+                              prep.min_cost[cost], mode)
+        if (len(memo) + 1) * h.nbytes > HEURISTIC_MEMO_BYTES:
+            memo.clear()
+        memo[key] = h
+    return h.copy()  # the caller's own array, as before the memo
 
 
 @numba.njit(cache=True, nogil=True)

@@ -558,3 +558,27 @@ def test_lean_protocol_answers_as_uvicorn(db_path: Path) -> None:
     # task), the request over HTTP/1.0 and the one with Connection: close
     assert served_plain == len(hot) + 4 + 2 + 2
     assert served == served_plain - 2  # the computed moves are FastAPI's with the lean one
+
+
+def test_heuristic_memo_answers_as_the_kernel(db_path: Path) -> None:
+    """``planner.heuristic`` (memoised per goal and cost, the A* of every /v1/path): the
+    kernel's array for every goal and cost, asked twice, each call a copy of its own."""
+    from roombots import model as rmodel
+    from roombots.planning import planner
+
+    with open_store(db_path) as store:
+        rm = store.roadmap("SRS")
+    prep = planner._prepared(rm)
+    for cost, mode in (("hops", 0), ("volume", 1), ("time", 2)):
+        for goal in range(rm.n_milestones):
+            fresh = planner._heuristic_kernel(
+                rm.q_rad, rm.end_position, goal, prep.max_joint_step, prep.max_end_step,
+                rmodel.MAX_SPEED, prep.time_alpha, prep.min_cost[cost], mode)
+            first = planner.heuristic(rm, goal, cost)
+            first[:] = -1.0  # the caller's own copy: the memo is not changed
+            again = planner.heuristic(rm, goal, cost)
+            assert np.array_equal(again, fresh) and again.tobytes() == fresh.tobytes()
+    # bounded: 3 x 1296 arrays of 10 kB are more than the bound, the memo started again
+    assert 0 < len(prep.heuristics) <= planner.HEURISTIC_MEMO_BYTES // (8 * rm.n_milestones)
+    with pytest.raises(KeyError):
+        planner.heuristic(rm, 0, "speed")  # type: ignore[arg-type]
