@@ -24,14 +24,15 @@ from roombots.room.relay import spot_boxes
 from roombots.room.reservations import box_keys, replay_events
 from roombots.room.room import Room
 from server.settings import ServerSettings
+from tests.roombots.room.test_walk import full_srs_db
 from tests.server.conftest import LiveServer, free_port, start_server
 
 ADMIN = {"Authorization": "Bearer admin-secret"}
 ROOM = floor(Room.empty((14, 13, 6)))
 STANDS = [(4, 3, 0), (4, 8, 1), (9, 8, 2)]
 """(i, j, roll) of the three robots' floor sites (C0X held, at home)."""
-PLATE_AT = [6, 3, 1]
-TO = [9, 5.5, 1]
+PLATE_AT: list[float] = [6, 3, 1]
+TO: list[float] = [9, 5.5, 1]
 
 
 @pytest.fixture(scope="module")
@@ -52,17 +53,20 @@ def http(relay_server: tuple[LiveServer, Path]) -> Iterator[httpx.Client]:
         yield c
 
 
-def setup_room(http: httpx.Client, name: str) -> tuple[dict[int, str], int]:
-    r = http.put(f"/v1/rooms/{name}", headers=ADMIN, json=ROOM.to_json(bits=True))
+def setup_room(http: httpx.Client, name: str, room: Room = ROOM,
+               stands: list[tuple[int, int, int]] = STANDS, plate_at: list[float] | None = None
+               ) -> tuple[dict[int, str], int]:
+    r = http.put(f"/v1/rooms/{name}", headers=ADMIN, json=room.to_json(bits=True))
     assert r.status_code == 200, r.text
     tokens = {}
-    for n, (i, j, roll) in enumerate(STANDS):
+    for n, (i, j, roll) in enumerate(stands):
         r = http.post(f"/v1/rooms/{name}/robots", headers=ADMIN, json={
             "name": f"m{n}", "connection": "SRS", "fixed": "C0X",
             "site": [i, j, 1, 0, 0, -1, roll], "q": [0] * 6})
         assert r.status_code == 200, r.text
         tokens[r.json()["id"]] = r.json()["token"]
-    boxes = spot_boxes(tuple(float(v) for v in PLATE_AT), ROOM).tolist()  # type: ignore[arg-type]
+    at = PLATE_AT if plate_at is None else plate_at
+    boxes = spot_boxes(tuple(float(v) for v in at), room).tolist()  # type: ignore[arg-type]
     r = http.post(f"/v1/rooms/{name}/plates", headers=ADMIN, json={"name": "p", "boxes": boxes})
     assert r.status_code == 200, r.text
     return tokens, r.json()["id"]
@@ -72,36 +76,47 @@ def test_relay_three_metamodules(http: httpx.Client, relay_server: tuple[LiveSer
                                  ) -> None:
     tokens, plate = setup_room(http, "relay3")
     ids = sorted(tokens)
-    dry = http.post("/v1/rooms/relay3/tasks/relay", headers=ADMIN,
+    chain = run_relay(http, relay_server[1], "relay3", ROOM, tokens, plate, PLATE_AT, TO)
+    assert chain == ids
+
+
+def run_relay(http: httpx.Client, world_path: Path, name: str, room: Room,
+              tokens: dict[int, str], plate: int, plate_at: list[float], to: list[float]
+              ) -> list[int]:
+    """Plan (dry run), start, report every step, advance every leg, check it all; the
+    chain's robots, one per leg."""
+    TO = to
+    ROOM = room
+    dry = http.post(f"/v1/rooms/{name}/tasks/relay", headers=ADMIN,
                     json={"plate": plate, "to": {"at": TO}, "dry_run": True})
     assert dry.status_code == 200, dry.text
     d = dry.json()
-    assert d["status"] == "planned" and d["chain"] == ids and d["task"] is None
-    assert d["start"] == PLATE_AT and d["to"] == TO
-    assert http.get("/v1/rooms/relay3", headers=ADMIN).json()["reservations"] == []
+    assert d["status"] == "planned" and d["task"] is None, d
+    assert d["start"] == plate_at and d["to"] == TO
+    assert http.get(f"/v1/rooms/{name}", headers=ADMIN).json()["reservations"] == []
 
-    r = http.post("/v1/rooms/relay3/tasks/relay", headers=ADMIN,
+    r = http.post(f"/v1/rooms/{name}/tasks/relay", headers=ADMIN,
                   json={"plate": plate, "to": {"at": TO}})
     assert r.status_code == 200, r.text
     ans = r.json()
-    assert ans["status"] == "started" and ans["chain"] == ids
-    assert ans["reservation"]["robot"] == ids[0]
+    assert ans["status"] == "started" and ans["chain"] == d["chain"]
+    assert ans["reservation"]["robot"] == ans["chain"][0]
     task = ans["task"]
     # A second relay of the same plate while it runs is refused.
-    again = http.post("/v1/rooms/relay3/tasks/relay", headers=ADMIN,
+    again = http.post(f"/v1/rooms/{name}/tasks/relay", headers=ADMIN,
                       json={"plate": plate, "to": {"at": TO}})
     assert again.status_code == 409, again.text
     solid = ROOM.solid
     for k, leg in enumerate(ans["legs"]):
         rid = leg["robot"]
         if k > 0:
-            adv = http.post(f"/v1/rooms/relay3/tasks/relay/{task}/advance",
+            adv = http.post(f"/v1/rooms/{name}/tasks/relay/{task}/advance",
                             headers={"Authorization": f"Bearer {tokens[rid]}"})
             assert adv.status_code == 200, adv.text
             assert adv.json()["status"] == "granted" and adv.json()["robot"] == rid
         grabbed = released = False
         for i, st in enumerate(leg["steps"]):
-            state = http.get("/v1/rooms/relay3", headers=ADMIN).json()
+            state = http.get(f"/v1/rooms/{name}", headers=ADMIN).json()
             # The step's clouds are free: in the room, out of its solid boxes, of the other
             # robots where they stand and of the other robots' reservations.
             cloud = np.asarray(st.get("cloud", []), dtype=np.int64).reshape(-1, 3)
@@ -115,11 +130,11 @@ def test_relay_three_metamodules(http: httpx.Client, relay_server: tuple[LiveSer
                     assert not mine & {tuple(b) for b in res["boxes"]}
                 else:
                     assert mine <= {tuple(b) for b in res["boxes"]}, (k, i)
-            p = http.post(f"/v1/rooms/relay3/robots/{rid}/progress",
+            p = http.post(f"/v1/rooms/{name}/robots/{rid}/progress",
                           headers={"Authorization": f"Bearer {tokens[rid]}"},
                           json={"step": i, "status": "done"})
             assert p.status_code == 200, p.text
-            plates = http.get("/v1/rooms/relay3", headers=ADMIN).json()["plates"]
+            plates = http.get(f"/v1/rooms/{name}", headers=ADMIN).json()["plates"]
             (pl,) = [x for x in plates if x["id"] == plate]
             if st["kind"] == "grab":
                 grabbed = True
@@ -130,32 +145,65 @@ def test_relay_three_metamodules(http: httpx.Client, relay_server: tuple[LiveSer
                 assert sorted(pl["boxes"]) == spot_boxes(tuple(leg["put"]), ROOM).tolist()
         assert grabbed and released
         assert p.json()["plan_done"] is True
-    done = http.post(f"/v1/rooms/relay3/tasks/relay/{task}/advance", headers=ADMIN)
+    done = http.post(f"/v1/rooms/{name}/tasks/relay/{task}/advance", headers=ADMIN)
     assert done.status_code == 200 and done.json()["status"] == "done", done.text
-    state = http.get("/v1/rooms/relay3", headers=ADMIN).json()
+    state = http.get(f"/v1/rooms/{name}", headers=ADMIN).json()
     (pl,) = [x for x in state["plates"] if x["id"] == plate]
     assert pl["state"] == "lying" and pl["carrier"] is None
-    assert sorted(pl["boxes"]) == spot_boxes((9.0, 5.5, 1.0), ROOM).tolist()
+    assert sorted(pl["boxes"]) == spot_boxes(tuple(TO), ROOM).tolist()  # type: ignore[arg-type]
     assert state["reservations"] == []
     assert all(rob["state"] == "idle" and rob["q"] == [0.0] * 6 for rob in state["robots"])
-    got = http.get(f"/v1/rooms/relay3/tasks/relay/{task}", headers=ADMIN).json()
-    assert got["state"] == "done" and got["chain"] == ids and None not in got["plans"]
-    world = World(relay_server[1])
+    got = http.get(f"/v1/rooms/{name}/tasks/relay/{task}", headers=ADMIN).json()
+    assert got["state"] == "done" and got["chain"] == ans["chain"] and None not in got["plans"]
+    world = World(world_path)
     try:
-        pose, pstate, pboxes = plate_pose(world, "relay3", plate)
+        pose, pstate, pboxes = plate_pose(world, name, plate)
         assert pose == {"at": TO, "roll": 0} and pstate == "lying"
-        assert pboxes == frozenset(box_keys(spot_boxes((9.0, 5.5, 1.0), ROOM), ROOM.shape))
+        assert pboxes == frozenset(box_keys(spot_boxes(tuple(TO), ROOM),  # type: ignore[arg-type]
+                                            ROOM.shape))
         events = world.all_events()
         assert replay_events(events) == []
-        kinds = [e["kind"] for e in events if e["room"] == "relay3"]
-        assert kinds.count("relay") >= 1 + len(ids) + 1  # created, each leg granted, done
+        kinds = [e["kind"] for e in events if e["room"] == name]
+        assert kinds.count("relay") >= 1 + len(ans["legs"]) + 1  # created, each leg, done
     finally:
         world.close()
-    ev = http.get("/v1/rooms/relay3/events", headers=ADMIN,
+    ev = http.get(f"/v1/rooms/{name}/events", headers=ADMIN,
                   params={"after": 0, "format": "json"})
     assert ev.status_code == 200
     streamed = {e["kind"] for e in ev.json()["events"]}
     assert {"relay", "plate", "reservation", "robot"} <= streamed
+    return list(ans["chain"])
+
+
+LONG_ROOM = floor(Room.empty((10, 20, 6)))
+LONG_STANDS = [(4, 4, 1), (4, 9, 1), (4, 14, 1)]
+"""Three metamodules 5 boxes apart along y, each turned to roll 1 (its root x axis along -y)."""
+
+
+@pytest.fixture(scope="module")
+def full_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[LiveServer, Path]]:
+    """A server on the full SRS database (the turns between legs are walks)."""
+    world = tmp_path_factory.mktemp("relay-long") / "world.sqlite"
+    srv = start_server(ServerSettings(db=full_srs_db(tmp_path_factory), world_db=world,
+                                      token="admin-secret", preload=False, lease_s=600.0))
+    try:
+        yield srv, world
+    finally:
+        srv.stop()
+
+
+def test_relay_three_metamodules_across_1_5_m(full_server: tuple[LiveServer, Path]) -> None:
+    """The plate from (4, 1.5) to (4, 16.5): 15 boxes, 1.65 m. Each metamodule does two
+    hand-overs, turning on its site (a walk) between them; every step reported over HTTP."""
+    with httpx.Client(base_url=full_server[0].url, timeout=600) as http:
+        tokens, plate = setup_room(http, "long", LONG_ROOM, LONG_STANDS, [4, 1.5, 1])
+        chain = run_relay(http, full_server[1], "long", LONG_ROOM, tokens, plate,
+                          [4, 1.5, 1], [4, 16.5, 1])
+        ids = sorted(tokens)
+        assert chain == [ids[0], ids[0], ids[1], ids[1], ids[2], ids[2]]
+        assert (16.5 - 1.5) * 0.11 >= 1.5
+        rooms = http.get("/v1/rooms/long", headers=ADMIN).json()
+        assert [r["site"][6] for r in rooms["robots"]] == [0, 0, 0]  # each one turned
 
 
 def test_relay_statuses_and_errors(http: httpx.Client) -> None:
