@@ -4,6 +4,7 @@ gap, collision, invalid) on real rooms."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -193,3 +194,41 @@ def test_spots() -> None:
     for bad in ([1, 2], [1.25, 2, 1], [1, 2, 1.5], ["a", 1, 1], [True, 1, 1]):
         with pytest.raises(ValueError, match=r"to\.at"):
             check_spot(bad)
+
+
+def test_turning_robots_relay_the_plate_1_65_m(tmp_path_factory: pytest.TempPathFactory
+                                               ) -> None:
+    """With the SRS roadmap each metamodule turns on its site between two hand-overs (a
+    walk): 3 metamodules 5 boxes apart carry the plate 15 boxes along y, straight."""
+    from db.store import open_store
+    from tests.roombots.room.test_walk import full_srs_db
+
+    store = open_store(full_srs_db(tmp_path_factory))
+    room = floor(Room.empty((10, 20, 6)))
+    robots = [bot(1, 4, 4, 1, room), bot(2, 4, 9, 1, room), bot(3, 4, 14, 1, room)]
+    start, to = (4.0, 1.5, 1.0), (4.0, 16.5, 1.0)
+    keys = frozenset(box_keys(spot_boxes(start, room), room.shape))
+    plan = plan_relay(room, robots, [], {PLATE: keys}, PLATE, start, to,
+                      roadmap=store.roadmap("SRS"), cloud_settings=store.cloud_settings)
+    assert plan.status == "planned", plan.reason
+    assert plan.chain == (1, 1, 2, 2, 3, 3)
+    assert [leg.turn_steps > 0 for leg in plan.legs] == [False, True] * 3
+    assert [leg.roll for leg in plan.legs] == [1, 0] * 3
+    assert math.dist(start, to) * 0.11 >= 1.5
+    others = {r.id: r.boxes for r in robots}
+    for leg in plan.legs[1::2]:
+        walk = leg.steps[:leg.turn_steps]
+        assert walk[-1]["after"]["site"][6] == leg.roll  # turned, on its own box
+        assert walk[-1]["after"]["site"][:6] == list(robots[leg.robot - 1].site[:6])
+        lying = box_keys(spot_boxes(leg.pick, room), room.shape)
+        for st in walk:
+            cloud = np.asarray(st.get("cloud", []), dtype=np.int64).reshape(-1, 3)
+            assert room.contains(cloud).all() and not room.is_solid(cloud).any()
+            assert not set(st["boxes"]) & lying  # the plate it is about to pick up
+            for rid, k in others.items():
+                if rid != leg.robot:
+                    assert not k & set(st["boxes"])
+    store.close()
+    # Without the roadmap there is no turn, and no chain reaches that far.
+    flat = plan_relay(room, robots, [], {PLATE: keys}, PLATE, start, to)
+    assert flat.status == "no_chain", flat.reason
