@@ -19,6 +19,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "benchmarks"))
 sys.path.insert(0, str(REPO))
@@ -44,6 +46,18 @@ def main() -> int:
     args = ap.parse_args()
     rm = open_store(args.db).roadmap("SRS")
     rows: list[dict[str, Any]] = []
+    # CPU time of each walk request as well as its wall time (the machine is shared)
+    cpu_ms: list[float] = []
+    request_walk = fleet_bench.World.request_walk
+
+    def timed(self: Any, *a: Any, **k: Any) -> Any:
+        t = time.process_time()
+        try:
+            return request_walk(self, *a, **k)
+        finally:
+            cpu_ms.append((time.process_time() - t) * 1e3)
+
+    fleet_bench.World.request_walk = timed  # type: ignore[method-assign]
     for phases in args.phases:
         budget = FAST_WALK.phase_expansions if phases == "fast" else \
             WalkSettings().phase_expansions
@@ -51,20 +65,25 @@ def main() -> int:
         def settings(max_ms: float, budget: tuple[int, ...] = budget) -> WalkSettings:
             return WalkSettings(max_ms=max_ms, phase_expansions=budget)
 
-        fleet_bench.WalkSettings = settings  # type: ignore[attr-defined]
+        fleet_bench.WalkSettings = settings  # type: ignore[assignment,misc]
         for n in args.robots:
             clear_room_caches()
             t = time.perf_counter()
             prepare_room(builders.preset(args.room), rm)
             prepare_ms = (time.perf_counter() - t) * 1e3
             load0 = os.getloadavg()
+            cpu_ms.clear()
             r = fleet_bench.run(n, args.seed, rm, args.goal_dist, args.max_ms, args.room)
+            cpu = np.array(cpu_ms) if cpu_ms else np.zeros(1)
             row = {"phases": phases, "prepare_ms": prepare_ms, "load_start": load0,
-                   "load_end": os.getloadavg(), **r}
+                   "load_end": os.getloadavg(), "cpu_p50_ms": float(np.percentile(cpu, 50)),
+                   "cpu_p99_ms": float(np.percentile(cpu, 99)), **r}
             rows.append(row)
             print(f"{phases}: {r['robots']} robots, {r['requests']} requests, plan p50 "
-                  f"{r['p50_ms']:.1f} ms p99 {r['p99_ms']:.1f} ms, arrived {r['arrived']}, "
-                  f"failed {r['failed']}, waits {r['waits']}, violations {r.get('violations')}"
+                  f"{r['p50_ms']:.1f} ms p99 {r['p99_ms']:.1f} ms (CPU p50 "
+                  f"{row['cpu_p50_ms']:.1f} ms p99 {row['cpu_p99_ms']:.1f} ms), arrived "
+                  f"{r['arrived']}, failed {r['failed']}, waits {r['waits']}, violations "
+                  f"{r.get('violations')}"
                   f" (prepare {prepare_ms:.0f} ms; load {[round(v, 2) for v in load0]} -> "
                   f"{[round(v, 2) for v in os.getloadavg()]}; 2 cores shared with other "
                   f"engineers' jobs)", flush=True)

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import Final
 
+import numba
 import numpy as np
 import numpy.typing as npt
 
@@ -252,6 +253,8 @@ class _RoomGraph:
     site_id: IntArray  # (nx, ny, nz, 6) index into sites, or -1
     src: IntArray  # (G,)
     dst: IntArray  # (G,)
+    rev_offsets: IntArray  # (n_footholds + 1,) the reversed edges as CSR by ``dst`` ...
+    rev_src: IntArray  # (G,) ... to their ``src``
 
     @property
     def n_footholds(self) -> int:
@@ -310,7 +313,11 @@ def _room_graph(room: Room, roadmap: Roadmap) -> _RoomGraph:
     src = np.concatenate([np.zeros(0, dtype=np.int64), *srcs])
     dst = np.concatenate([np.zeros(0, dtype=np.int64), *dsts])
     pairs = np.unique(src * max(n_f, 1) + dst)
-    return _RoomGraph(sites, site_id, pairs // max(n_f, 1), pairs % max(n_f, 1))
+    src, dst = pairs // max(n_f, 1), pairs % max(n_f, 1)
+    order = np.argsort(dst, kind="stable")
+    rev_offsets = np.concatenate([[0], np.cumsum(np.bincount(dst, minlength=n_f))])
+    return _RoomGraph(sites, site_id, src, dst, rev_offsets.astype(np.int64),
+                      np.ascontiguousarray(src[order]))
 
 
 def prepare_room(room: Room, roadmap: Roadmap) -> int:
@@ -320,16 +327,77 @@ def prepare_room(room: Room, roadmap: Roadmap) -> int:
     return _room_graph(room, roadmap).n_footholds
 
 
+@numba.njit(cache=True, nogil=True)
+def _bound_kernel(offsets: IntArray, targets: IntArray, is_goal: BoolArray, alive: BoolArray,
+                  w_goal: float, w_other: float) -> FloatArray:
+    """Multi-source Dijkstra over the reversed foothold graph (CSR ``offsets``, ``targets``)
+    from every alive goal foothold (distance 0), through alive footholds only; an edge out of
+    ``v`` costs ``w_goal`` when ``v`` holds the goal, else ``w_other``; shape (n,)."""
+    n = offsets.shape[0] - 1
+    dist = np.full(n, np.inf)
+    done = np.zeros(n, dtype=np.bool_)
+    cap = targets.shape[0] + n + 1
+    keys = np.empty(cap)
+    nodes = np.empty(cap, dtype=np.int64)
+    size = 0
+    for v in range(n):
+        if is_goal[v] and alive[v]:
+            dist[v] = 0.0
+            keys[size] = 0.0
+            nodes[size] = v
+            size += 1
+    while size > 0:
+        k = keys[0]
+        v = nodes[0]
+        size -= 1
+        keys[0] = keys[size]
+        nodes[0] = nodes[size]
+        i = 0
+        while True:
+            left = 2 * i + 1
+            if left >= size:
+                break
+            child = left
+            if left + 1 < size and keys[left + 1] < keys[left]:
+                child = left + 1
+            if keys[i] <= keys[child]:
+                break
+            keys[child], keys[i] = keys[i], keys[child]
+            nodes[child], nodes[i] = nodes[i], nodes[child]
+            i = child
+        if done[v] or k > dist[v]:
+            continue
+        done[v] = True
+        w = w_goal if is_goal[v] else w_other
+        for p in range(offsets[v], offsets[v + 1]):
+            u = targets[p]
+            if not alive[u] or done[u]:
+                continue
+            nd = k + w
+            if nd < dist[u]:
+                dist[u] = nd
+                j = size
+                keys[j] = nd
+                nodes[j] = u
+                size += 1
+                while j > 0:
+                    parent = (j - 1) >> 1
+                    if keys[parent] <= keys[j]:
+                        break
+                    keys[parent], keys[j] = keys[j], keys[parent]
+                    nodes[parent], nodes[j] = nodes[j], nodes[parent]
+                    j = parent
+    return dist
+
+
 def _graph_bound(graph: _RoomGraph, goal: WalkGoal, min_move_s: float,
                  removed: BoolArray | None = None) -> FloatArray:
     """For every foothold id, a lower bound of the time to the goal (inf: unreachable even
     in the relaxed graph), shape (n_footholds,): a reversed Dijkstra from the footholds
-    that hold the goal site; a swap costs at least ``2 LOCK_S`` and one move, the last lock
-    ``LOCK_S`` and one move. ``removed`` (S,): sites of the graph that are no sites of the
-    room planned in (their free box made solid): their footholds and swaps are left out."""
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import dijkstra
-
+    that hold the goal site (compiled, over the graph's reversed CSR); a swap costs at least
+    ``2 LOCK_S`` and one move, the last lock ``LOCK_S`` and one move. ``removed`` (S,): sites
+    of the graph that are no sites of the room planned in (their free box made solid): their
+    footholds and swaps are left out."""
     n = graph.n_footholds
     fid = np.arange(n)
     site = graph.sites[fid // 8]
@@ -339,21 +407,11 @@ def _graph_bound(graph: _RoomGraph, goal: WalkGoal, min_move_s: float,
     is_goal = (full[:, :k] == np.asarray(goal.site)[None]).all(axis=1)
     if goal.fixed is not None:
         is_goal &= (fid % 2) == _end_index(goal.fixed)
-    src, dst = graph.src, graph.dst
-    if removed is not None:
-        is_goal &= ~removed[fid // 8]
-        keep = ~(removed[src // 8] | removed[dst // 8])
-        src, dst = src[keep], dst[keep]
-    if not is_goal.any():
+    alive = np.ones(n, dtype=np.bool_) if removed is None else ~removed[fid // 8]
+    if not (is_goal & alive).any():
         return np.full(n, np.inf)
     lock_s = model.LOCK_S
-    w = np.where(is_goal[dst], lock_s + min_move_s, 2 * lock_s + min_move_s)
-    # reversed edges plus a virtual source n joined to every goal foothold at cost 0
-    gi = np.nonzero(is_goal)[0]
-    rows = np.concatenate([dst, np.full(len(gi), n)])
-    cols = np.concatenate([src, gi])
-    data = np.concatenate([w, np.full(len(gi), 1e-300)])
-    mat = csr_matrix((data, (rows, cols)), shape=(n + 1, n + 1))
-    dist = dijkstra(mat, directed=True, indices=n, min_only=False)
-    out: FloatArray = np.maximum(0.0, np.asarray(dist[:n]) - 1e-300) * (1 - 1e-9)
+    dist = _bound_kernel(graph.rev_offsets, graph.rev_src, is_goal, alive,
+                         lock_s + min_move_s, 2 * lock_s + min_move_s)
+    out: FloatArray = dist * (1 - 1e-9)
     return out

@@ -123,3 +123,48 @@ def test_extra_solid_errors() -> None:
         extra_solid_mask(room, np.zeros((2, 2), dtype=np.int64))
     m = extra_solid_mask(room, [0, 8 * 6])
     assert m.sum() == 2 and m[0, 0, 0] and m[0, 0, 1]
+
+
+def _scipy_bound(graph, goal: WalkGoal, min_move_s: float, removed):  # type: ignore[no-untyped-def]
+    """The goal bound by scipy: the reversed graph without the removed sites' footholds and a
+    virtual source joined to every goal foothold."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    from roombots import model
+
+    n = graph.n_footholds
+    fid = np.arange(n)
+    full = np.concatenate([graph.sites[fid // 8], ((fid // 2) % 4)[:, None]], axis=1)
+    is_goal = (full[:, :len(goal.site)] == np.asarray(goal.site)[None]).all(axis=1)
+    is_goal &= ~removed[fid // 8]
+    keep = ~(removed[graph.src // 8] | removed[graph.dst // 8])
+    src, dst = graph.src[keep], graph.dst[keep]
+    w = np.where(is_goal[dst], model.LOCK_S + min_move_s, 2 * model.LOCK_S + min_move_s)
+    gi = np.nonzero(is_goal)[0]
+    mat = csr_matrix((np.concatenate([w, np.full(len(gi), 1e-300)]),
+                      (np.concatenate([dst, np.full(len(gi), n)]),
+                       np.concatenate([src, gi]))), shape=(n + 1, n + 1))
+    d = dijkstra(mat, directed=True, indices=n)
+    return np.maximum(0.0, np.asarray(d[:n]) - 1e-300) * (1 - 1e-9)
+
+
+@pytest.mark.parametrize("name", ["bridge-8x6x4", "furniture-10x10x10"])
+def test_goal_bound_equals_scipy_on_the_reversed_graph(store: Store, name: str) -> None:
+    from roombots.room.walk_tables import _graph_bound, _room_graph, tables
+
+    rm = store.roadmap("SRS")
+    room = preset(name)
+    graph = _room_graph(room, rm)
+    t = tables(rm)
+    rng = np.random.default_rng(11)
+    sites = room.sites()
+    for _ in range(6):
+        goal = WalkGoal(tuple(sites[rng.integers(len(sites))].tolist()))
+        removed = rng.random(len(sites)) < rng.choice([0.0, 0.05, 0.3])
+        ours = _graph_bound(graph, goal, t.min_duration, removed)
+        ref = _scipy_bound(graph, goal, t.min_duration, removed)
+        assert np.array_equal(np.isinf(ours), np.isinf(ref))
+        fin = np.isfinite(ref)
+        assert np.isfinite(ref).sum() > 0 or removed.any()
+        np.testing.assert_allclose(ours[fin], ref[fin], rtol=1e-12, atol=0)
