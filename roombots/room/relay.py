@@ -15,11 +15,15 @@ reaches (not in the air).
   site ``s`` uses it through the whole-box placement ``root2world`` of its foothold
   (:func:`roombots.room.footholds.site_placement`), so every cloud maps box to box onto the
   room: exact clouds per step.
-- The chain (:func:`plan_relay`): a breadth-first search over plate spots (half-box
-  coordinates), each leg an edge from a robot's pick spot to its put spot; fewest legs
-  first, each robot at most once. An edge is only used if every cloud of the leg stays in the
-  room, misses its solid boxes, every other robot's current boxes, the other lying plates and
-  the other robots' reservations.
+- The chain (:func:`plan_relay`): a search over plate spots (half-box coordinates), each
+  leg an edge from a robot's pick spot to its put spot; fewest legs first, then fewest turns.
+  An edge is only used if every cloud of the leg stays in the room, misses its solid boxes,
+  every other robot's current boxes, the other lying plates and the other robots'
+  reservations. Without a roadmap each robot relays once, at the roll it stands at; with one
+  (``RelaySettings.turns``) a robot may turn on its own site between its legs (a walk of
+  :func:`roombots.room.walk.plan_walk` to the same box with another roll, the plate and the
+  others solid), so it can relay several times: both hand-overs turn the plate to the
+  robot's left, and only a robot that turns between two of them moves it straight on.
 - Outcome, a value (:class:`RelayPlan`): ``planned`` (the legs, each with its steps), or
   ``wait`` (a chain exists only through other robots' reservations: ``waiting_for``), or
   ``no_chain`` with ``why``: ``too_few_robots`` (no robot able to relay, or not enough of
@@ -544,9 +548,10 @@ def plan_relay(room: Room, robots: Sequence[RobotLike], reservations: Sequence[R
         return None
 
     def turn_walk(e: _Edge, site_from: tuple[int, ...], spot: Spot
-                  ) -> tuple[dict[str, Any], ...] | None:
+                  ) -> tuple[tuple[dict[str, Any], ...], float] | None:
         """The walk turning ``e``'s robot from ``site_from`` to ``e.site`` (the plate lying
-        at ``spot``, the other robots, plates and reservations solid), or None."""
+        at ``spot``, the other robots, plates and reservations solid) and its duration (s,
+        locks included), or None."""
         assert roadmap is not None
         me = int(e.robot.id)
         blocked: set[int] = set(box_keys(spot_boxes(spot, room), room.shape))
@@ -564,7 +569,7 @@ def plan_relay(room: Room, robots: Sequence[RobotLike], reservations: Sequence[R
                         settings.turn_walk, cloud_settings)
         if not res.found:
             return None
-        return walk_steps(res, roadmap.connection, room.shape)
+        return walk_steps(res, roadmap.connection, room.shape), float(res.duration_s)
 
     def ok(i: int, mode: str) -> bool:
         if mode == "geometry":
@@ -595,8 +600,7 @@ def plan_relay(room: Room, robots: Sequence[RobotLike], reservations: Sequence[R
                                          f"to {e.roll} with the plate at {list(e.pick)}")
                     failed = True
                     break
-                prefix = walk
-                extra_s = float(sum(float(st.get("duration_s", 0.0)) for st in walk))
+                prefix, extra_s = walk
             sites[rid] = tuple(e.site)
             legs.append(RelayLeg(rid, e.variant, e.pick, e.put,
                                  _leg_steps(e, tpl, room, plate, prefix),
