@@ -104,6 +104,8 @@ class RelaySettings:
     turn and searches again)."""
     turn_walk: WalkSettings = field(default_factory=lambda: WalkSettings(max_ms=5_000.0))
     """The walk planner's bounds for one turn."""
+    max_states: int = 200_000
+    """The chain search stops after expanding this many states (then: no chain found)."""
     plate_method: str = "vc"
     """The plate approach of the hand-over programs (``ProgramSettings.plate_method``)."""
 
@@ -504,7 +506,10 @@ def plan_relay(room: Room, robots: Sequence[RobotLike], reservations: Sequence[R
             verdict[i] = check(edges[i])
         return verdict[i]
 
-    order = [int(r.id) for r in cands]
+    order = {int(r.id): x for x, r in enumerate(cands)}
+    by_pick: dict[tuple[int, int, int], list[int]] = {}
+    for i, e in enumerate(edges):
+        by_pick.setdefault(_skey(e.pick), []).append(i)
     start_rolls = tuple(int(check_site(list(r.site))[6]) for r in cands)
     bad_turns: set[tuple[int, int, int, tuple[int, int, int]]] = set()
 
@@ -516,8 +521,12 @@ def plan_relay(room: Room, robots: Sequence[RobotLike], reservations: Sequence[R
                          tuple[int, ...]]] = [(0, 0, 0, _skey(start), start_rolls, ())]
         seen: set[tuple[tuple[int, int, int], tuple[int, ...], frozenset[int]]] = set()
         tick = 0
+        expanded = 0
         while heap:
             n_legs, n_turns, _, spot, rolls, path_t = heapq.heappop(heap)
+            expanded += 1
+            if expanded > settings.max_states:
+                return None
             if spot == goal and (forced is None or len(path_t) == len(forced)):
                 return list(path_t)
             used = frozenset(int(edges[i].robot.id) for i in path_t)
@@ -527,15 +536,14 @@ def plan_relay(room: Room, robots: Sequence[RobotLike], reservations: Sequence[R
             seen.add(key)
             if len(path_t) >= (settings.max_legs if forced is None else len(forced)):
                 continue
-            for i, e in enumerate(edges):
+            for i in by_pick.get(spot, ()):
+                e = edges[i]
                 rid = int(e.robot.id)
-                if _skey(e.pick) != spot:
-                    continue
                 if forced is not None and rid != forced[len(path_t)]:
                     continue
                 if not turning and rid in used:
                     continue
-                x = order.index(rid)
+                x = order[rid]
                 turn = int(rolls[x] != e.roll)
                 if turn and (rid, rolls[x], e.roll, spot) in bad_turns:
                     continue
