@@ -31,28 +31,47 @@ Newton/Levenberg–Marquardt projection onto the constraint manifold is solved p
    ones (exact slab-to-ball distance with the motion between samples bounded).
 
 Statuses (:class:`LiftStatus`) say why a lift is impossible; bad input is a ``ValueError``.
+
+Modules: :mod:`roombots.room.lift_chain` (the settings, statuses, one arm's chain, the Newton
+projection, the servo law), :mod:`roombots.room.lift_kernel` (their compiled kernels),
+:mod:`roombots.room.lift_checks` (the clouds and collision checks), this one (the solver, the
+result and its JSON view; the names of the other two are re-exported here), and
+:mod:`roombots.room.lift_regrip` (a lift in legs with walks between them).
 """
 
 from __future__ import annotations
 
-import enum
 import math
 import time
-from dataclasses import dataclass, field, replace
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial.transform import Rotation
 
 from roombots import model
-from roombots.clouds.api import DEFAULT_CLOUD, Attachment, CloudSettings, compute_clouds
-from roombots.model.constants import BOX, Connection, FloatArray, IntArray
-from roombots.model.ik import IKSettings, IKStatus, jacobian, solve_ik
-from roombots.model.kinematics import CONNECTOR2SUB, forward_kinematics, submodule_poses
-from roombots.model.motion import DEFAULT_MOTION, MotionSettings, simulate_moves
-from roombots.room import lift_kernel
-from roombots.room.footholds import Fixed, Foothold, cloud2world, connector2world
+from roombots.model.constants import BOX, FloatArray
+from roombots.model.ik import IKSettings, IKStatus, solve_ik
+from roombots.model.motion import simulate_moves
+from roombots.room.lift_chain import (
+    _K_CONTINUE,
+    DEFAULT_LIFT,
+    GOAL_ANGLE_ERROR,
+    GOAL_POSITION_ERROR,
+    Arm,
+    CloudChunk,
+    LiftRobot,
+    LiftSettings,
+    LiftStatus,
+    PhaseRecord,
+    frame_errors,
+    newton,
+    newton_reference,
+    rotvec,
+    servo_goals,
+    track_goals,
+    track_goals_reference,
+)
+from roombots.room.lift_checks import _clouds, _plate_clearance, obb_gap, plate_attachment
 from roombots.room.lift_plate import LargePlate, PlateSegment, grip2connector
 from roombots.room.lift_program import (
     LiftInstruction,
@@ -61,312 +80,15 @@ from roombots.room.lift_program import (
 )
 from roombots.room.room import Room
 
-_K_NEWTON: Any = lift_kernel.newton_batch
-_K_CONTINUE: Any = lift_kernel.continue_path
-_K_TRACK: Any = lift_kernel.track_goals_kernel
-
-GOAL_POSITION_ERROR: float = 0.001
-"""Issue 16's goal for the constraint error at every servo step (m)."""
-GOAL_ANGLE_ERROR: float = math.radians(0.5)
-"""... and for the angle (rad)."""
-
-
-class LiftStatus(enum.StrEnum):
-    """Outcome of a lift."""
-
-    OK = "ok"
-    OUT_OF_REACH = "out_of_reach"
-    """A plate pose puts a connector where a robot cannot reach (any grip roll)."""
-    NO_CONSISTENT_IK = "no_consistent_ik"
-    """Every pose is reachable, but no grip follows the whole path continuously."""
-    COLLISION = "collision"
-    """A cloud meets the room or the other robot, a self-collision, or the plate meets a
-    body."""
-    VIOLATION = "violation_over_tolerance"
-    """The closed chain opens by more than the grip tolerance at some servo step."""
-
-
-@dataclass(frozen=True)
-class LiftSettings:
-    """Parameters of a cooperative lift (defaults beside them)."""
-
-    connection: Connection = model.DEFAULT_CONNECTION
-    grip_position_tolerance: float = 0.003
-    """A lift whose constraint error exceeds this (m) is refused (the docking tolerance)."""
-    grip_angle_tolerance: float = 0.05
-    """... or this angle (rad)."""
-    newton_tolerance: float = 1e-9
-    """Newton stops when position (m) and angle (rad) residuals are below this."""
-    newton_iterations: int = 12
-    path_step: float = 0.01
-    """Continuation step: largest motion of a plate point within 0.3 m of its centre (m)."""
-    max_joint_jump: float = 0.35
-    """A continuation step that turns a joint by more than this (rad) is a branch jump."""
-    speed_fraction: float = 0.8
-    """The fastest servo turns at this fraction of its maximum speed."""
-    approach_height: float = 0.02
-    """The approach comes down onto the plate connector from this height (m)."""
-    motion: MotionSettings = field(default_factory=lambda: DEFAULT_MOTION)
-    cloud: CloudSettings = field(default_factory=lambda: DEFAULT_CLOUD)
-    clouds: bool = True
-    """Compute the clouds and the collision checks (off: kinematics only)."""
-    chunk_steps: int = 16
-    """Servo steps per cloud chunk (the robots are checked against each other per chunk)."""
-    max_duration_s: float = 120.0
-    """A lift longer than this is a ``ValueError`` (checked before the servo steps)."""
-    grab_position: float = 0.006
-    """A robot whose free end is this close (m) to a grip pose already holds it (no
-    approach)."""
-    grab_angle: float = 0.1
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "connection", Connection.parse(self.connection))
-        for name in ("grip_position_tolerance", "grip_angle_tolerance", "newton_tolerance",
-                     "path_step", "max_joint_jump", "approach_height", "max_duration_s",
-                     "grab_position", "grab_angle"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name}: expected a finite number > 0, got {v!r}")
-        if not 0 < self.speed_fraction <= 1:
-            raise ValueError(f"speed_fraction: expected 0 < f <= 1, got {self.speed_fraction}")
-        if not 1 <= self.newton_iterations <= 100:
-            raise ValueError(f"newton_iterations: expected 1..100, got {self.newton_iterations}")
-        if not 1 <= self.chunk_steps <= 1000:
-            raise ValueError(f"chunk_steps: expected 1..1000, got {self.chunk_steps}")
-
-
-DEFAULT_LIFT = LiftSettings()
-
-
-@dataclass(frozen=True)
-class LiftRobot:
-    """One metamodule of the pair: its foothold, its joints at the start (rad, forward
-    order) and, optionally, the plate connector it grips (default: the nearest)."""
-
-    foothold: Foothold
-    q: tuple[float, ...]
-    connector: str | None = None
-
-
-# --- One arm as a forward chain in the room ------------------------------------------------
-
-
-class Arm:
-    """A robot's free end connector as the end of a forward chain placed in the room.
-
-    With C0X held it is the forward chain in ``root2world``; with C3X held it is the
-    forward chain of the reversed joints in ``cloud2world`` (docs/room.md), whose end
-    connector is the held robot's C0X up to a constant rotation ``m``.
-    """
-
-    def __init__(self, foothold: Foothold, connection: Connection) -> None:
-        self.foothold = foothold
-        self.connection = connection
-        self.reversed = foothold.fixed is Fixed.C3X
-        self.base = cloud2world(foothold).matrix()
-        self.free_connector = (model.ROOT_CONNECTOR_INDEX if self.reversed
-                               else model.END_CONNECTOR_INDEX)
-        self.m = np.eye(4)
-        if self.reversed:
-            q = np.array([[0.3, -0.7, 1.1, 0.2, 0.5, -0.4]])
-            held = connector2world(foothold, q, connection, model.ROOT_CONNECTOR_INDEX)[0]
-            mirror = self.base @ forward_kinematics(q[:, ::-1], connection).end_transform()[0]
-            m = np.linalg.inv(mirror) @ held
-            m[np.abs(m) < 1e-9] = 0.0
-            assert np.abs(m[:3, 3]).max() < 1e-9 and np.abs(np.abs(m[:3, :3]).sum(0) - 1
-                                                              ).max() < 1e-9
-            self.m = np.round(m)
-
-    def chain_q(self, q: FloatArray) -> FloatArray:
-        return q[..., ::-1] if self.reversed else q
-
-    def frames(self, q: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Free connector frames (N, 4, 4) in the room, and the chain's submodule poses."""
-        qc = np.ascontiguousarray(self.chain_q(np.atleast_2d(q)))
-        rot, centre = submodule_poses(qc, self.connection)
-        r_end = rot[:, 7] @ CONNECTOR2SUB[model.END_CONNECTOR_INDEX]
-        p_end = centre[:, 7] + model.HALF_CUBE * r_end[:, :, 0]
-        t = np.zeros((len(qc), 4, 4))
-        t[:, :3, :3] = r_end
-        t[:, :3, 3] = p_end
-        t[:, 3, 3] = 1.0
-        return self.base[None] @ t @ self.m[None], rot, centre
-
-    def jacobian_world(self, rot: FloatArray, centre: FloatArray, p_end_root: FloatArray
-                       ) -> FloatArray:
-        """Geometric Jacobian (N, 6, 6) in the room, columns in forward joint order."""
-        j = jacobian(rot, centre, p_end_root)
-        r = self.base[:3, :3]
-        j = np.concatenate([r @ j[:, :3], r @ j[:, 3:]], axis=1)
-        return j[:, :, ::-1] if self.reversed else j
-
-    def target_root(self, target2world: FloatArray) -> FloatArray:
-        """A free-connector target (4, 4) as an end-connector target of the chain's root."""
-        out: FloatArray = np.linalg.inv(self.base) @ target2world @ np.linalg.inv(self.m)
-        return out
-
-    def q_from_chain(self, q: FloatArray) -> FloatArray:
-        return q[::-1].copy() if self.reversed else q.copy()
-
-    def kernel_args(self) -> tuple[Any, ...]:
-        """The arm's constant arguments of the compiled kernels (:mod:`lift_kernel`)."""
-        return (np.ascontiguousarray(self.base), np.ascontiguousarray(self.m),
-                *lift_kernel.arm_constants(self.connection.roll))
-
-
-def frame_errors(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Position distances (N,) and rotation angles (N,) between frames (N, 4, 4)."""
-    pos = np.linalg.norm(a[:, :3, 3] - b[:, :3, 3], axis=1)
-    rel = np.einsum("nji,njk->nik", a[:, :3, :3], b[:, :3, :3])
-    cos = (np.trace(rel, axis1=1, axis2=2) - 1.0) / 2.0
-    return pos, np.arccos(np.clip(cos, -1.0, 1.0))
-
-
-def rotvec(r: FloatArray) -> FloatArray:
-    """Rotation vectors (N, 3) of rotations (N, 3, 3) (angles below π; scipy near π)."""
-    cos = np.clip((np.trace(r, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
-    angle = np.arccos(cos)
-    axis = np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0],
-                     r[:, 1, 0] - r[:, 0, 1]], axis=1)
-    sin = np.sin(angle)
-    out = np.empty_like(axis)
-    small = angle < 1e-6
-    out[small] = axis[small] / 2.0
-    big = angle > math.pi - 1e-3
-    mid = ~small & ~big
-    out[mid] = axis[mid] * (angle[mid] / (2.0 * sin[mid]))[:, None]
-    if big.any():
-        out[big] = Rotation.from_matrix(r[big]).as_rotvec()
-    return out
-
-
-def newton(arm: Arm, targets: FloatArray, q0: FloatArray, settings: LiftSettings
-           ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Project joint vectors (N, 6) onto ``free connector = target`` (N, 4, 4) by damped
-    Newton; returns q (N, 6), position (N,) and angle (N,) residuals. Compiled
-    (:func:`roombots.room.lift_kernel.newton_batch`), the arithmetic of
-    :func:`newton_reference`."""
-    qc0 = np.ascontiguousarray(arm.chain_q(np.atleast_2d(np.asarray(q0, dtype=np.float64))))
-    qc, pe, ae = _K_NEWTON(
-        qc0, np.ascontiguousarray(targets, dtype=np.float64), *arm.kernel_args(),
-        settings.newton_tolerance, settings.newton_iterations)
-    return np.ascontiguousarray(arm.chain_q(qc)), pe, ae
-
-
-def newton_reference(arm: Arm, targets: FloatArray, q0: FloatArray, settings: LiftSettings
-                     ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """:func:`newton` in numpy, batched over the samples (the reference of the kernel)."""
-    q = np.array(q0, dtype=np.float64, copy=True)
-    eye = np.eye(6)
-    pe = ae = np.full(len(q), np.inf)
-    for _ in range(settings.newton_iterations + 1):
-        t, rot, centre = arm.frames(q)
-        e_pos = targets[:, :3, 3] - t[:, :3, 3]
-        rel = targets[:, :3, :3] @ t[:, :3, :3].swapaxes(1, 2)
-        e_rot = rotvec(rel)
-        pe = np.linalg.norm(e_pos, axis=1)
-        ae = np.linalg.norm(e_rot, axis=1)
-        active = (pe > settings.newton_tolerance) | (ae > settings.newton_tolerance)
-        if not active.any():
-            break
-        idx = np.nonzero(active)[0]
-        p_end_root = centre[idx, 7] + model.HALF_CUBE * (rot[idx, 7] @ CONNECTOR2SUB[
-            model.END_CONNECTOR_INDEX])[:, :, 0]
-        jac = arm.jacobian_world(rot[idx], centre[idx], p_end_root)
-        e = np.concatenate([e_pos[idx], e_rot[idx]], axis=1)
-        jjt = jac @ jac.swapaxes(1, 2) + 1e-10 * eye
-        step = (jac.swapaxes(1, 2) @ np.linalg.solve(jjt, e[:, :, None]))[:, :, 0]
-        norm = np.abs(step).max(axis=1, keepdims=True)
-        q[idx] += step * np.minimum(1.0, 0.5 / np.maximum(norm, 1e-300))
-    return q, pe, ae
-
-
-# --- Servo law on a goal stream -----------------------------------------------------------
-
-
-def servo_goals(q: FloatArray, motion: MotionSettings = DEFAULT_MOTION) -> FloatArray:
-    """Servo goals (T, ..., 6) that make the position-servo law land on the samples ``q``
-    (T, ..., 6) one step later: ``g_k = q_k + (q_{k+1} - q_k) / (P·dt)``; a joint that moves
-    less than the arrival tolerance gets its next sample as the goal (it snaps onto it).
-    The last goal is the last sample."""
-    g = q.copy()
-    dq = np.diff(q, axis=0)
-    ff = q[:-1] + dq / (motion.p_gain * motion.dt)
-    small = np.abs(dq) < motion.arrival_tolerance
-    g[:-1] = np.where(small, q[1:], ff)
-    return g
-
-
-def track_goals(q0: FloatArray, goals: FloatArray, motion: MotionSettings = DEFAULT_MOTION
-                ) -> FloatArray:
-    """The servo law run on a goal stream: samples (T, ..., 6) from ``q0`` (..., 6), one
-    16 ms step per goal (each step ``v = P·(goal - q)`` clipped to the maximum speed, and
-    to the acceleration limit if one is set; a servo within the arrival tolerance snaps onto
-    its goal), as in :func:`roombots.model.motion.simulate_moves`. Compiled
-    (:func:`roombots.room.lift_kernel.track_goals_kernel`); :func:`track_goals_reference` is
-    the numpy form."""
-    cur = np.asarray(q0, dtype=np.float64)
-    g = np.ascontiguousarray(goals, dtype=np.float64).reshape(len(goals), -1, 6)
-    out = _K_TRACK(
-        np.ascontiguousarray(cur.reshape(-1, 6)), g,
-        np.ascontiguousarray(np.broadcast_to(model.MAX_SPEED, (6,)), dtype=np.float64),
-        float(motion.p_gain), float(motion.dt), float(motion.arrival_tolerance),
-        -1.0 if motion.acceleration is None else float(motion.acceleration))
-    return np.asarray(out.reshape(len(goals), *cur.shape))
-
-
-def track_goals_reference(q0: FloatArray, goals: FloatArray, motion: MotionSettings = DEFAULT_MOTION
-                ) -> FloatArray:
-    """The servo law run on a goal stream: samples (T, ..., 6) from ``q0`` (..., 6), one
-    16 ms step per goal (each step ``v = P·(goal - q)`` clipped to the maximum speed, and
-    to the acceleration limit if one is set; a servo within the arrival tolerance snaps onto
-    its goal), as in :func:`roombots.model.motion.simulate_moves` (numpy reference)."""
-    vmax = model.MAX_SPEED
-    cur = np.array(q0, dtype=np.float64, copy=True)
-    v = np.zeros_like(cur)
-    out = np.empty((len(goals), *cur.shape))
-    out[0] = cur
-    for k in range(len(goals) - 1):
-        g = goals[k]
-        arrived = np.abs(g - cur) < motion.arrival_tolerance
-        v_new = np.clip(motion.p_gain * (g - cur), -vmax, vmax)
-        if motion.acceleration is not None:
-            dv = motion.acceleration * motion.dt
-            v_new = np.clip(v_new, v - dv, v + dv)
-        v = np.where(arrived, 0.0, v_new)
-        cur = np.where(arrived, g, cur + v * motion.dt)
-        near = np.abs(g - cur) < motion.arrival_tolerance
-        if motion.acceleration is not None:
-            near &= np.abs(v) <= motion.acceleration * motion.dt + 1e-12
-        cur = np.where(near, g, cur)
-        out[k + 1] = cur
-    return out
-
+__all__ = [
+    "DEFAULT_LIFT", "GOAL_ANGLE_ERROR", "GOAL_POSITION_ERROR", "Arm", "CloudChunk", "LiftResult",
+    "LiftRobot", "LiftSettings", "LiftStatus", "PhaseRecord", "continue_reference",
+    "frame_errors", "lift_result_to_dict", "newton", "newton_reference", "obb_gap",
+    "plan_lift", "plate_attachment", "program_segments", "rotvec", "servo_goals",
+    "track_goals", "track_goals_reference",
+]
 
 # --- Result ---------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class PhaseRecord:
-    """One phase of the lift: ``approach``, ``lock``, a plate leg, ``unlock``, ``depart``."""
-
-    name: str
-    start: int
-    """First servo step index."""
-    end: int
-    """Last servo step index (inclusive)."""
-    line: int | None = None
-
-
-@dataclass(frozen=True)
-class CloudChunk:
-    """The clouds of servo steps ``start..end`` in the room: each robot's body (M, 3) and
-    the plate's boxes (swept while held, lying otherwise)."""
-
-    start: int
-    end: int
-    robots: tuple[IntArray, IntArray]
-    plate: IntArray
 
 
 @dataclass(frozen=True)
@@ -836,170 +558,6 @@ def _mid_poses(poses: FloatArray) -> FloatArray:
     return out
 
 
-def plate_attachment(plate: LargePlate, arm: Arm, connector: str, roll: int) -> Attachment:
-    """The plate as a box carried by the chain's end connector (the kernel's connector 17 of
-    the forward chain serving the arm), for :func:`compute_clouds`."""
-    # plate frame in the gripping connector's frame, then in the chain's end frame
-    plate2grip = np.linalg.inv(plate.connector2plate(connector) @ grip2connector(roll))
-    plate2end = arm.m @ plate2grip
-    r = plate2end[:3, :3]
-    half = np.abs(r) @ plate.half_extents
-    centre = plate2end[:3, 3] + r @ np.array([-plate.thickness / 2, 0.0, 0.0])
-    return Attachment(model.END_CONNECTOR_INDEX, (float(half[0]), float(half[1]),
-                                                  float(half[2])),
-                      (float(centre[0]), float(centre[1]), float(centre[2])))
-
-
-def _chunks(total: int, phases: tuple[PhaseRecord, ...] | list[PhaseRecord], size: int
-            ) -> list[tuple[int, int]]:
-    out = []
-    for ph in phases:
-        a = ph.start
-        while a < ph.end:
-            b = min(ph.end, a + size)
-            out.append((a, b))
-            a = b
-    return out or [(0, max(0, total - 1))]
-
-
-def _clouds(room: Room, plate: LargePlate, robots: tuple[LiftRobot, LiftRobot],
-            arms: list[Arm], q: FloatArray, plate_poses: FloatArray,
-            phases: list[PhaseRecord], grip: tuple[int, int], names: list[str],
-            rolls: tuple[int, int], settings: LiftSettings
-            ) -> tuple[list[CloudChunk], list[str]]:
-    conn = settings.connection
-    # Each leg is one servo step, during which every joint turns at a constant speed: the
-    # law with P = 1/dt lands on the next sample in one step, linearly (as the servos do).
-    step_law = MotionSettings(p_gain=1.0 / settings.motion.dt, dt=settings.motion.dt,
-                              arrival_tolerance=1e-12)
-    cloud_settings = replace(settings.cloud, motion=step_law)
-    placements = [cloud2world(r.foothold) for r in robots]
-    att = (plate_attachment(plate, arms[0], names[0], rolls[0]),)
-    collisions: list[str] = []
-    chunks: list[CloudChunk] = []
-    lying_start = plate.boxes(plate_poses[0])
-    lying_end = plate.boxes(plate_poses[-1])
-    for a, b in _chunks(len(q), phases, settings.chunk_steps):
-        bodies = []
-        for i in range(2):
-            qc = arms[i].chain_q(q[a:b + 1, i])
-            legs = compute_clouds(qc[:-1], qc[1:], conn, cloud_settings)
-            boxes = np.unique(np.concatenate([c.boxes for c in legs]), axis=0)
-            for c in legs:
-                if c.self_collision is not None:
-                    collisions.append(f"robot {i} self-collides (submodules "
-                                      f"{c.self_collision.submodules}) at step {a}")
-                    break
-            bodies.append(placements[i].apply(boxes))
-        held = grip[0] <= a and b <= grip[1] and b > a
-        if held:
-            qc = arms[0].chain_q(q[a:b + 1, 0])
-            legs = compute_clouds(qc[:-1], qc[1:], conn, cloud_settings, att)
-            with_plate = placements[0].apply(np.unique(np.concatenate(
-                [c.boxes for c in legs]), axis=0))
-            plate_boxes = _minus(with_plate, bodies[0])
-        else:
-            plate_boxes = lying_start if a < grip[0] else lying_end
-            with_plate = bodies[0]
-        chunks.append(CloudChunk(a, b, (bodies[0], bodies[1]), plate_boxes))
-        for name, boxes in (("robot 0", bodies[0]), ("robot 1", bodies[1]),
-                            ("the plate", with_plate if held else np.zeros((0, 3), int))):
-            hit = _solid_hits(room, boxes)
-            if len(hit):
-                collisions.append(f"{name} enters solid box {hit[0].tolist()} of the room "
-                                  f"(steps {a}..{b})")
-        common = _intersect(bodies[0], bodies[1])
-        if len(common):
-            collisions.append(f"the robots meet in box {common[0].tolist()} (steps {a}..{b})")
-    return chunks, collisions
-
-
-def _solid_hits(room: Room, boxes: IntArray) -> IntArray:
-    if len(boxes) == 0:
-        return boxes
-    bad = ~room.contains(boxes) | room.is_solid(boxes)
-    out: IntArray = boxes[bad]
-    return out
-
-
-def _intersect(a: IntArray, b: IntArray) -> IntArray:
-    if len(a) == 0 or len(b) == 0:
-        return np.zeros((0, 3), dtype=np.int64)
-    sb = {tuple(x) for x in b.tolist()}
-    return np.array([x for x in a.tolist() if tuple(x) in sb], dtype=np.int64).reshape(-1, 3)
-
-
-def _minus(a: IntArray, b: IntArray) -> IntArray:
-    sb = {tuple(x) for x in b.tolist()}
-    return np.array([x for x in a.tolist() if tuple(x) not in sb], dtype=np.int64).reshape(-1, 3)
-
-
-def obb_gap(c1: FloatArray, r1: FloatArray, h1: FloatArray, c2: FloatArray, r2: FloatArray,
-            h2: FloatArray) -> FloatArray:
-    """A lower bound on the distance between oriented boxes (separating-axis test over the
-    15 axes; negative or 0 when they overlap): centres (N, 3), rotations (N, 3, 3) (columns =
-    axes), half extents (N, 3). Returns (N,)."""
-    a1 = r1.swapaxes(1, 2)
-    a2 = r2.swapaxes(1, 2)
-    cross = np.cross(a1[:, :, None, :], a2[:, None, :, :]).reshape(len(c1), 9, 3)
-    axes = np.concatenate([a1, a2, cross], axis=1)
-    norm = np.linalg.norm(axes, axis=2)
-    valid = norm > 1e-9
-    axes = axes / np.where(valid, norm, 1.0)[:, :, None]
-    d = np.abs(np.einsum("nad,nd->na", axes, c2 - c1))
-    e1 = np.einsum("nab,nb->na", np.abs(axes @ r1), h1)
-    e2 = np.einsum("nab,nb->na", np.abs(axes @ r2), h2)
-    gap = np.where(valid, d - e1 - e2, -np.inf)
-    out: FloatArray = gap.max(axis=1)
-    return out
-
-
-def _plate_clearance(plate: LargePlate, arms: list[Arm], q: FloatArray,
-                     plate_poses: FloatArray, phases: list[PhaseRecord],
-                     grip: tuple[int, int]) -> list[str]:
-    """Exact clearance of the plate to every submodule (each inside its cube and its ball)
-    of both robots but a robot's gripping element from its descent to its departure, with
-    the motion between samples bounded (a submodule point moves at most ``Σ|Δq|·4·BOX``, a
-    plate point at most ``|Δp| + |Δθ|·r``)."""
-    out: list[str] = []
-    half = plate.half_extents
-    radius = float(np.linalg.norm(half))
-    contact_from = next((ph.start for ph in phases if ph.name in ("descend", "grip")), 0)
-    t_n = len(q)
-    dp = np.linalg.norm(np.diff(plate_poses[:, :3, 3], axis=0), axis=1)
-    rel = np.einsum("tji,tjk->tik", plate_poses[:-1, :3, :3], plate_poses[1:, :3, :3])
-    dth = np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1))
-    centre_pl = plate_poses[:, :3, 3] - plate_poses[:, :3, 0] * plate.thickness / 2
-    for i in range(2):
-        _t, rot, centre = arms[i].frames(q[:, i])
-        base = arms[i].base
-        rot_w = base[:3, :3][None, None] @ rot  # (T, 8, 3, 3)
-        cen_w = np.einsum("ab,tkb->tka", base[:3, :3], centre) + base[:3, 3]
-        move = np.abs(np.diff(q[:, i], axis=0)).sum(axis=1) * 4 * BOX + dp + dth * radius
-        margin = np.zeros(t_n)
-        margin[:-1] = np.maximum(margin[:-1], move / 2)
-        margin[1:] = np.maximum(margin[1:], move / 2)
-        # ball gap
-        local = np.einsum("tji,tkj->tki", plate_poses[:, :3, :3], cen_w - centre_pl[:, None, :])
-        excess = np.maximum(np.abs(local) - half[None, None, :], 0.0)
-        ball = np.linalg.norm(excess, axis=2) - model.BALL_RADIUS  # (T, 8)
-        cube = obb_gap(cen_w.reshape(-1, 3), rot_w.reshape(-1, 3, 3),
-                       np.full((t_n * 8, 3), model.HALF_CUBE),
-                       np.repeat(centre_pl, 8, axis=0),
-                       np.repeat(plate_poses[:, :3, :3], 8, axis=0),
-                       np.tile(half, (t_n * 8, 1))).reshape(t_n, 8)
-        gap = np.maximum(ball, cube) - margin[:, None]
-        contact = np.zeros(gap.shape, dtype=bool)
-        contact[contact_from:, 6:] = True  # the chain's last element holds the plate
-        bad = (gap < 0) & ~contact
-        if bad.any():
-            t, k = np.argwhere(bad)[0]
-            out.append(f"robot {i}'s submodule {k if not arms[i].reversed else 7 - k} meets "
-                       f"the plate at step {t} (gap {gap[t, k] * 1e3:.2f} mm with the motion "
-                       f"bound)")
-    return out
-
-
 # --- JSON view ----------------------------------------------------------------------------
 
 
@@ -1037,3 +595,4 @@ def lift_result_to_dict(result: LiftResult, units: str = "move",
         "program": result.program,
         "solve_time_s": result.solve_time_s,
     }
+
