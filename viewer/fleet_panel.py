@@ -67,15 +67,16 @@ class FleetDemo:
 
 
 def fleet_demo() -> FleetDemo:
-    """A 10 × 12 × 5 room (a floor of grid plates; a walk in it plans in about a second) and
-    4 robots in lanes 3 boxes apart, each sent across the room (7 boxes), the outer two
-    east, the inner two west: their swept boxes spill into the neighbouring lanes, so some
-    wait for others' reservations."""
-    room = builders.floor(Room.empty((10, 12, 5), "fleet-demo"))
+    """A 10 × 14 × 5 room (a floor of grid plates; a walk in it plans in about a second) and
+    4 robots sent across the room (7 boxes) at once, the outer two east, the inner two west.
+    A walk west ends lying 3 boxes towards +y (the east walks: 1 box), so the lanes are 3 or
+    4 boxes apart: no robot's end pose covers another's goal, while their swept boxes spill
+    into the neighbouring lanes on the way (some wait for the others' reservations)."""
+    room = builders.floor(Room.empty((10, 14, 5), "fleet-demo"))
     robots = (("east-1", _floor_site(1, 1), _floor_site(8, 1)),
               ("west-4", _floor_site(8, 4), _floor_site(1, 4)),
-              ("west-7", _floor_site(8, 7), _floor_site(1, 7)),
-              ("east-10", _floor_site(1, 10), _floor_site(8, 10)))
+              ("west-8", _floor_site(8, 8), _floor_site(1, 8)),
+              ("east-12", _floor_site(1, 12), _floor_site(8, 12)))
     return FleetDemo(room, robots)
 
 
@@ -236,7 +237,7 @@ class FleetPanel:
                                              if f"{self.settings.speed:g}x" in
                                              ("1x", "2x", "4x", "8x", "16x") else "4x")
             self.demo_btn = gui.add_button(
-                "Fleet demo", color="teal", hint="Create room 'fleet-demo' (10 × 12 × 5), add "
+                "Fleet demo", color="teal", hint="Create room 'fleet-demo' (10 × 14 × 5), add "
                 "4 robots and send them across the room at once, simulated")
             self.result_md = gui.add_markdown("")
         self.follow_btn.on_click(lambda _: self._run(lambda: self.follow(self.room_txt.value)))
@@ -294,7 +295,7 @@ class FleetPanel:
         self.view = LiveRoomView(self.scene)
         self.room = room
         self._apply(state)
-        self.scene.frame_camera(clients=True)
+        self.frame_camera()
         self._show_main(False)
         self._stop.clear()
         self.follower = EventFollower(self.rooms, room, self._on_event,
@@ -303,6 +304,31 @@ class FleetPanel:
                                            daemon=True)
         self._refresher.start()
         return state
+
+    def frame_camera(self, shift: float = 0.3) -> None:
+        """Look at the followed room from the front right, for new browsers and the
+        connected ones; the room is drawn ``shift`` × its diagonal left of the picture's
+        centre (the GUI panel covers the right of the page)."""
+        if self.scene is None or self.scene.handle is None:
+            return
+        size = np.asarray(self.scene.handle.room.shape, dtype=np.float64) * BOX
+        centre = self.scene.origin + 0.5 * size - 0.5 * BOX
+        centre[2] = self.scene.origin[2] + 0.2 * size[2]
+        span = float(np.linalg.norm(size))
+        back = np.array([0.45, -0.85, 0.8]) / np.linalg.norm([0.45, -0.85, 0.8])
+        right = np.cross(-back, np.array([0.0, 0.0, 1.0]))
+        right /= np.linalg.norm(right)
+        look = centre + shift * span * right
+        pos = look + 1.05 * span * back
+        cam = self.server.initial_camera
+        cam.position = tuple(pos)
+        cam.look_at = tuple(look)
+        cam.up = (0.0, 0.0, 1.0)
+        for client in self.server.get_clients().values():
+            # a client's position moves its look_at too: the position first, then look_at
+            client.camera.position = tuple(pos)
+            client.camera.look_at = tuple(look)
+            client.camera.up_direction = (0.0, 0.0, 1.0)
 
     def unfollow(self) -> None:
         """Stop following (the drawing stays)."""

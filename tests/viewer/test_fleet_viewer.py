@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -115,7 +116,8 @@ def test_the_panel_follows_the_event_stream(panel: FleetPanel,
                       json={"name": "a", "site": site(3, 3), "q": [0] * 6})
         assert r.status_code == 200, r.text
         a, token = r.json()["id"], r.json()["token"]
-        wait_for(lambda: f"robot-{a}" in scene.robots, 30.0, "the new robot drawn")
+        wait_for(lambda: f"robot-{a}" in scene.robots and f"robot-{a}" in scene.marks, 30.0,
+                 "the new robot drawn")
         drawn = scene.robots[f"robot-{a}"]
         assert drawn.foothold.site == tuple(site(3, 3))
         # the I shape stands in boxes (3, 3, 1..4): the submodule centres say so
@@ -173,10 +175,14 @@ def test_the_fleet_demo_runs_to_completion(panel: FleetPanel,
     assert len(sim.robots) == len(demo.robots) == 4
     # watch the scene while they walk: several reservations drawn at once, in their colours
     most = 0
+    between = False  # a robot drawn between two milestones (a move in progress)
     while sim.running:
         assert panel.scene is not None
         drawn = [n for n in list(panel.scene.box_sets) if n.startswith("reservation-")]
         most = max(most, len(drawn))
+        for shown in list(panel.scene.robots.values()):
+            q = model.move_from_rad(shown.q)
+            between |= bool(np.abs(q - np.rint(q)).max() > 0.05)
         if not sim.wait(0.05) and panel.last_error is not None:
             pytest.fail(panel.last_error)
         if len([r for r in sim.robots if r.status == "gave_up"]):
@@ -186,6 +192,7 @@ def test_the_fleet_demo_runs_to_completion(panel: FleetPanel,
     assert all(s[0] == "done" for s in statuses.values()), "\n".join(
         f"{k}: {v}" for k, v in statuses.items())
     assert most >= 2, "the robots never held reservations at the same time"
+    assert between, "no robot was drawn moving between two reports"
     final = panel.rooms.state(room)
     assert final.reservations == ()
     for rb, (_, start, goal) in zip(sim.robots, demo.robots, strict=True):
@@ -249,13 +256,32 @@ def test_the_fleet_demo_in_the_browser(fleet_supervisor: FleetSupervisor, browse
         sim = app.fleet.simulators[-1]
         scene = app.fleet.scene
         assert scene is not None
-        # wait until at least 3 robots hold reservations at once, then freeze the robots
-        wait_for(lambda: len([n for n in scene.box_sets if n.startswith("reservation-")]) >= 3,
-                 120.0, "three reservations drawn at once")
-        page.get_by_text("Fleet demo: 4 robots").wait_for(timeout=30_000)
-        png = browser.screenshot(page, tmp_path / "fleet_demo.png", settle_ms=1200)
-        drawn = sorted(n for n in scene.box_sets if n.startswith("reservation-"))
+        # when 2 robots hold reservations at once and are in a move, stop driving them: the
+        # reservations stay (until their leases run out); the picture is taken once the
+        # software renderer has drawn the boxes (new nodes can take seconds under load)
+        def reserved() -> list[str]:
+            return sorted(n for n in scene.box_sets if n.startswith("reservation-"))
+
+        for _ in range(20):
+            wait_for(lambda: len(reserved()) >= 2 and len(sim.poses()) >= 2, 180.0,
+                     "two robots moving in their reservations")
+            time.sleep(1.5)  # a quarter of a 5.6 s move at 1x
+            if len(reserved()) >= 2 and len(sim.poses()) >= 2:
+                break
         sim.stop()
+        assert not sim.running
+        page.get_by_text("Fleet demo: 4 robots").wait_for(timeout=30_000)
+        state = app.fleet.rooms.state(sim.room)
+        view = app.fleet.view
+        assert view is not None
+        wait_for(lambda: view.state is not None and view.state.last_event >= state.last_event,
+                 30.0, "the state drawn")
+        assert view.state is not None
+        drawn = reserved()
+        assert drawn == sorted(f"reservation-{r.robot}" for r in view.state.reservations)
+        assert len(drawn) >= 2
+        app.fleet.frame_camera()
+        png = browser.screenshot(page, tmp_path / "fleet_demo.png", settle_ms=6000)
     finally:
         handle.stop()
     keep = os.environ.get("ROOMBOTS_FLEET_SCREENSHOT")
@@ -263,14 +289,19 @@ def test_the_fleet_demo_in_the_browser(fleet_supervisor: FleetSupervisor, browse
         Path(keep).parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(tmp_path / "fleet_demo.png", keep)
     rgb = rgb_of(png)
-    view = rgb[int(0.05 * rgb.shape[0]):, : int(0.7 * rgb.shape[1])]
-    assert view.astype(np.float64).std() > 10.0, "the scene looks blank"
-    assert colour_fraction(view, "blue") > 0.0005, "no module 0 (blue) in the picture"
-    assert colour_fraction(view, "orange") > 0.0005, "no module 1 (orange) in the picture"
-    # the reservations: translucent boxes tinted with their robots' colours
-    tinted = 0
+    picture = rgb[int(0.05 * rgb.shape[0]):, : int(0.7 * rgb.shape[1])]
+    assert picture.astype(np.float64).std() > 10.0, "the scene looks blank"
+    assert colour_fraction(picture, "blue") > 0.0005, "no module 0 (blue) in the picture"
+    assert colour_fraction(picture, "orange") > 0.0005, "no module 1 (orange) in the picture"
+    # the reservations: translucent boxes tinted with their robots' colours (the direction
+    # of a pixel's tint, its colour less its grey part, is the robot colour's)
+    px = picture.reshape(-1, 3).astype(np.float64)
+    tint = px - px.min(axis=1, keepdims=True)
+    strong = tint.max(axis=1) > 25
+    tint_dir = tint[strong] / np.linalg.norm(tint[strong], axis=1, keepdims=True)
+    seen = []
     for name in drawn:
-        c = np.array(robot_colour(int(name.split("-")[1])), dtype=np.int32)
-        near = np.abs(view.astype(np.int32) - (0.3 * c + 0.7 * 200)).max(axis=2) < 28
-        tinted += int(near.mean() > 0.0005)
-    assert tinted >= 2, "the reservations are not in the picture"
+        c = np.asarray(robot_colour(int(name.split("-")[1])), dtype=np.float64)
+        d = (c - c.min()) / np.linalg.norm(c - c.min())
+        seen.append(float((tint_dir @ d > 0.985).sum()) / len(px))
+    assert sum(f > 0.0005 for f in seen) >= 2, f"the reservations are not in the picture: {seen}"
