@@ -18,6 +18,7 @@ from roombots.room.lift_regrip import (
     plate_at_pose,
     split_task,
 )
+from roombots.room.lift_view import regrip_result_to_dict
 
 from .test_lift import PLATE, ROOM, robots
 
@@ -65,3 +66,12 @@ def test_one_leg_when_the_footholds_reach_and_a_refusal_without_a_roadmap() -> N
     assert two.status is LiftStatus.OUT_OF_REACH
     assert "leg 2" in two.reason and "no roadmap" in two.reason
     assert len(two.legs) == 1 and two.legs[0].lift.ok  # the first leg is planned
+    # its JSON view: every leg with its plate and footholds, the largest error over the legs
+    view = regrip_result_to_dict(two, "rad", include_clouds=False)
+    assert view["status"] == "out_of_reach" and view["regrip"] is True
+    assert view["regrips"] == [] and len(view["legs"]) == 1  # type: ignore[arg-type]
+    leg = view["legs"][0]  # type: ignore[index]
+    assert leg["status"] == "ok" and leg["program"] == "lift 0.1\nturn -8\nput\n"
+    assert leg["robots"][0]["site"] == [3, 3, 1, 0, 0, -1, 1]
+    assert np.asarray(leg["trajectory"]["q"]).shape[1:] == (2, 6)
+    assert view["max_constraint_error"]["position_m"] == two.max_position_error  # type: ignore[index]
