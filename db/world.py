@@ -37,7 +37,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, ClassVar, Final
 
 from roombots.room.reservations import Holding, choose_victim, conflicts, find_cycle
 
@@ -178,8 +178,16 @@ def _dump_keys(keys: Sequence[int] | set[int] | frozenset[int]) -> str:
     return json.dumps(sorted(int(k) for k in keys))
 
 
+ProgressHook = Callable[["World", sqlite3.Connection, str, int, int, str, float], None]
+"""(world, transaction, room, robot, step, status, now): run by :meth:`World.progress` in its
+write transaction after the report is applied (``db.relay.on_progress`` registers itself)."""
+
+
 class World:
     """The world database at ``path`` (created with its schema if missing)."""
+
+    progress_hooks: ClassVar[list[ProgressHook]] = []
+    """Run in every progress report's transaction (the relay's auto-advance, ``db/relay.py``)."""
 
     def __init__(self, path: Path | str, lease_s: float = 30.0,
                  clock: Callable[[], float] = time.time, max_replans: int = 3,
@@ -663,6 +671,8 @@ class World:
                     self._release_all(c, room, robot, now)
                     self._set_pose(c, room, robot, pose, "idle", now,
                                    {"failed_at": step, "meets": hit})
+                    for hook in self.progress_hooks:
+                        hook(self, c, room, robot, step, status, now)
                     return {"robot": robot, "state": "idle", "reservation": None}
                 if not mine:
                     raise Conflict(f"robot: {robot} holds no reservation to fail")
@@ -672,6 +682,8 @@ class World:
                         "reservation": v.id, "robot": robot, "boxes": sorted(v.boxes),
                         "state": "failed", "step": step}, now)
                 c.execute("UPDATE robots SET state='failed' WHERE id=?", (robot,))
+                for hook in self.progress_hooks:
+                    hook(self, c, room, robot, step, status, now)
                 return {"robot": robot, "state": "failed",
                         "reservation": self._res_view(mine[0], "failed")}
             if me.state == "stale":
@@ -713,6 +725,8 @@ class World:
                     "state": "active", "step": step, "expires_at": exp}, now)
                 res = {"id": v.id, "boxes": sorted(keep), "steps": [nxt, v.last_step],
                        "expires_at": exp, "plan": v.plan, "state": "active"}
+            for hook in self.progress_hooks:
+                hook(self, c, room, robot, step, status, now)
             return {"robot": robot, "state": state, "reservation": res,
                     "plan_done": finished and v.last_step >= len(steps)}
 

@@ -7,10 +7,14 @@
   (with ``why``), ``done`` (the plate already lies there).
 - ``POST .../tasks/relay/{task}/advance`` (admin, or the token of a robot of the chain): the
   next leg once the one before is done (``granted`` | ``running`` | ``wait`` | ``done``).
+- ``POST .../tasks/relay/{task}/cancel`` or ``DELETE .../tasks/relay/{task}`` (admin): end
+  a running task ``cancelled`` (:func:`db.relay.cancel`).
 - ``GET .../tasks/relay/{task}`` (a reader of the room): the task's state.
 
 The robots report their steps with ``POST .../robots/{id}/progress`` like a walk's; a grab or
-a release step changes the plate in the same transaction.
+a release step changes the plate in the same transaction, and a leg's last step done grants
+the next leg in that transaction too (or it waits, and is granted when the reservation in
+its way is released by its robot's progress); a ``failed`` step fails the task.
 """
 
 from __future__ import annotations
@@ -83,12 +87,22 @@ class RelayOut(BaseModel):
 
 class AdvanceOut(BaseModel):
     task: int
-    status: Literal["granted", "running", "wait", "done"]
+    status: Literal["granted", "running", "wait", "done", "failed", "cancelled"]
     leg: int
     robot: int | None
     plan: int | None
     reservation: dict[str, Any] | None
     waiting_for: list[int]
+    reason: str
+
+
+class CancelOut(BaseModel):
+    task: int
+    state: Literal["cancelled"]
+    plate: int
+    leg: int
+    carrier: int | None = Field(description="the robot that carries the plate (it stays "
+                                "with it), or null: the plate lies, no longer claimed")
     reason: str
 
 
@@ -180,3 +194,21 @@ def get_task(room: str, world: WorldDep, settings: SettingsDep, task: int = Task
     _need_reader(world, room, authorization, settings)
     with _mapped():
         return tasks.task_view(world, room, task)
+
+
+@router.post("/{room}/tasks/relay/{task}/cancel", response_model=CancelOut)
+def cancel(room: str, world: WorldDep, settings: SettingsDep, task: int = TaskId,
+           authorization: AuthHeader = None) -> dict[str, Any]:
+    """Cancel a running relay task (admin)."""
+    _need_admin(settings, authorization)
+    with _mapped():
+        return tasks.cancel(world, room, task)
+
+
+@router.delete("/{room}/tasks/relay/{task}", response_model=CancelOut)
+def delete_task(room: str, world: WorldDep, settings: SettingsDep, task: int = TaskId,
+                authorization: AuthHeader = None) -> dict[str, Any]:
+    """The same as ``POST .../cancel``."""
+    _need_admin(settings, authorization)
+    with _mapped():
+        return tasks.cancel(world, room, task)

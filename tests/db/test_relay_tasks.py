@@ -1,10 +1,13 @@
 """Relay tasks in a real world database (db/relay.py): a leg's grant is refused (``wait``)
-while another robot's reservation holds its boxes and granted once it is released; a leg in
-progress is ``running``; the task and the plate's pose survive reopening the file."""
+while another robot's reservation holds its boxes and granted by the progress report that
+releases it; a leg in progress is ``running``; the task and the plate's pose survive
+reopening the file; a relay runs to the end on progress reports alone; a failed step and an
+admin cancel end the task cleanly."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -58,10 +61,15 @@ def test_wait_running_and_reopen(tmp_path: Path) -> None:
     assert ans.status == "found"
     blocked = tasks.advance(world, "lab", task)
     assert blocked["status"] == "wait" and blocked["waiting_for"] == [intruder], blocked
-    world.progress("lab", intruder, 0, "done")  # released
-    granted = tasks.advance(world, "lab", task)
-    assert granted["status"] == "granted" and granted["robot"] == ids[0]
-    assert tasks.advance(world, "lab", task)["status"] == "running"
+    world.progress("lab", intruder, 0, "done")  # released: the waiting leg is granted now
+    plan0 = tasks.task_view(world, "lab", task)["plans"][0]
+    assert plan0 is not None
+    granted = {"plan": plan0}
+    again = tasks.advance(world, "lab", task)  # advance stays a retry: the leg runs
+    assert again["status"] == "running" and again["robot"] == ids[0] and again["plan"] == plan0
+    relay_ev = [e["data"] for e in world.all_events() if e["kind"] == "relay"]
+    assert [e["state"] for e in relay_ev] == ["running", "wait", "granted"]
+    assert relay_ev[1]["waiting_for"] == [intruder] and relay_ev[2]["auto"] is True
     for i, st in enumerate(steps0):
         world.progress("lab", ids[0], i, "done")
         if st["kind"] == "release":
@@ -81,5 +89,136 @@ def test_wait_running_and_reopen(tmp_path: Path) -> None:
         tasks.advance(world, "lab", 999)
     with pytest.raises(NotFound):
         tasks.plate_pose(world, "lab", 999)
+    assert replay_events(world.all_events()) == []
+    world.close()
+
+
+def _legs(world: World, task: int) -> list[dict[str, Any]]:
+    with world._read() as c:
+        legs: list[dict[str, Any]] = tasks._task(c, "lab", task)["legs"]
+    return legs
+
+
+def _plate(world: World, plate: int) -> tuple[str, int | None]:
+    with world._read() as c:
+        row = c.execute("SELECT state, carrier FROM plates WHERE id=?", (plate,)).fetchone()
+    return row[0], row[1]
+
+
+def test_runs_to_the_end_on_progress_alone(tmp_path: Path) -> None:
+    """No advance after the start: each leg's last step done grants the next in the same
+    transaction, the last one ends the task; the plate lies at the target, unclaimed."""
+    world = World(tmp_path / "world.sqlite", lease_s=600)
+    _, plate, task = setup(world)
+    assert tasks.advance(world, "lab", task)["status"] == "granted"  # the route's start
+    legs = _legs(world, task)
+    for k, leg in enumerate(legs):
+        view = tasks.task_view(world, "lab", task)
+        assert view["state"] == "running" and view["leg"] == k and view["plans"][k] is not None
+        assert world.snapshot("lab").robot(leg["robot"]).state == "moving"
+        for i in range(len(leg["steps"])):
+            world.progress("lab", leg["robot"], i, "done")
+    view = tasks.task_view(world, "lab", task)
+    assert view["state"] == "done" and None not in view["plans"]
+    assert _plate(world, plate) == ("lying", None)
+    pose, state, boxes = tasks.plate_pose(world, "lab", plate)
+    assert pose == {"at": [9.0, 5.5, 1.0], "roll": 0} and state == "lying"
+    assert boxes == frozenset(box_keys(spot_boxes((9.0, 5.5, 1.0), ROOM), ROOM.shape))
+    assert world.snapshot("lab").reservations == ()
+    ev = [e["data"] for e in world.all_events() if e["kind"] == "relay"]
+    assert [e["state"] for e in ev] == ["running"] + ["granted"] * len(legs) + ["done"]
+    assert [e["auto"] for e in ev[1:-1]] == [False] + [True] * (len(legs) - 1)
+    assert tasks.advance(world, "lab", task)["status"] == "done"
+    assert replay_events(world.all_events()) == []
+    world.close()
+
+
+def test_failed_step_with_the_plate_held(tmp_path: Path) -> None:
+    """A leg's step reported failed after the grab: the task fails, the plate stays carried
+    by that robot (and the event says so), its reservation stays (failed) with every box it
+    held; no further leg is granted; reporting where it is releases it (the walk's rule)."""
+    world = World(tmp_path / "world.sqlite", lease_s=600)
+    ids, plate, task = setup(world)
+    tasks.advance(world, "lab", task)
+    steps = _legs(world, task)[0]["steps"]
+    grab = [s["kind"] for s in steps].index("grab")
+    for i in range(grab + 1):
+        world.progress("lab", ids[0], i, "done")
+    before = {v.id: v.boxes for v in world.snapshot("lab").reservations}
+    out = world.progress("lab", ids[0], grab + 1, "failed")
+    assert out["state"] == "failed"
+    view = tasks.task_view(world, "lab", task)
+    assert view["state"] == "failed" and view["plans"][1:] == [None, None]
+    assert _plate(world, plate) == ("carried", ids[0])
+    snap = world.snapshot("lab")
+    assert {v.id: v.boxes for v in snap.reservations} == before
+    assert [v.state for v in snap.reservations] == ["failed"]
+    (ev,) = [e for e in world.all_events() if e["kind"] == "relay"
+             and e["data"]["state"] == "failed"]
+    assert ev["data"]["carrier"] == ids[0] and "stays with that robot" in ev["data"]["reason"]
+    assert tasks.advance(world, "lab", task)["status"] == "failed"
+    with pytest.raises(Conflict, match="expected running"):
+        tasks.cancel(world, "lab", task)
+    me = snap.robot(ids[0])
+    world.progress("lab", ids[0], grab + 1, "failed", {"fixed": me.fixed, "site": list(
+        me.site), "q": list(me.q), "boxes": sorted(me.boxes)})
+    assert world.snapshot("lab").reservations == ()
+    assert tasks.task_view(world, "lab", task)["state"] == "failed"
+    # The plate is free for a new task once it lies again (it is carried: refused).
+    assert tasks.running_task(world, "lab", plate) is None
+    world.close()
+
+
+def test_failed_before_the_grab_releases_the_claim(tmp_path: Path) -> None:
+    world = World(tmp_path / "world.sqlite", lease_s=600)
+    ids, plate, task = setup(world)
+    tasks.advance(world, "lab", task)
+    assert _plate(world, plate) == ("lying", ids[0])  # claimed by the leg's robot
+    world.progress("lab", ids[0], 0, "failed")
+    assert tasks.task_view(world, "lab", task)["state"] == "failed"
+    assert _plate(world, plate) == ("lying", None)
+    assert [v.state for v in world.snapshot("lab").reservations] == ["failed"]
+    # Another robot's failure does not touch the task of a new relay of the plate.
+    assert tasks.running_task(world, "lab", plate) is None
+    world.close()
+
+
+def test_cancel_not_started_and_in_progress(tmp_path: Path) -> None:
+    """Cancel a granted leg not started: its reservation is released whole, the robot idle,
+    the plate unclaimed. Cancel in the middle of a carry: the reservation is cut to where the
+    robot stands and the step in progress (which it may still report), the plate stays with
+    the robot; advance then says cancelled and no leg is granted by progress."""
+    world = World(tmp_path / "world.sqlite", lease_s=600)
+    ids, plate, task = setup(world)
+    tasks.advance(world, "lab", task)
+    out = tasks.cancel(world, "lab", task)
+    assert out["state"] == "cancelled" and out["carrier"] is None
+    assert world.snapshot("lab").reservations == ()
+    assert world.snapshot("lab").robot(ids[0]).state == "idle"
+    assert _plate(world, plate) == ("lying", None)
+    assert tasks.advance(world, "lab", task)["status"] == "cancelled"
+    with pytest.raises(Conflict, match="is cancelled"):
+        tasks.cancel(world, "lab", task)
+    with pytest.raises(NotFound):
+        tasks.cancel(world, "lab", 999)
+
+    # A second task on the same plate (the first one ended), cancelled mid-carry.
+    task2 = tasks.create_task(world, "lab", plate, {"at": [9, 5.5, 1]}, _legs(world, task))
+    tasks.advance(world, "lab", task2)
+    steps = _legs(world, task2)[0]["steps"]
+    grab = [s["kind"] for s in steps].index("grab")
+    for i in range(grab + 2):
+        world.progress("lab", ids[0], i, "done")
+    me = world.snapshot("lab").robot(ids[0])
+    out = tasks.cancel(world, "lab", task2)
+    assert out["state"] == "cancelled" and out["carrier"] == ids[0]
+    assert "stays with that robot" in out["reason"]
+    (v,) = world.snapshot("lab").reservations
+    assert v.boxes == me.boxes | frozenset(steps[grab + 2]["boxes"])
+    assert (v.next_step, v.last_step) == (grab + 2, grab + 3)
+    assert _plate(world, plate) == ("carried", ids[0])
+    world.progress("lab", ids[0], grab + 2, "done")  # the step in progress ends it
+    assert world.snapshot("lab").reservations == ()
+    assert tasks.task_view(world, "lab", task2)["state"] == "cancelled"
     assert replay_events(world.all_events()) == []
     world.close()

@@ -82,6 +82,8 @@ REQUESTS: list[Request] = [
     ("POST", "/v1/rooms/{room}/tasks/relay", {"json": {"plate": 999, "to": {"at": [1, 1, 1]}}}),
     ("POST", "/v1/rooms/{room}/tasks/relay", {"json": {"plate": 1, "to": {"at": [1, 1]}}}),
     ("POST", "/v1/rooms/{room}/tasks/relay/{task}/advance", {}),
+    ("POST", "/v1/rooms/{room}/tasks/relay/{task}/cancel", {}),
+    ("DELETE", "/v1/rooms/{room}/tasks/relay/{task}", {}),
     ("GET", "/v1/rooms/{room}/tasks/relay/{task}", {}),
 ]
 

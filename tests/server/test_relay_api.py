@@ -1,7 +1,8 @@
 """The plate relay over real HTTP: a room with a floor of sites, 3 metamodules, a plate at
 one end; POST .../tasks/relay, every step reported done with each robot's own token, the next
-leg granted by .../advance; the plate ends at ``to`` with its pose persisted, the
-reservations never overlap (the event-log replay) and every step's clouds are free."""
+leg granted by the progress report that ends the leg before (no advance); the plate ends at
+``to`` with its pose persisted, the reservations never overlap (the event-log replay) and
+every step's clouds are free; cancel and a failed step end a task cleanly."""
 
 from __future__ import annotations
 
@@ -83,8 +84,8 @@ def test_relay_three_metamodules(http: httpx.Client, relay_server: tuple[LiveSer
 def run_relay(http: httpx.Client, world_path: Path, name: str, room: Room,
               tokens: dict[int, str], plate: int, plate_at: list[float], to: list[float]
               ) -> list[int]:
-    """Plan (dry run), start, report every step, advance every leg, check it all; the
-    chain's robots, one per leg."""
+    """Plan (dry run), start, report every step (each leg's last step done grants the next
+    leg: no advance), check it all; the chain's robots, one per leg."""
     TO = to
     ROOM = room
     dry = http.post(f"/v1/rooms/{name}/tasks/relay", headers=ADMIN,
@@ -109,11 +110,9 @@ def run_relay(http: httpx.Client, world_path: Path, name: str, room: Room,
     solid = ROOM.solid
     for k, leg in enumerate(ans["legs"]):
         rid = leg["robot"]
-        if k > 0:
-            adv = http.post(f"/v1/rooms/{name}/tasks/relay/{task}/advance",
-                            headers={"Authorization": f"Bearer {tokens[rid]}"})
-            assert adv.status_code == 200, adv.text
-            assert adv.json()["status"] == "granted" and adv.json()["robot"] == rid
+        got = http.get(f"/v1/rooms/{name}/tasks/relay/{task}", headers=ADMIN).json()
+        assert got["state"] == "running" and got["leg"] == k and got["plans"][k] is not None
+        assert got["plans"][k + 1:] == [None] * (len(ans["legs"]) - k - 1)
         grabbed = released = False
         for i, st in enumerate(leg["steps"]):
             state = http.get(f"/v1/rooms/{name}", headers=ADMIN).json()
@@ -145,6 +144,8 @@ def run_relay(http: httpx.Client, world_path: Path, name: str, room: Room,
                 assert sorted(pl["boxes"]) == spot_boxes(tuple(leg["put"]), ROOM).tolist()
         assert grabbed and released
         assert p.json()["plan_done"] is True
+    got = http.get(f"/v1/rooms/{name}/tasks/relay/{task}", headers=ADMIN).json()
+    assert got["state"] == "done", got  # the last step done ended the task
     done = http.post(f"/v1/rooms/{name}/tasks/relay/{task}/advance", headers=ADMIN)
     assert done.status_code == 200 and done.json()["status"] == "done", done.text
     state = http.get(f"/v1/rooms/{name}", headers=ADMIN).json()
@@ -172,6 +173,11 @@ def run_relay(http: httpx.Client, world_path: Path, name: str, room: Room,
     assert ev.status_code == 200
     streamed = {e["kind"] for e in ev.json()["events"]}
     assert {"relay", "plate", "reservation", "robot"} <= streamed
+    relays = [e["data"] for e in ev.json()["events"] if e["kind"] == "relay"
+              and e["data"]["task"] == task]
+    assert [e["state"] for e in relays] == ["running"] + ["granted"] * len(ans["legs"]) + [
+        "done"]
+    assert all(e["auto"] for e in relays[2:-1])
     return list(ans["chain"])
 
 
@@ -289,9 +295,9 @@ def test_relay_survives_sigkill(tmp_path: Path, db_path: Path) -> None:
         kills = {(0, [s["kind"] for s in legs[0]["steps"]].index("grab")), (1, -1)}
         for k, leg in enumerate(legs):
             rid = leg["robot"]
-            if k > 0:
+            if k > 0:  # granted by the last progress report: advance (a retry) says so
                 adv = c.post(f"/v1/rooms/kill/tasks/relay/{task}/advance", headers=ADMIN).json()
-                assert adv["status"] == "granted" and adv["robot"] == rid, adv
+                assert adv["status"] == "running" and adv["robot"] == rid, adv
             for i in range(-1, len(leg["steps"])):
                 if i >= 0:
                     r = c.post(f"/v1/rooms/kill/robots/{rid}/progress",
@@ -324,3 +330,58 @@ def test_relay_survives_sigkill(tmp_path: Path, db_path: Path) -> None:
         assert replay_events(w.all_events()) == []
     finally:
         w.close()
+
+
+def test_relay_cancel_and_failed_over_http(http: httpx.Client) -> None:
+    """DELETE (and POST .../cancel) need the admin token; a cancelled task before its first
+    step releases the reservation and the plate's claim; a failed step ends a new task
+    ``failed`` with the plate carried by its robot, and its reservation kept."""
+    tokens, plate = setup_room(http, "relaycancel")
+    ids = sorted(tokens)
+    ans = http.post("/v1/rooms/relaycancel/tasks/relay", headers=ADMIN,
+                    json={"plate": plate, "to": {"at": TO}}).json()
+    assert ans["status"] == "started", ans
+    task = ans["task"]
+    url = f"/v1/rooms/relaycancel/tasks/relay/{task}"
+    assert http.delete(url).status_code == 401
+    assert http.delete(url, headers={"Authorization": f"Bearer {tokens[ids[0]]}"}
+                       ).status_code == 401
+    assert http.delete("/v1/rooms/relaycancel/tasks/relay/999", headers=ADMIN
+                       ).status_code == 404
+    r = http.delete(url, headers=ADMIN)
+    assert r.status_code == 200, r.text
+    assert r.json()["state"] == "cancelled" and r.json()["carrier"] is None
+    assert http.post(url + "/cancel", headers=ADMIN).status_code == 409  # no longer running
+    assert http.post(url + "/advance", headers=ADMIN).json()["status"] == "cancelled"
+    state = http.get("/v1/rooms/relaycancel", headers=ADMIN).json()
+    assert state["reservations"] == []
+    (pl,) = state["plates"]
+    assert pl["state"] == "lying" and pl["carrier"] is None
+    assert http.get(url, headers=ADMIN).json()["state"] == "cancelled"
+
+    ans = http.post("/v1/rooms/relaycancel/tasks/relay", headers=ADMIN,
+                    json={"plate": plate, "to": {"at": TO}}).json()
+    assert ans["status"] == "started", ans
+    task, leg = ans["task"], ans["legs"][0]
+    rid, auth = leg["robot"], {"Authorization": f"Bearer {tokens[leg['robot']]}"}
+    grab = [st["kind"] for st in leg["steps"]].index("grab")
+    for i in range(grab + 1):
+        r = http.post(f"/v1/rooms/relaycancel/robots/{rid}/progress", headers=auth,
+                      json={"step": i, "status": "done"})
+        assert r.status_code == 200, r.text
+    r = http.post(f"/v1/rooms/relaycancel/robots/{rid}/progress", headers=auth,
+                  json={"step": grab + 1, "status": "failed"})
+    assert r.status_code == 200 and r.json()["state"] == "failed", r.text
+    got = http.get(f"/v1/rooms/relaycancel/tasks/relay/{task}", headers=ADMIN).json()
+    assert got["state"] == "failed"
+    state = http.get("/v1/rooms/relaycancel", headers=ADMIN).json()
+    (pl,) = state["plates"]
+    assert pl["state"] == "carried" and pl["carrier"] == rid
+    (res,) = state["reservations"]
+    assert res["robot"] == rid
+    ev = http.get("/v1/rooms/relaycancel/events", headers=ADMIN,
+                  params={"after": 0, "format": "json"}).json()["events"]
+    ends = [e["data"] for e in ev if e["kind"] == "relay" and e["data"]["state"] in (
+        "failed", "cancelled")]
+    assert [e["state"] for e in ends] == ["cancelled", "failed"]
+    assert ends[1]["carrier"] == rid and "stays with that robot" in ends[1]["reason"]
