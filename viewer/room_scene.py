@@ -426,15 +426,17 @@ class RoomScene:
         centre = self.origin + 0.5 * size - 0.5 * BOX
         centre[2] = self.origin[2] + 0.25 * size[2]
         span = float(np.linalg.norm(size))
-        cam = self.server.initial_camera
-        cam.look_at = tuple(centre)
-        cam.position = tuple(centre + span * np.array([0.55, -0.9, 0.75]))
-        cam.up = (0.0, 0.0, 1.0)
+        position = centre + span * np.array([0.55, -0.9, 0.75])
         if clients:
             for client in self.server.get_clients().values():
-                client.camera.look_at = cam.look_at
-                client.camera.position = cam.position
+                # position first: setting it moves look_at along (viser's CameraHandle)
                 client.camera.up_direction = (0.0, 0.0, 1.0)
+                client.camera.position = position
+                client.camera.look_at = centre
+        cam = self.server.initial_camera
+        cam.look_at = tuple(centre)
+        cam.position = tuple(position)
+        cam.up = (0.0, 0.0, 1.0)
 
     # --- helpers ------------------------------------------------------------------------
     def _site_faces(self, sites: IntArray, side: float, thickness: float

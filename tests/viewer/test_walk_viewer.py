@@ -47,6 +47,22 @@ def _boxes(handle: object) -> set[tuple[int, ...]]:
     return {tuple(b) for b in np.rint(pos / BOX).astype(np.int64).tolist()}
 
 
+def _pixel(camera: object, point: np.ndarray, width: int, height: int) -> tuple[float, float]:
+    """Where a world point (3,) is in a page of ``width`` × ``height`` pixels seen by a viser
+    client camera (a pinhole with vertical field of view ``fov``)."""
+    pos = np.asarray(camera.position)  # type: ignore[attr-defined]
+    f = np.asarray(camera.look_at) - pos  # type: ignore[attr-defined]
+    f /= np.linalg.norm(f)
+    r = np.cross(f, np.asarray(camera.up_direction))  # type: ignore[attr-defined]
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    d = point - pos
+    t = np.tan(float(camera.fov) / 2.0)  # type: ignore[attr-defined]
+    x = float(d @ r) / (float(d @ f) * t * width / height)
+    y = float(d @ u) / (float(d @ f) * t)
+    return (x + 1.0) / 2.0 * width, (1.0 - y) / 2.0 * height
+
+
 def _close_to_site(pose: np.ndarray, site: tuple[int, ...], tol: float = 3e-3) -> bool:
     """Whether a connector pose (4, 4) in the room frame is on the site's frame: same
     origin (to ``tol``), x facing into the solid box (the connector's outward normal)."""
@@ -304,6 +320,25 @@ def test_the_walk_in_the_browser(walk_viewer: ViewerHandle, browser: Browser,
     page.get_by_text("Walk", exact=True).first.click(timeout=60_000, no_wait_after=True)
     page.get_by_role("button", name="Load room").click(timeout=60_000, no_wait_after=True)
     wait_for(lambda: panel.room is not None, 30.0, "the room")
+    # clicks in the page on two site faces: the start, then the goal (the camera is the one
+    # Load room set; a click is repeated until the page has drawn that camera)
+    camera = next(iter(walk_viewer.server.get_clients().values())).camera
+    for site, chosen in (((2, 3, 1, 0, 0, -1), lambda: panel.start_site),
+                         ((6, 3, 1, 0, 0, -1), lambda: panel.goal_site)):
+        x, y = _pixel(camera, panel.room_scene.origin + (np.array(site[:3]) + 0.5 * np.array(
+            site[3:])) * BOX, 1280, 800)
+        for _ in range(20):
+            page.mouse.click(x, y)
+            try:
+                wait_for(lambda s=site, c=chosen: c() == s, 1.5, f"site {site} picked")
+                break
+            except AssertionError:
+                continue
+        assert chosen() == site, (site, chosen(), app.result_md.content)
+    assert panel.room_scene.marks["start"][0] == (2, 3, 1, 0, 0, -1)
+    # back to the preset's example for the picture
+    panel.set_start(BRIDGE_START)
+    panel.set_goal(BRIDGE_GOAL)
     button = page.get_by_role("button", name="Plan walk")
     button.wait_for(state="visible", timeout=60_000)
     button.click(timeout=90_000, no_wait_after=True)
@@ -321,9 +356,9 @@ def test_the_walk_in_the_browser(walk_viewer: ViewerHandle, browser: Browser,
     # the camera on the gap, from the front (the room on the left of the GUI panel)
     centre = panel.room_scene.origin + np.array([3.5 * BOX + 0.2, 2.5 * BOX, 0.05])
     for client in walk_viewer.server.get_clients().values():
-        client.camera.look_at = tuple(centre)
-        client.camera.position = tuple(centre + np.array([0.15, -0.8, 0.55]))
         client.camera.up_direction = (0.0, 0.0, 1.0)
+        client.camera.position = tuple(centre + np.array([0.15, -0.8, 0.55]))
+        client.camera.look_at = tuple(centre)  # after the position (which moves it along)
     out = tmp_path / "walk_viewer.png"
     png = browser.screenshot(page, out, settle_ms=2500)
     keep = os.environ.get("ROOMBOTS_WALK_SCREENSHOT")
