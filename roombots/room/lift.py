@@ -66,6 +66,7 @@ from roombots.room.lift_chain import (
     frame_errors,
     newton,
     newton_reference,
+    passive_errors,
     rotvec,
     servo_goals,
     track_goals,
@@ -84,6 +85,7 @@ __all__ = [
     "DEFAULT_LIFT", "GOAL_ANGLE_ERROR", "GOAL_POSITION_ERROR", "Arm", "CloudChunk", "LiftResult",
     "LiftRobot", "LiftSettings", "LiftStatus", "PhaseRecord", "continue_reference",
     "frame_errors", "lift_result_to_dict", "newton", "newton_reference", "obb_gap",
+    "passive_errors",
     "plan_lift", "plate_attachment", "program_segments", "rotvec", "servo_goals",
     "track_goals", "track_goals_reference",
 ]
@@ -127,6 +129,11 @@ class LiftResult:
     servo_s: float = 0.0
     """Of ``solve_time_s``: timing, the projection at every servo step, the servo law and
     the constraint check (after the grip search)."""
+    passive_angle: FloatArray | None = None
+    """With ``plate.passive_roll``: each plate connector's passive joint angle (T, 2) (rad,
+    the gripping end connector's roll about the plate connector's normal from the
+    connector's roll-0 grip frame, unwrapped; held at the lock's value outside the grip);
+    ``angle_error`` is then the angle between the normals. ``None`` for the rigid grip."""
 
     @property
     def ok(self) -> bool:
@@ -156,8 +163,8 @@ def _grip_targets(plate: LargePlate, poses: FloatArray, connector: str, roll: in
     return c
 
 
-def _continue(arm: Arm, targets: FloatArray, q_start: FloatArray, settings: LiftSettings
-              ) -> FloatArray | None:
+def _continue(arm: Arm, targets: FloatArray, q_start: FloatArray, settings: LiftSettings,
+              passive: bool = False) -> FloatArray | None:
     """Continuation along targets (K, 4, 4) from ``q_start`` (6,): q (K, 6) or ``None``.
 
     One sample at a time (compiled, :func:`roombots.room.lift_kernel.continue_path`): the
@@ -168,7 +175,7 @@ def _continue(arm: Arm, targets: FloatArray, q_start: FloatArray, settings: Lift
         np.ascontiguousarray(arm.chain_q(np.asarray(q_start, dtype=np.float64))),
         np.ascontiguousarray(targets, dtype=np.float64), *arm.kernel_args(),
         settings.newton_tolerance, settings.newton_iterations,
-        1e3 * settings.newton_tolerance, settings.max_joint_jump)
+        1e3 * settings.newton_tolerance, settings.max_joint_jump, bool(passive))
     if not ok:
         return None
     return _no_overlap(arm, np.ascontiguousarray(arm.chain_q(out_c)))
@@ -202,11 +209,13 @@ def continue_reference(arm: Arm, targets: FloatArray, q_start: FloatArray,
 
 
 def _candidates(arm: Arm, target: FloatArray, q_seed: FloatArray, settings: LiftSettings,
-                full: bool = True) -> tuple[list[FloatArray], str | None]:
+                full: bool = True, passive: bool = False
+                ) -> tuple[list[FloatArray], str | None]:
     """Grip joint vectors for one grip frame (4, 4): Newton from the seed; with ``full``,
-    also :func:`solve_ik` from the seed and from its shape restarts."""
+    also :func:`solve_ik` from the seed and from its shape restarts (``passive``: the 5-D
+    constraint, the IK solutions at the rigid frame projected onto it)."""
     found: list[FloatArray] = []
-    q, pe, ae = newton(arm, target[None], q_seed[None], settings)
+    q, pe, ae = newton(arm, target[None], q_seed[None], settings, passive)
     if pe[0] <= 1e-7 and ae[0] <= 1e-7 and np.abs(q[0] - q_seed).max() < math.pi / 2:
         found.append(q[0])
     if not full:
@@ -219,21 +228,23 @@ def _candidates(arm: Arm, target: FloatArray, q_seed: FloatArray, settings: Lift
         if r.status is IKStatus.UNREACHABLE and r.reason:
             unreachable = r.reason
         if r.reached:
-            q, _pe, _ae = newton(arm, target[None], arm.q_from_chain(r.q)[None], settings)
+            q, _pe, _ae = newton(arm, target[None], arm.q_from_chain(r.q)[None], settings,
+                                 passive)
             if not any(np.abs(model.wrap_angle(q[0] - f)).max() < 1e-6 for f in found):
                 found.append(q[0])
     return found, unreachable
 
 
 def _why_unreachable(plate: LargePlate, arm: Arm, key: FloatArray, connector: str,
-                     q_seed: FloatArray, settings: LiftSettings) -> str | None:
+                     q_seed: FloatArray, settings: LiftSettings,
+                     passive: bool = False) -> str | None:
     """Why some waypoint is out of reach at every grip roll, or ``None`` (each roll is
     reachable at every waypoint by itself)."""
     reasons = []
     for roll in range(4):
         for w, pose in enumerate(key):
             tgt = _grip_targets(plate, pose[None], connector, roll)[0]
-            cands, why = _candidates(arm, tgt, q_seed, settings)
+            cands, why = _candidates(arm, tgt, q_seed, settings, True, passive)
             if not cands:
                 reasons.append(f"roll {roll}: waypoint {w} ({why or 'no IK solution'})")
                 break
@@ -280,6 +291,7 @@ def plan_lift(
     for i, r in enumerate(robots):
         model.check_joint_shape(np.asarray(r.q, dtype=np.float64), f"robots[{i}].q")
     conn = settings.connection
+    passive = plate.passive_roll
     arms = [Arm(r.foothold, conn) for r in robots]
     taken: set[str] = set()
     names: list[str] = []
@@ -318,21 +330,21 @@ def plan_lift(
             options: list[tuple[float, int, FloatArray]] = []
             for roll in range(4):
                 tgt = _grip_targets(plate, dense_poses[:1], names[i], roll)[0]
-                cands, _why = _candidates(arm, tgt, q_seed, settings, full)
+                cands, _why = _candidates(arm, tgt, q_seed, settings, full, passive)
                 cands = [q_seed + model.wrap_angle(c - q_seed) for c in cands]
                 options += [(float(np.abs(c - q_seed).sum()), roll, c) for c in cands]
             options.sort(key=lambda o: o[0])
             for _cost, roll, q_grip in options:
                 n_tried += 1
                 targets = _grip_targets(plate, dense_poses, names[i], roll)
-                path = _continue(arm, targets, q_grip, settings)
+                path = _continue(arm, targets, q_grip, settings, passive)
                 if path is not None:
                     found = (roll, path)
                     break
             if found is not None:
                 break
         if found is None:
-            why = _why_unreachable(plate, arm, key, names[i], q_seed, settings)
+            why = _why_unreachable(plate, arm, key, names[i], q_seed, settings, passive)
             if why is not None:
                 return empty(LiftStatus.OUT_OF_REACH,
                              f"robot {i} cannot reach plate connector {names[i]} with any grip "
@@ -377,7 +389,7 @@ def plan_lift(
         for i, (roll, path) in enumerate(chosen):
             seed = np.stack([np.interp(s_t, samples[j], path[a:b, c]) for c in range(6)], 1)
             q, pe, ae = newton(arms[i], _grip_targets(plate, poses, names[i], roll), seed,
-                               settings)
+                               settings, passive)
             if pe.max() > 1e-6 or ae.max() > 1e-6:
                 return empty(LiftStatus.NO_CONSISTENT_IK,
                              f"robot {i}: the projection at a servo step of leg "
@@ -407,7 +419,7 @@ def plan_lift(
                 up = pose.copy()
                 up[2, 3] += f * settings.approach_height
                 path_t.append(_grip_targets(plate, up[None], names[i], rolls[i])[0])
-            path = _continue(arms[i], np.stack(path_t), q_grip[i], settings)
+            path = _continue(arms[i], np.stack(path_t), q_grip[i], settings, passive)
             if path is None:
                 raise _Refused(LiftStatus.NO_CONSISTENT_IK,
                                f"robot {i}: no IK {settings.approach_height} m above its "
@@ -423,7 +435,8 @@ def plan_lift(
     start_frames = np.stack([arms[i].frames(q_start[i][None])[0][0] for i in range(2)])
     grip_frames = np.stack([_grip_targets(plate, p_lift[:1], names[i], rolls[i])[0]
                             for i in range(2)])
-    pe0, ae0 = frame_errors(start_frames, grip_frames)
+    pe0, ae0 = (passive_errors(start_frames, grip_frames)[:2] if passive
+                else frame_errors(start_frames, grip_frames))
     holding = bool(((pe0 <= settings.grab_position) & (ae0 <= settings.grab_angle)).all())
 
     def servo_move(a: FloatArray, b: FloatArray) -> FloatArray:
@@ -479,14 +492,26 @@ def plan_lift(
     mid_q = 0.5 * (q_exec[held][1:] + q_exec[held][:-1])
     mid_p = _mid_poses(plate_poses[held])
     max_pe = max_ae = 0.0
+    passive_angle = np.zeros((total, 2)) if passive else None
     for i in range(2):
         tg = _grip_targets(plate, plate_poses[held], names[i], rolls[i])
-        pe, ae = frame_errors(arms[i].frames(q_exec[held, i])[0], tg)
+        frames_i = arms[i].frames(q_exec[held, i])[0]
+        if passive_angle is not None:
+            pe, ae, _roll = passive_errors(frames_i, tg)
+            # the turntable's angle: the roll about the normal from the roll-0 grip frame
+            t0_frames = _grip_targets(plate, plate_poses[held], names[i], 0)
+            phi = np.unwrap(passive_errors(frames_i, t0_frames)[2])
+            passive_angle[held, i] = phi
+            passive_angle[:grip_from, i] = phi[0]
+            passive_angle[grip_to + 1:, i] = phi[-1]
+        else:
+            pe, ae = frame_errors(frames_i, tg)
         pos_err[held, i], ang_err[held, i] = pe, ae
         max_pe, max_ae = max(max_pe, float(pe.max())), max(max_ae, float(ae.max()))
         if len(mid_q):
             tm = _grip_targets(plate, mid_p, names[i], rolls[i])
-            pm, am = frame_errors(arms[i].frames(mid_q[:, i])[0], tm)
+            fm = arms[i].frames(mid_q[:, i])[0]
+            pm, am = (passive_errors(fm, tm)[:2] if passive else frame_errors(fm, tm))
             max_pe, max_ae = max(max_pe, float(pm.max())), max(max_ae, float(am.max()))
     t_track = time.perf_counter()
     solve_s = t_track - t0
@@ -521,7 +546,8 @@ def plan_lift(
         max_position_error=max_pe, max_angle_error=max_ae, key_poses=key,
         connectors=(names[0], names[1]), grip_rolls=rolls, clouds=tuple(chunks),
         collisions=tuple(collisions), program=text, solve_time_s=solve_s,
-        waypoint_times_s=per_leg, grip_search_s=t_cont - t_grip, servo_s=t_track - t_cont)
+        waypoint_times_s=per_leg, grip_search_s=t_cont - t_grip, servo_s=t_track - t_cont,
+        passive_angle=passive_angle)
 
 
 def _phase_names(blocks: list[FloatArray], legs: list[tuple[int, PlateSegment]],
@@ -594,5 +620,18 @@ def lift_result_to_dict(result: LiftResult, units: str = "move",
         "collisions": list(result.collisions),
         "program": result.program,
         "solve_time_s": result.solve_time_s,
+        **({} if result.passive_angle is None else {"passive_roll": _passive_view(result)}),
     }
+
+
+def _passive_view(result: LiftResult) -> dict[str, object]:
+    """JSON of the passive joints: the angle of each plate connector's turntable at every
+    servo step (rad, (T, 2)), its range per robot, and what the angle error measures."""
+    a = result.passive_angle
+    assert a is not None
+    return {"angles_rad": _r(a, 9),
+            "range_rad": [[float(a[:, i].min()), float(a[:, i].max())] for i in range(2)]
+            if len(a) else [],
+            "angle_error": "angle between the end connector's normal and the plate "
+                           "connector's (the roll about it is the passive joint's)"}
 

@@ -175,6 +175,18 @@ class Arm:
                 *lift_kernel.arm_constants(self.connection.roll))
 
 
+def passive_errors(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """For a passive-roll grip: position distances (N,), angles between the normals (x axes)
+    (N,) and the passive joint's angle (N,) (the roll of ``a`` about ``b``'s x axis,
+    ``atan2(a_y·b_z, a_y·b_y)``, rad) between frames (N, 4, 4)."""
+    pos = np.linalg.norm(a[:, :3, 3] - b[:, :3, 3], axis=1)
+    cos = np.einsum("ni,ni->n", a[:, :3, 0], b[:, :3, 0])
+    sin = np.linalg.norm(np.cross(a[:, :3, 0], b[:, :3, 0]), axis=1)
+    roll = np.arctan2(np.einsum("ni,ni->n", a[:, :3, 1], b[:, :3, 2]),
+                      np.einsum("ni,ni->n", a[:, :3, 1], b[:, :3, 1]))
+    return pos, np.arctan2(sin, cos), roll
+
+
 def frame_errors(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Position distances (N,) and rotation angles (N,) between frames (N, 4, 4)."""
     pos = np.linalg.norm(a[:, :3, 3] - b[:, :3, 3], axis=1)
@@ -201,16 +213,18 @@ def rotvec(r: FloatArray) -> FloatArray:
     return out
 
 
-def newton(arm: Arm, targets: FloatArray, q0: FloatArray, settings: LiftSettings
-           ) -> tuple[FloatArray, FloatArray, FloatArray]:
+def newton(arm: Arm, targets: FloatArray, q0: FloatArray, settings: LiftSettings,
+           passive: bool = False) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Project joint vectors (N, 6) onto ``free connector = target`` (N, 4, 4) by damped
     Newton; returns q (N, 6), position (N,) and angle (N,) residuals. Compiled
     (:func:`roombots.room.lift_kernel.newton_batch`), the arithmetic of
-    :func:`newton_reference`."""
+    :func:`newton_reference`. ``passive``: the grip's roll about the connector's normal is
+    free (a passive joint in the plate): the 5-D constraint, position and normal, the angle
+    residual the angle between the normals."""
     qc0 = np.ascontiguousarray(arm.chain_q(np.atleast_2d(np.asarray(q0, dtype=np.float64))))
     qc, pe, ae = _K_NEWTON(
         qc0, np.ascontiguousarray(targets, dtype=np.float64), *arm.kernel_args(),
-        settings.newton_tolerance, settings.newton_iterations)
+        settings.newton_tolerance, settings.newton_iterations, bool(passive))
     return np.ascontiguousarray(arm.chain_q(qc)), pe, ae
 
 

@@ -15,7 +15,7 @@ from roombots.model.constants import BOX, FloatArray, IntArray
 from roombots.model.motion import MotionSettings
 from roombots.room.footholds import cloud2world
 from roombots.room.lift_chain import Arm, CloudChunk, LiftRobot, LiftSettings, PhaseRecord
-from roombots.room.lift_plate import LargePlate, grip2connector
+from roombots.room.lift_plate import LargePlate, PlateSegment, grip2connector
 from roombots.room.room import Room
 
 
@@ -75,7 +75,13 @@ def _clouds(room: Room, plate: LargePlate, robots: tuple[LiftRobot, LiftRobot],
                     break
             bodies.append(placements[i].apply(boxes))
         held = grip[0] <= a and b <= grip[1] and b > a
-        if held:
+        if held and plate.passive_roll:
+            # the plate turns on its connectors' passive joints relative to robot 0's end:
+            # its boxes at every servo pose, each slab grown by half the largest motion of a
+            # plate point between two samples (a conservative swept volume)
+            with_plate = _swept_plate(plate, plate_poses[a:b + 1])
+            plate_boxes = with_plate
+        elif held:
             qc = arms[0].chain_q(q[a:b + 1, 0])
             legs = compute_clouds(qc[:-1], qc[1:], conn, cloud_settings, att)
             with_plate = placements[0].apply(np.unique(np.concatenate(
@@ -95,6 +101,33 @@ def _clouds(room: Room, plate: LargePlate, robots: tuple[LiftRobot, LiftRobot],
         if len(common):
             collisions.append(f"the robots meet in box {common[0].tolist()} (steps {a}..{b})")
     return chunks, collisions
+
+
+SWEEP_STEP: float = 1.6e-4
+"""Largest motion of a plate point (m) between the poses at which a passive-roll plate's
+swept boxes are taken (the slab grown by half of it, below the 0.1 mm box tolerance)."""
+
+
+def _swept_plate(plate: LargePlate, poses: FloatArray) -> IntArray:
+    """Room boxes (M, 3) the plate sweeps over poses (K, 4, 4): consecutive poses are
+    subdivided (straight line for the origin, the shortest rotation between the frames) until
+    no plate point moves more than :data:`SWEEP_STEP` between sub-poses, and the slab at each
+    is grown by half of that, so that the motion between sub-poses is covered."""
+    radius = float(np.linalg.norm(plate.half_extents))
+    subs = [poses[:1]]
+    for k in range(len(poses) - 1):
+        a, b = poses[k], poses[k + 1]
+        rel = a[:3, :3].T @ b[:3, :3]
+        dth = float(np.arccos(np.clip((np.trace(rel) - 1) / 2, -1, 1)))
+        move = float(np.linalg.norm(b[:3, 3] - a[:3, 3])) + dth * radius
+        if move <= 1e-12:
+            continue
+        n = max(1, int(np.ceil(move / SWEEP_STEP)))
+        subs.append(PlateSegment("sweep", a, b).poses(np.arange(1, n + 1) / n))
+    dense = np.concatenate(subs)
+    boxes = [plate.boxes(p, inflate=SWEEP_STEP / 2) for p in dense]
+    out: IntArray = np.unique(np.concatenate(boxes), axis=0)
+    return out
 
 
 def _solid_hits(room: Room, boxes: IntArray) -> IntArray:

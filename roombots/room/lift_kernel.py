@@ -191,9 +191,18 @@ def _solve_spd6(a: FloatArray, b: FloatArray, x: FloatArray) -> None:  # pragma:
 def _newton_one(qc: FloatArray, target: FloatArray, base: FloatArray, m: FloatArray,
                 roll: float, root: FloatArray, end2sub: FloatArray, kn: FloatArray,
                 kn2: FloatArray, diag: FloatArray, tol: float, iterations: int,
-                work: FloatArray) -> tuple[float, float]:  # pragma: no cover - compiled
+                work: FloatArray, passive: bool = False
+                ) -> tuple[float, float]:  # pragma: no cover - compiled
     """Damped Newton on chain joints ``qc`` (6,) in place; returns the residuals.
-    ``work``: a buffer of :data:`WORK` floats."""
+    ``work``: a buffer of :data:`WORK` floats.
+
+    ``passive``: the plate connector turns freely about its normal (a passive revolute
+    joint, :attr:`roombots.room.lift_plate.LargePlate.passive_roll`): the constraint is 5-D,
+    the position (3) and the normal (2: ``c = x × n`` on the target's y and z axes, ``x``
+    the free connector's normal, ``n`` the target's); the third rotation row is zero, so the
+    damped least-squares step is the minimum-norm one (the redundant joint stays where the
+    seed, i.e. the previous joints, put it). The angle residual is the angle between the
+    normals."""
     rots = work[:72].reshape(8, 3, 3)
     cens = work[72:96].reshape(8, 3)
     tmp = work[96:123].reshape(3, 3, 3)
@@ -212,12 +221,31 @@ def _newton_one(qc: FloatArray, target: FloatArray, base: FloatArray, m: FloatAr
             for j in range(3):
                 rel[i, j] = (target[i, 0] * r_w[j, 0] + target[i, 1] * r_w[j, 1]
                              + target[i, 2] * r_w[j, 2])
-        e_rot = _rotvec(rel)
-        for a in range(3):
-            e[a] = target[a, 3] - p_w[a]
-            e[3 + a] = e_rot[a]
-        pe = math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)
-        ae = math.sqrt(e[3] ** 2 + e[4] ** 2 + e[5] ** 2)
+        if passive:
+            cx = r_w[1, 0] * target[2, 0] - r_w[2, 0] * target[1, 0]
+            cy = r_w[2, 0] * target[0, 0] - r_w[0, 0] * target[2, 0]
+            cz = r_w[0, 0] * target[1, 0] - r_w[1, 0] * target[0, 0]
+            for a in range(3):
+                e[a] = target[a, 3] - p_w[a]
+            e[3] = cx * target[0, 1] + cy * target[1, 1] + cz * target[2, 1]
+            e[4] = cx * target[0, 2] + cy * target[1, 2] + cz * target[2, 2]
+            e[5] = 0.0
+            for col in range(6):
+                w0, w1, w2 = jac[3, col], jac[4, col], jac[5, col]
+                jac[3, col] = w0 * target[0, 1] + w1 * target[1, 1] + w2 * target[2, 1]
+                jac[4, col] = w0 * target[0, 2] + w1 * target[1, 2] + w2 * target[2, 2]
+                jac[5, col] = 0.0
+            pe = math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)
+            dot = (r_w[0, 0] * target[0, 0] + r_w[1, 0] * target[1, 0]
+                   + r_w[2, 0] * target[2, 0])
+            ae = math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), dot)
+        else:
+            e_rot = _rotvec(rel)
+            for a in range(3):
+                e[a] = target[a, 3] - p_w[a]
+                e[3 + a] = e_rot[a]
+            pe = math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)
+            ae = math.sqrt(e[3] ** 2 + e[4] ** 2 + e[5] ** 2)
         if pe <= tol and ae <= tol:
             break
         for i in range(6):
@@ -248,9 +276,11 @@ WORK: int = 228
 @numba.njit(cache=True, nogil=True)
 def newton_batch(qc0: FloatArray, targets: FloatArray, base: FloatArray, m: FloatArray,
                  roll: float, root: FloatArray, end2sub: FloatArray, kn: FloatArray,
-                 kn2: FloatArray, diag: FloatArray, tol: float, iterations: int
+                 kn2: FloatArray, diag: FloatArray, tol: float, iterations: int,
+                 passive: bool = False
                  ) -> tuple[FloatArray, FloatArray, FloatArray]:  # pragma: no cover
-    """Each sample independently: chain joints (N, 6), residuals (N,) and (N,)."""
+    """Each sample independently: chain joints (N, 6), residuals (N,) and (N,)
+    (``passive``: the 5-D constraint of :func:`_newton_one`)."""
     n = qc0.shape[0]
     q = qc0.copy()
     pe = np.empty(n)
@@ -258,7 +288,7 @@ def newton_batch(qc0: FloatArray, targets: FloatArray, base: FloatArray, m: Floa
     work = np.empty(WORK)
     for i in range(n):
         pe[i], ae[i] = _newton_one(q[i], targets[i], base, m, roll, root, end2sub, kn, kn2,
-                                   diag, tol, iterations, work)
+                                   diag, tol, iterations, work, passive)
     return q, pe, ae
 
 
@@ -266,7 +296,7 @@ def newton_batch(qc0: FloatArray, targets: FloatArray, base: FloatArray, m: Floa
 def continue_path(qc_start: FloatArray, targets: FloatArray, base: FloatArray,
                   m: FloatArray, roll: float, root: FloatArray, end2sub: FloatArray,
                   kn: FloatArray, kn2: FloatArray, diag: FloatArray, tol: float,
-                  iterations: int, limit: float, max_jump: float
+                  iterations: int, limit: float, max_jump: float, passive: bool = False
                   ) -> tuple[bool, FloatArray]:  # pragma: no cover - compiled
     """Continuation one sample at a time (seed: the linear predictor from the previous two
     solutions); ``False`` at the first sample that does not converge to ``limit`` or turns a
@@ -280,7 +310,7 @@ def continue_path(qc_start: FloatArray, targets: FloatArray, base: FloatArray,
     for k in range(k_n):
         seed = prev.copy() if not have2 else 2.0 * prev - prev2
         pe, ae = _newton_one(seed, targets[k], base, m, roll, root, end2sub, kn, kn2, diag,
-                             tol, iterations, work)
+                             tol, iterations, work, passive)
         if pe > limit or ae > limit or np.abs(seed - prev).max() > max_jump:
             return False, out
         out[k] = seed

@@ -77,12 +77,17 @@ class LargePlate:
         roll: turn about +z in π/2 units (0..3).
         yaw: a further turn about the vertical through the plate's centre (rad, |yaw| <= π):
             where a lift in legs put it down (:mod:`roombots.room.lift_regrip`).
+        passive_roll: a hardware proposal (docs/lift.md, "Passive joints in the loop"): each
+            plate connector sits on a turntable, a passive revolute joint about its normal,
+            so a grip constrains the end connector's position and normal only (5-D) and its
+            roll follows the arm. Off (default): the rigid grip (6-D).
     """
 
     size: tuple[float, float, float] = (0.44, 0.22, PLATE_THICKNESS)
     at: tuple[float, float, float] = (0.0, 0.0, 1.0)
     roll: int = 0
     yaw: float = 0.0
+    passive_roll: bool = False
 
     def __post_init__(self) -> None:
         size = tuple(float(v) for v in np.asarray(self.size, dtype=np.float64).ravel())
@@ -111,6 +116,9 @@ class LargePlate:
             raise ValueError(f"plate.yaw: expected a finite angle in [-π, π] rad, got "
                              f"{self.yaw!r}")
         object.__setattr__(self, "yaw", yaw)
+        if not isinstance(self.passive_roll, bool):
+            raise ValueError(f"plate.passive_roll: expected true or false, got "
+                             f"{self.passive_roll!r}")
 
     @property
     def thickness(self) -> float:
@@ -172,6 +180,7 @@ class LargePlate:
         """JSON view: size, at, roll, the connectors' positions in the room (lying)."""
         return {"size": list(self.size), "at": list(self.at), "roll": self.roll,
                 **({"yaw": self.yaw} if self.yaw else {}),
+                **({"passive_roll": True} if self.passive_roll else {}),
                 "connectors": {n: np.round(t[:3, 3], 9).tolist()
                                for n, t in self.connectors_world().items()}}
 

@@ -129,9 +129,9 @@ def plan_lift_json(body: dict[str, Any], cloud: CloudSettings = DEFAULT_CLOUD,
     room = Room.from_json(body.get("room"))
     p = body.get("plate")
     if not isinstance(p, dict):
-        raise ValueError("plate: expected an object {size, at, roll?}")
+        raise ValueError("plate: expected an object {size, at, roll?, passive_roll?}")
     plate = LargePlate(tuple(p.get("size", (0.44, 0.22, 0.0016))), tuple(p.get("at", ())),
-                       p.get("roll", 0))
+                       p.get("roll", 0), passive_roll=p.get("passive_roll", False))
     rs = body.get("robots")
     if not isinstance(rs, list) or len(rs) != 2:
         raise ValueError(f"robots: expected 2 robots, got "
