@@ -451,6 +451,10 @@ class LiftPlateIn(Strict):
     at: Annotated[list[Annotated[float, Field(ge=-1e4, le=1e4, allow_inf_nan=False)]],
                   Field(min_length=3, max_length=3)]
     roll: Annotated[int, Field(ge=-1000, le=1000)] = 0
+    passive_roll: bool | None = Field(
+        None, description="a hardware proposal: each plate connector on a passive revolute "
+        "joint about its normal, the grip constrains position and normal only (5-D); the "
+        "answer's passive_roll gives the joints' angles (docs/lift.md)")
 
 
 class LiftRobotIn(Strict):
@@ -543,3 +547,7 @@ class LiftOut(BaseModel):
     regrips: list[dict[str, Any]] | None = Field(
         None, description="a lift in legs: per regrip, each robot's move back to a milestone, "
         "its walk (the steps of POST /v1/walk), the end it unlocks, its new foothold")
+    passive_roll: dict[str, Any] | None = Field(
+        None, description="only with plate.passive_roll: angles_rad [T][2] (each plate "
+        "connector's passive joint at every servo step), range_rad [2][2], and what "
+        "max_constraint_error.angle_rad measures (the angle between the normals)")

@@ -497,10 +497,10 @@ def plan_lift(
         tg = _grip_targets(plate, plate_poses[held], names[i], rolls[i])
         frames_i = arms[i].frames(q_exec[held, i])[0]
         if passive_angle is not None:
-            pe, ae, _roll = passive_errors(frames_i, tg)
+            pe, ae, _rel = passive_errors(frames_i, tg)
             # the turntable's angle: the roll about the normal from the roll-0 grip frame
             t0_frames = _grip_targets(plate, plate_poses[held], names[i], 0)
-            phi = np.unwrap(passive_errors(frames_i, t0_frames)[2])
+            phi: FloatArray = np.unwrap(passive_errors(frames_i, t0_frames)[2])
             passive_angle[held, i] = phi
             passive_angle[:grip_from, i] = phi[0]
             passive_angle[grip_to + 1:, i] = phi[-1]
