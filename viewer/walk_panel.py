@@ -46,8 +46,12 @@ PAST_CLOUD_OPACITY = 0.1
 
 PRESET_WALKS: dict[str, tuple[tuple[int, ...], tuple[float, ...], tuple[int, ...]]] = {
     "bridge-8x6x4": ((1, 2, 1, 0, 0, -1, 0), (0, 0, 1, 1, 0, 0), (6, 2, 1, 0, 0, -1)),
+    "wall-5x5x4": ((3, 2, 1, 0, 0, -1, 0), (0, 0, 1, 1, 0, 0), (1, 2, 3, -1, 0, 0)),
+    "furniture-8x8x4": ((1, 1, 1, 0, 0, -1, 0), (0, 0, 1, 1, 0, 0), (1, 5, 2, 0, 0, -1)),
+    "furniture-10x10x10": ((3, 4, 1, 0, 0, -1, 0), (0, 0, 1, 1, 0, 0), (3, 1, 3, 0, 0, -1)),
 }
-"""A start site [7], start joints (move units, C0X held) and a goal site [6] per preset."""
+"""A start site [7], start joints (move units, C0X held) and a goal site [6] per preset: over
+the gap, up the wall, onto the step."""
 
 
 @dataclass(frozen=True)

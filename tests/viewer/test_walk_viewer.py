@@ -245,6 +245,25 @@ def test_the_bridge_walk_is_played_on_the_sites_the_api_names(walk_viewer: Viewe
     assert app.click_dd.value == "adds a box"
 
 
+def test_the_wall_climb_ends_locked_on_the_wall(walk_viewer: ViewerHandle) -> None:
+    app = walk_viewer.app
+    panel: WalkPanel = app.walk
+    app._run(lambda: panel.load_preset("wall-5x5x4"))
+    assert panel.goal_site == (1, 2, 3, -1, 0, 0)  # a site of the grid wall (i = 0)
+    app._run(panel.plan)
+    reply = panel.last_walk
+    assert reply is not None and reply.status == "found", app.state.last_error
+    anim = panel.animation
+    assert anim is not None
+    panel.seek(anim.timeline.duration)
+    last = reply.steps[-1]
+    assert last.kind == "lock" and last.site is not None and last.site[:6] == (1, 2, 3, -1, 0, 0)
+    rb = panel.room_scene.robots["walker"]
+    end = rb.connector_poses[C0X if last.connector == "C0X" else C3X]
+    assert _close_to_site(end, last.site)
+    np.testing.assert_allclose(end[:3, 0], (-1.0, 0.0, 0.0), atol=0.05)  # facing the wall
+
+
 def test_walk_rooms_from_text_and_files_and_the_errors_shown(
         walk_viewer: ViewerHandle, tmp_path: Path) -> None:
     app = walk_viewer.app
