@@ -24,6 +24,7 @@ def _optional_modules() -> list[object]:
     for name in (
         "cli.cloud_cmds", "cli.db_cmds", "cli.server_cmds", "cli.viewer_cmds",
         "cli.program_cmds", "cli.room_cmds", "cli.lift_cmds", "cli.walk_cmds",
+        "cli.relay_cmds",
     ):
         try:
             found.append(__import__(name, fromlist=["register"]))

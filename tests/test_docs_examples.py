@@ -316,6 +316,12 @@ def check_roombots(ex: Example, argv: list[str], srs_db: Path, tmp_path: Path) -
         assert out["steps"][-1]["kind"] == "lock", out["steps"][-1]
         goal = [int(a) for a in args[args.index("--goal-site") + 1:][:6]]
         assert out["steps"][-1]["site"][:6] == goal, out["steps"][-1]
+    elif cmd == "relay":  # a relay planned offline: the chain, each leg from pick to put
+        assert out is not None and out["status"] == "planned", out
+        assert out["chain"] == list(range(1, 1 + args.count("--robot"))), out
+        to = [float(a) for a in args[args.index("--to") + 1:][:3]]
+        assert out["to"] == to and out["legs"][-1]["put"] == to, out
+        assert out["start"] == out["legs"][0]["pick"], out
     else:
         raise AssertionError(f"{ex.id}: no check for `roombots {cmd}`: add one")
 
