@@ -124,5 +124,5 @@ def test_rigid_answers_have_no_passive_field() -> None:
 
 def test_passive_roll_must_be_a_bool() -> None:
     import pytest
-    with pytest.raises(ValueError, match="plate.passive_roll: expected true or false"):
+    with pytest.raises(ValueError, match=r"plate\.passive_roll: expected true or false"):
         LargePlate((0.44, 0.22, 0.0016), (6.0, 3, 1), passive_roll=1)  # type: ignore[arg-type]
