@@ -102,8 +102,23 @@ def stance(turned: bool, offset: tuple[int, int], square: bool) -> Stance:
 _GRIPS: dict[Stance, tuple[LiftRobot, LiftRobot]] = {}
 
 
-def holding(st: Stance) -> tuple[LiftRobot, LiftRobot]:
+def holding(st: Stance, passive: bool = False) -> tuple[LiftRobot, LiftRobot]:
     """Both robots holding the plate (found once per stance from the I shape)."""
+    if passive:
+        key = Stance(st.plate_at, st.roll + 4, st.size, st.sites)  # its own cache entry
+        if key not in _GRIPS:
+            feet = [Foothold.on(ROOM, "C0X", s) for s in st.sites]
+            plate = LargePlate(st.size, st.plate_at, st.roll, passive_roll=True)
+            r = plan_lift(ROOM, plate, (LiftRobot(feet[0], (0.0,) * 6),
+                                        LiftRobot(feet[1], (0.0,) * 6)),
+                          "lift 0.2\nput\n", LiftSettings(clouds=False))
+            if not r.ok:
+                raise RuntimeError(f"stance {st}: no passive grip from the I shape "
+                                   f"({r.reason})")
+            lock = next(p for p in r.phases if p.name == "lock")
+            _GRIPS[key] = (LiftRobot(feet[0], tuple(r.q[lock.start, 0])),
+                           LiftRobot(feet[1], tuple(r.q[lock.start, 1])))
+        return _GRIPS[key]
     if st not in _GRIPS:
         feet = [Foothold.on(ROOM, "C0X", s) for s in st.sites]
         plate = LargePlate(st.size, st.plate_at, st.roll)
@@ -178,7 +193,9 @@ def percentile(a: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(a), q)) if a else math.nan
 
 
-def run(n: int, seed: int) -> dict[str, Any]:
+def run(n: int, seed: int, passive: bool = False) -> dict[str, Any]:
+    """The tasks, planned and measured (``passive``: plates with a passive roll joint under
+    each connector, the error on the constrained components; no baseline)."""
     tasks = draw_tasks(n, seed)
     rows: list[dict[str, Any]] = []
     per_waypoint: list[float] = []
@@ -189,8 +206,8 @@ def run(n: int, seed: int) -> dict[str, Any]:
     for t_i, task in enumerate(tasks):
         st = stance(bool(task["turned"]), tuple(task["offset"]),
                     bool(task["square"]))
-        robots = holding(st)
-        plate = LargePlate(st.size, st.plate_at, st.roll)
+        robots = holding(st, passive)
+        plate = LargePlate(st.size, st.plate_at, st.roll, passive_roll=passive)
         t0 = time.perf_counter()
         r = plan_lift(ROOM, plate, robots, str(task["program"]), LiftSettings())
         wall = time.perf_counter() - t0
@@ -204,7 +221,8 @@ def run(n: int, seed: int) -> dict[str, Any]:
             per_waypoint += list(r.waypoint_times_s)
             grip_per_wp += [r.grip_search_s / nw] * nw
             servo_per_wp += [r.servo_s / nw] * nw
-            bpe, bae, fails = baseline_error(st, robots, r)
+            bpe, bae, fails = ((np.zeros((1, 2)), np.zeros((1, 2)), 0) if passive
+                               else baseline_error(st, robots, r))
             row.update({"max_position_error_m": r.max_position_error,
                         "max_angle_error_rad": r.max_angle_error,
                         "baseline_max_position_error_m": float(bpe.max()),
@@ -420,6 +438,34 @@ where the joints are interpolated linearly between two exact samples (about 10 Â
     path.write_text(text)
 
 
+def write_passive_markdown(both: dict[str, Any], n: int, seed: int, path: Path) -> None:
+    """The rigid-versus-passive table of ``--passive``."""
+    lines = [
+        "# Cooperative lift: rigid grip versus a passive roll joint (issue 16)", "",
+        f"`python benchmarks/lift.py --passive --n {n} --seed {seed}`: the same {n} tasks "
+        "(docs/results/lift.md's draw) planned with the rigid grip, then with "
+        "`LargePlate(passive_roll=True)` (the angle error is then the angle between the "
+        "normals). Wall-clock times on a shared 2-core machine (other engineers' jobs "
+        "running; load average beside each row); CPU time (clouds off) beside them.", "",
+        "| grip | ok / tasks | statuses | max position error | max angle error | per waypoint "
+        "p50 / p99 (wall) | per waypoint p50 / p99 (CPU, clouds off) | load average |",
+        "|---|---|---|---|---|---|---|---|"]
+    for name, res in both.items():
+        s = res["summary"]
+        st = ", ".join(f"{k} {v}" for k, v in s["statuses"].items())
+        lines.append(
+            f"| {name} | {s['ok']} / {s['tasks']} | {st} | "
+            f"{s['max_position_error_m'] * 1e3:.4f} mm | "
+            f"{math.degrees(s['max_angle_error_rad']):.4f}Â° | "
+            f"{s['waypoint_ms_p50']:.1f} / {s['waypoint_ms_p99']:.1f} ms | "
+            f"{s['waypoint_cpu_ms_p50']:.1f} / {s['waypoint_cpu_ms_p99']:.1f} ms | "
+            f"{res['machine']['load_average'][0]:.1f} |")
+    lines += ["", "What a passive joint reaches beyond these tasks (turns from fixed "
+              "footholds, the issue's full task) is in docs/lift.md, \"Passive joints in "
+              "the loop\" (`benchmarks/lift_stances.py`).", ""]
+    path.write_text("\n".join(lines))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=60)
@@ -428,9 +474,25 @@ def main() -> None:
     ap.add_argument("--before", metavar="DIR", help="an older tree (roombots/ and "
                     "benchmarks/) to run first on the same tasks, for a before/after table")
     ap.add_argument("--before-label", default="older tree", help="its name in the table")
+    ap.add_argument("--passive", action="store_true", help="the same tasks with the rigid "
+                    "grip, then with a passive roll joint under each plate connector: writes "
+                    "benchmarks/out/lift_passive.json and docs/results/lift_passive.md")
     args = ap.parse_args()
     if not 1 <= args.n <= 10_000:
         raise SystemExit(f"--n: expected 1..10000, got {args.n}")
+    if args.passive:
+        both = {}
+        for name, flag in (("rigid", False), ("passive_roll", True)):
+            print(f"{name}: load average {os.getloadavg()}", flush=True)
+            res = run(args.n, args.seed, flag)
+            both[name] = {"summary": res["summary"], "machine": res["machine"],
+                          "statuses": [r["status"] for r in res["rows"]]}
+        out = REPO / "benchmarks" / "out"
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "lift_passive.json").write_text(json.dumps(both, indent=1))
+        write_passive_markdown(both, args.n, args.seed,
+                               REPO / "docs" / "results" / "lift_passive.md")
+        return
     before = None
     if args.before:
         d = Path(args.before).resolve()

@@ -189,7 +189,7 @@ def plate_at_pose(plate: LargePlate, pose: FloatArray) -> LargePlate:
     r0 = rest.rest2world()
     yaw = math.atan2(r0[0, 1] * pose[1, 1] - r0[1, 1] * pose[0, 1],
                      r0[0, 1] * pose[0, 1] + r0[1, 1] * pose[1, 1])
-    return LargePlate(plate.size, at, 0, yaw)
+    return LargePlate(plate.size, at, 0, yaw, plate.passive_roll)
 
 
 def leg_program(h: float, carry: FloatArray, turn: float) -> str:
@@ -219,10 +219,10 @@ def _arm_follows(plate: LargePlate, foothold: Foothold, connector: str, program:
     for roll in range(4):
         tgt = L._grip_targets(plate, dense[:1], connector, roll)[0]
         for seed in seeds:
-            cands, _why = L._candidates(arm, tgt, seed, settings, full)
+            cands, _why = L._candidates(arm, tgt, seed, settings, full, plate.passive_roll)
             for c in cands:
                 path = L._continue(arm, L._grip_targets(plate, dense, connector, roll), c,
-                                   settings)
+                                   settings, plate.passive_roll)
                 if path is not None:
                     return roll, path[0]
     return None
