@@ -222,3 +222,44 @@ def test_cancel_not_started_and_in_progress(tmp_path: Path) -> None:
     assert tasks.task_view(world, "lab", task2)["state"] == "cancelled"
     assert replay_events(world.all_events()) == []
     world.close()
+
+
+def test_waits_between_legs_and_resumes_on_progress(tmp_path: Path) -> None:
+    """Leg 1's boxes reserved by another robot when leg 0 ends: the report of leg 0's last
+    step makes the task wait (an event naming that robot), and the report that releases that
+    reservation grants leg 1 in its transaction; the relay then runs to the end."""
+    world = World(tmp_path / "world.sqlite", lease_s=600)
+    ids, plate, task = setup(world)
+    tasks.advance(world, "lab", task)
+    legs = _legs(world, task)
+    snap = world.snapshot("lab")
+    held = set().union(*(v.boxes for v in snap.reservations), *(r.boxes for r in snap.robots),
+                       *snap.lying_plates().values())
+    taken = sorted(leg_boxes(legs[1]["steps"]) - leg_boxes(legs[0]["steps"]) - held)[:2]
+    assert taken
+    intruder = ids[3]
+    me = snap.robot(intruder)
+    step = {"boxes": taken, "after": {"fixed": me.fixed, "site": list(me.site),
+                                       "q": list(me.q), "boxes": sorted(me.boxes)}}
+    assert world.request_walk("lab", intruder, {"site": list(me.site)},
+                              lambda s, r: Proposal("found", (step,))).status == "found"
+    for i in range(len(legs[0]["steps"])):
+        world.progress("lab", legs[0]["robot"], i, "done")
+    view = tasks.task_view(world, "lab", task)
+    assert view["state"] == "running" and view["leg"] == 1 and view["plans"][1] is None
+    ev = [e["data"] for e in world.all_events() if e["kind"] == "relay"]
+    assert ev[-1]["state"] == "wait" and ev[-1]["waiting_for"] == [intruder], ev[-1]
+    again = tasks.advance(world, "lab", task)  # an explicit retry still waits
+    assert again["status"] == "wait" and again["waiting_for"] == [intruder]
+    world.progress("lab", intruder, 0, "done")  # releases its reservation: leg 1 granted
+    view = tasks.task_view(world, "lab", task)
+    assert view["leg"] == 1 and view["plans"][1] is not None
+    ev = [e["data"] for e in world.all_events() if e["kind"] == "relay"]
+    assert ev[-1]["state"] == "granted" and ev[-1]["auto"] is True and ev[-1]["leg"] == 1
+    for leg in legs[1:]:
+        for i in range(len(leg["steps"])):
+            world.progress("lab", leg["robot"], i, "done")
+    assert tasks.task_view(world, "lab", task)["state"] == "done"
+    assert _plate(world, plate) == ("lying", None)
+    assert replay_events(world.all_events()) == []
+    world.close()
