@@ -191,13 +191,16 @@ class _RoomCache:
         self.dist: OrderedDict[tuple[Foothold, int], tuple[float, FloatArray]] = OrderedDict()
 
 
-FOOTHOLD_CACHE: Final = 4096
-"""Footholds kept per room (about 11 kB each with the default database)."""
-DIJKSTRA_CACHE: Final = 100_000
-"""(foothold, milestone) local searches kept per room (their docking distances)."""
+FOOTHOLD_CACHE: Final = 2048
+"""Footholds kept per room (about 30 kB each with the default database: the packed edge mask
+and the docking milestones with their successor states; every foothold of the peer-sized
+rooms fits)."""
+DIJKSTRA_CACHE: Final = 20_000
+"""(foothold, milestone) local searches kept per room (their docking distances, about 1 kB
+each)."""
 
 
-@lru_cache(maxsize=8)
+@lru_cache(maxsize=4)
 def _room_cache(room: Room, roadmap: Roadmap) -> _RoomCache:
     return _RoomCache(room)
 
