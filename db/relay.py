@@ -250,7 +250,8 @@ def on_progress(world: World, c: Any, room: str, robot: int, step: int, status: 
         _advance_tx(world, c, room, int(tid), now, auto=True)
 
 
-World.progress_hooks.append(on_progress)
+if on_progress not in World.progress_hooks:  # once, even if the module is reloaded
+    World.progress_hooks.append(on_progress)
 
 
 __all__ = ["advance", "cancel", "create_task", "on_progress", "plate_pose", "running_task",
