@@ -339,14 +339,20 @@ def test_the_walk_in_the_browser(walk_viewer: ViewerHandle, browser: Browser,
     page.get_by_text("Walk", exact=True).first.click(timeout=60_000, no_wait_after=True)
     page.get_by_role("button", name="Load room").click(timeout=60_000, no_wait_after=True)
     wait_for(lambda: panel.room is not None, 30.0, "the room")
-    # clicks in the page on two site faces: the start, then the goal (the camera is the one
-    # Load room set; a click is repeated until the page has drawn that camera)
+    # clicks in the page on two site faces: the start, then the goal, through a camera set
+    # here (sent again, moved by 0.1 mm, until the page has drawn it: a busy page can drop
+    # a camera message)
     camera = next(iter(walk_viewer.server.get_clients().values())).camera
+    look = panel.room_scene.origin + np.array([3.5 * BOX, 2.5 * BOX, 0.0])
     for site, chosen in (((2, 3, 1, 0, 0, -1), lambda: panel.start_site),
                          ((6, 3, 1, 0, 0, -1), lambda: panel.goal_site)):
-        x, y = _pixel(camera, panel.room_scene.origin + (np.array(site[:3]) + 0.5 * np.array(
-            site[3:])) * BOX, 1280, 800)
-        for _ in range(20):
+        for attempt in range(20):
+            camera.up_direction = (0.0, 0.0, 1.0)
+            camera.position = tuple(look + np.array([0.3, -0.9, 0.8 + 1e-4 * (attempt % 2)]))
+            camera.look_at = tuple(look)
+            x, y = _pixel(camera, panel.room_scene.origin + (np.array(site[:3]) + 0.5 * np.array(
+                site[3:])) * BOX, 1280, 800)
+            page.wait_for_timeout(500)
             page.mouse.click(x, y)
             try:
                 wait_for(lambda s=site, c=chosen: c() == s, 1.5, f"site {site} picked")
