@@ -177,6 +177,102 @@ def bench_asgi(db: Path, rm: Roadmap, n: int, seed: int) -> dict[str, Any]:
     return asyncio.run(run())
 
 
+class _FakeTransport:
+    """Enough of an asyncio transport for a uvicorn protocol in process: keeps what is
+    written (``responses`` counts the writes that start a response)."""
+
+    def __init__(self) -> None:
+        self.responses = 0
+        self.last = b""
+
+    def write(self, data: bytes) -> None:
+        if data.startswith(b"HTTP/1.1 "):
+            self.responses += 1
+        self.last = bytes(data)
+
+    def get_extra_info(self, name: str, default: Any = None) -> Any:
+        return {"sockname": ("127.0.0.1", 8000), "peername": ("127.0.0.1", 50000)}.get(
+            name, default)
+
+    def is_closing(self) -> bool:
+        return False
+
+    def close(self) -> None:
+        pass
+
+    def pause_reading(self) -> None:
+        pass
+
+    def resume_reading(self) -> None:
+        pass
+
+
+def bench_protocol(db: Path, rm: Roadmap, n: int, seed: int) -> dict[str, Any]:
+    """CPU time (µs) per request of the worker's Python side in process: the raw HTTP bytes
+    of the HTTP runs fed to uvicorn's protocol as ``roombots serve`` configures it
+    (``server.fasthttp.LeanHttpProtocol``) and to the one-write protocol without the lean
+    lane (uvicorn's own request cycle, task and the ASGI app), on a fake transport, on
+    uvloop; every answer must be a 200. Without the kernel's loopback TCP and the event
+    loop's waiting, so the figure changes little with the load on the machine (best of 3
+    passes of ``n`` requests per route)."""
+    import uvicorn
+    from uvicorn.server import ServerState
+
+    from server.app import create_app
+    from server.fasthttp import LeanHttpProtocol, OneWriteHttpToolsProtocol
+    from server.settings import ServerSettings
+
+    checks, paths = http_bodies(rm, 200, seed)
+    raws = {"check": post_requests("127.0.0.1", 8000, "/v1/check", checks),
+            "path": post_requests("127.0.0.1", 8000, "/v1/path", paths),
+            "cloud": get_requests("127.0.0.1", 8000, cloud_targets(db, rm, 200, seed))}
+    app = create_app(ServerSettings(db=db))
+
+    async def one(proto: Any, transport: _FakeTransport, raw: bytes) -> None:
+        want = transport.responses + 1
+        proto.data_received(raw)
+        while transport.responses < want:  # the ASGI task's turns of the loop
+            await asyncio.sleep(0)
+        if transport.last[9:12] != b"200":
+            raise RuntimeError(f"{type(proto).__name__}: not a 200 in process")
+
+    async def run() -> dict[str, Any]:
+        loop = asyncio.get_running_loop()
+        out: dict[str, Any] = {"requests_per_pass": n}
+        config = uvicorn.Config(app, access_log=False, log_level="warning")
+        config.load()
+        async with app.router.lifespan_context(app):
+            for label, cls in (("lean", LeanHttpProtocol),
+                               ("one_write", OneWriteHttpToolsProtocol)):
+                state = ServerState()
+                state.default_headers = [(b"date", b"Tue, 15 Dec 2026 12:00:00 GMT"),
+                                         (b"server", b"uvicorn")]
+                transport = _FakeTransport()
+                proto = cls(config, state, {}, _loop=loop)  # type: ignore[arg-type]
+                proto.connection_made(transport)  # type: ignore[arg-type]
+
+                for name, rs in raws.items():
+                    for r in rs:  # warm up: every request once
+                        await one(proto, transport, r)
+                    best = float("inf")
+                    for _ in range(3):
+                        t0 = time.process_time()
+                        for i in range(n):
+                            await one(proto, transport, rs[i % len(rs)])
+                        best = min(best, (time.process_time() - t0) / n * 1e6)
+                    out[f"{name}_{label}"] = best
+                proto._unset_keepalive_if_required()
+        return out
+
+    try:
+        import uvloop
+        factory: Any = uvloop.new_event_loop
+    except ImportError:  # pragma: no cover
+        factory = None
+    with asyncio.Runner(loop_factory=factory) as runner:
+        return runner.run(run())  # type: ignore[no-any-return]
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -670,6 +766,91 @@ per check the cloud lookup's edge search and wrapped step (``Supervisor.edge_mov
 (~10 µs: the front door is inside the error, telemetry and body-limit layers) remain; per
 response the kernel's loopback write (~28 % of a worker's samples) is the largest single
 part and does not shrink with Python changes.
+
+### Third pass: the worker's protocol
+
+Profiled first (py-spy at 500 Hz on one of the 2 workers under the paced /v1/check load,
+1,500 req/s, load average ~3; strace -c of a worker; the /v1/path endpoint piece by piece
+in process). The worker's CPU was 85-90 % user time (strace run: 100-108 user ticks and
+11-17 system ticks per worker). Of its samples:
+
+- 23 % the response's ``write`` (the kernel's loopback TCP), 16 % uvloop's own loop
+  (epoll, the ready callbacks);
+- 10 % uvicorn's ``data_received`` around the handler (httptools callbacks, the scope, a
+  ``RequestResponseCycle`` and its ``asyncio.Event``, a task per request: one more turn of
+  the loop) and ~15 % the ASGI layers around the front door (uvicorn's proxy-headers
+  wrapper, FastAPI's error, telemetry and three body-limit layers, two ASGI messages through
+  as many send wrappers, uvicorn's two regular expressions per response header, the
+  one-write transport's ``call_soon``);
+- ~30 % the check endpoint itself, 4 % the msgspec decoding.
+
+/v1/path in process (~300 µs on the loaded machine): A* ~200 µs, of which the heuristic
+bound over all 1,296 milestones ~40 µs (it depends only on the goal and the cost) and the
+milestone validity ~25 µs; the body's decoding 18 µs, the two ends 24 µs, the occupancy
+10 µs, the re-verification of a found path 19 µs.
+
+Changes (same bytes, same errors, same OpenAPI):
+
+- ``server/fasthttp.py`` ``LeanHttpProtocol`` (what ``roombots serve`` runs): a hot request
+  that the front door admits from its request line and headers is answered in the parser's
+  own callback when its body is complete: the endpoint run at once (``coro.send(None)``:
+  the hot endpoints return without waiting), its bytes written as uvicorn writes them
+  (status line, uvicorn's ``date``/``server`` lines, the response's headers, one write), the
+  request counted and the keep-alive timer armed as uvicorn does. No cycle, no task, no
+  ASGI layers. Everything else takes uvicorn's way unchanged: other routes, HTTP/1.0,
+  ``Connection: close``, upgrades, ``Expect: 100-continue``, a request behind one in flight
+  (pipelining), a root path, a concurrency limit, the access log; a request the front door
+  then declines (a body the decoder refuses, no database, the endpoint raises, or waits for
+  a thread: a computed move) gets the cycle and task uvicorn would have made, with its body,
+  marked so that FastAPI answers without the front door running the endpoint again. The test
+  sends the same raw requests on one keep-alive connection to uvicorn with and without the
+  lean lane and compares the bytes.
+- ``server/hotpath.py`` ``FrontDoor``: the front door's decisions (route, admit by headers,
+  the endpoint's coroutine, record) as plain steps shared by the ASGI middleware and the
+  protocol.
+- ``roombots/planning/planner.py``: ``heuristic`` memoised per roadmap by (goal, cost), at
+  most 32 MiB of arrays, each call a copy (40 -> 3 µs per /v1/path; the same bytes).
+- This benchmark: (a3), the worker's protocol in process on a fake transport, lean against
+  uvicorn's own cycle and the ASGI app: the Python part of a worker's CPU without the kernel
+  and the waiting, a figure that moves little with the machine's load.
+
+After (py-spy, paced /v1/check, load average ~12): 80 % of the worker's samples in the
+parser callback that answers, of which ~43 % the ``write`` syscall (sampled as wall time
+while active: the client it wakes may run meanwhile) and ~27 % the endpoint, ~6 % the
+decoding; 15 % uvloop's loop; uvicorn's parsing and the lean lane's own steps ~5 %. In
+process (a3, load average 13-14): lean /v1/check 137-156 µs against 224-226 µs through
+uvicorn's cycle and the ASGI app, /v1/path 350-405 against 465-489 µs, /v1/cloud 16-19
+against 57 µs.
+
+Over HTTP, server CPU per request (ms), before and after in the same sessions, alternating
+fresh servers (short runs: 5,000-6,000 requests closed loop, 4 s paced; the machine shared
+with seven other engineers, load average 9-20, so one run is noisy and requests batch more
+per wake-up than on a quiet machine). Before = the code at b58ef0f (the second pass), after
+= this pass; A = only the protocol switched (lean against one-write), B-D = the two trees:
+
+| session (load average) | closed check | closed path | closed cloud | paced check | paced path |
+|---|---|---|---|---|---|
+| A (14-20) before | 0.328, 0.344 | 0.630, 0.776 | 0.134, 0.114 | 0.486, 0.356 | 0.958, 0.858 |
+| A (14-20) after | 0.210, 0.208 | 0.442, 0.504 | 0.066, 0.052 | 0.262, 0.280 | 0.842, 0.808 |
+| B (13-18) before | 0.324, 0.266 | 0.542, 0.462 | 0.074, 0.096 | 0.288, 0.288 | 0.758, 0.725 |
+| B (13-18) after | 0.318, 0.280 | 0.492, 0.524 | 0.040, 0.048 | 0.258, 0.284 | 0.692, 0.717 |
+| C (12-14) before | 0.335, 0.330 | 0.565, 0.632 | 0.087, 0.097 | 0.243, 0.350 | 0.675, 0.875 |
+| C (12-14) after | 0.222 | 0.482 | 0.042 | 0.288 | 0.733 |
+| D (9-15) before | 0.436, 0.338 | 0.654, 0.640 | 0.088, 0.098 | 0.366, 0.388 | 0.975, 1.050 |
+| D (9-15) after | 0.272, 0.444 | 0.586, 0.678 | 0.082, 0.084 | 0.312, 0.340 | 0.842, 0.858 |
+
+Medians, before -> after: closed check 0.335 -> 0.27, path 0.64 -> 0.52, cloud 0.095 ->
+0.05, paced check 0.36 -> 0.29, paced path 0.90 -> 0.80 ms; the in-process figure (a3), which
+does not depend on the load, is the clearer one: ~70-90 µs less per check, ~85-115 µs per
+path, ~40 µs per cloud. Not judged here: the targets are for the quiet runs (the lead's).
+
+Left: for /v1/check and /v1/cloud, the worker's CPU is now mostly the kernel's loopback write
+and uvloop's loop per wake-up, then the check endpoint (~100 µs in process: the occupancy
+bitset, the two joint-vector lookups and the edge, ``check_move``, the response); for
+/v1/path, A* (~170 µs, the milestone validity ~25 µs of it; a word-major copy of the
+milestones' element words would make it ~16 µs) and the body's decoding and ends (~40 µs).
+On a quiet machine each paced request is its own wake-up (epoll, read, write), so the paced
+figures there stay above the closed-loop ones.
 """
 
 
@@ -700,6 +881,19 @@ def markdown(res: dict[str, Any]) -> str:
                   f"{g['requests_per_pass']} requests; CPU time, not wall).", "",
                   "| route | CPU per request (µs) |", "|---|---|",
                   *(f"| /v1/{name} | {g[name]:.1f} |" for name in ROUTES if name in g)]
+    pr = res.get("protocol")
+    if pr:
+        lines += ["", "## (a3) The worker's protocol in process", "",
+                  "CPU time per request of the worker's Python side: the raw HTTP/1.1 bytes of "
+                  "the HTTP runs fed to uvicorn's protocol on a fake transport (uvloop), as "
+                  "`roombots serve` runs it (`LeanHttpProtocol`: a hot request answered in the "
+                  "parser's callback) and without the lean lane (`OneWriteHttpToolsProtocol`: "
+                  "uvicorn's request cycle and task, the whole ASGI app); no kernel, no "
+                  f"waiting (best of 3 passes of {pr['requests_per_pass']} requests; CPU time). "
+                  f"Load average when measured: {res.get('load_average_asgi')}.", "",
+                  "| route | lean (µs) | one-write, ASGI (µs) |", "|---|---|---|",
+                  *(f"| /v1/{name} | {pr[f'{name}_lean']:.1f} | {pr[f'{name}_one_write']:.1f} |"
+                    for name in ROUTES if f"{name}_lean" in pr)]
     h = res.get("http")
     if h:
         lines += ["", "## (b) Over HTTP", "",
@@ -785,7 +979,8 @@ def main(argv: list[str] | None = None) -> int:
         rm = store.roadmap(args.connection)
     asgi_n = 300 if args.quick else 2000
     if args.asgi_only:
-        print(json.dumps(bench_asgi(db, rm, asgi_n, args.seed)))
+        print(json.dumps({**bench_asgi(db, rm, asgi_n, args.seed),
+                          "protocol": bench_protocol(db, rm, asgi_n, args.seed)}))
         return 0
     res: dict[str, Any] = {
         "db": str(db), "quick": bool(args.quick),
@@ -793,10 +988,14 @@ def main(argv: list[str] | None = None) -> int:
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
                    f"Python {platform.python_version()}",
         "in_process": bench_in_process(rm, args.queries, args.seed, db),
+        "load_average_asgi": load_average(),
         "asgi": bench_asgi(db, rm, asgi_n, args.seed),
+        "protocol": bench_protocol(db, rm, asgi_n, args.seed),
     }
     print("ASGI app in process, CPU per request (µs):", {
         k: round(v, 1) for k, v in res["asgi"].items() if k in ROUTES})
+    print("protocol in process (lean / one-write), CPU per request (µs):", {
+        k: round(v, 1) for k, v in res["protocol"].items() if k != "requests_per_pass"})
     a = res["in_process"]
     for name in ("astar_mask", "astar_lazy", "greedy_report", "server_astar"):
         r = a[name]
