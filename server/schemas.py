@@ -451,7 +451,7 @@ class LiftPlateIn(Strict):
     at: Annotated[list[Annotated[float, Field(ge=-1e4, le=1e4, allow_inf_nan=False)]],
                   Field(min_length=3, max_length=3)]
     roll: Annotated[int, Field(ge=-1000, le=1000)] = 0
-    passive_roll: bool | None = Field(
+    passive_roll: Annotated[bool, Field(strict=True)] | None = Field(
         None, description="a hardware proposal: each plate connector on a passive revolute "
         "joint about its normal, the grip constrains position and normal only (5-D); the "
         "answer's passive_roll gives the joints' angles (docs/lift.md)")
