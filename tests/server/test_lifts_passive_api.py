@@ -17,8 +17,8 @@ from tests.roombots.room.test_lift_passive import passive_grip
 from tests.server.test_lifts_api import body
 
 
-def passive_body(target: dict[str, object], **extra: object) -> dict[str, object]:
-    b = body(target, **extra)
+def passive_body(target: dict[str, object], clouds: bool = True) -> dict[str, object]:
+    b = body(target, clouds=clouds)
     b["plate"] = {"size": [0.44, 0.22, 0.0016], "at": [6.0, 3, 1], "passive_roll": True}
     a, c = passive_grip()
     b["robots"][0]["q"] = list(a.q)  # type: ignore[index]
