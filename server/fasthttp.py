@@ -179,7 +179,10 @@ class LeanHttpProtocol(OneWriteHttpToolsProtocol):
         t0 = time.perf_counter()
         door = self._door
         body = b"".join(chunks)
-        coro = door.start(hot, query, body)
+        try:
+            coro = door.start(hot, query, body)
+        except Exception:  # never an exception out of the parser's callback: FastAPI decides
+            coro = None
         if coro is None:
             self._to_asgi(body)
             return
