@@ -20,7 +20,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -34,8 +34,22 @@ from viewer.animation import Player, Timeline, timeline_from_moves
 from viewer.client import WalkReply
 from viewer.room_scene import RoomScene, RoomSceneSettings, as_room
 
-if TYPE_CHECKING:
-    from viewer.app import ViewerApp
+
+class WalkHost(Protocol):
+    """What the Walk folder uses of the app that hosts it (:class:`viewer.app.ViewerApp`),
+    named here so that the panel does not import the app (no import circle)."""
+
+    server: Any
+    state: Any
+    client: Any
+    scene: Any
+    click_dd: Any
+    connection_dd: Any
+    result_md: Any
+
+    def _run(self, action: Any) -> None: ...
+
+    def _error(self, message: str, prefix: str = "Error") -> None: ...
 
 FROM_TEXT = "(room file or JSON below)"
 CLICK_MODES = ("picks the start site", "picks the goal site", "does nothing")
@@ -198,7 +212,7 @@ def parse_joints(text: str, name: str = "start joints") -> FloatArray:
 class WalkPanel:
     """The "Walk" GUI folder of one :class:`viewer.app.ViewerApp` and its room scene."""
 
-    def __init__(self, app: ViewerApp, origin: npt.ArrayLike | None = None) -> None:
+    def __init__(self, app: WalkHost, origin: npt.ArrayLike | None = None) -> None:
         self.app = app
         self.server = app.server
         g = app.state.grid
