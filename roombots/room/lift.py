@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -129,6 +129,10 @@ class LiftResult:
     servo_s: float = 0.0
     """Of ``solve_time_s``: timing, the projection at every servo step, the servo law and
     the constraint check (after the grip search)."""
+    passive_follow: float | None = None
+    """With ``plate.passive_roll``: the profile of the passive joints that was planned
+    (``None``: the minimum-norm 5-D projection; ``f``: the end connector kept ``f`` of the
+    plate's turn off its roll, :attr:`LiftSettings.passive_follow`)."""
     passive_angle: FloatArray | None = None
     """With ``plate.passive_roll``: each plate connector's passive joint angle (T, 2) (rad,
     the gripping end connector's roll about the plate connector's normal from the
@@ -275,7 +279,45 @@ def plan_lift(
     ``program`` is a lift program (text or parsed, :mod:`roombots.room.lift_program`).
     Bad input (a plate in solid boxes, a site not of the room, a malformed program, a lift
     over ``max_duration_s``) is a ``ValueError``; an impossible lift is a status.
+
+    With ``plate.passive_roll`` the grip's roll about the connector's normal is free: the
+    profiles of ``settings.passive_follow`` are tried in order (the redundant joint used to
+    find a motion that passes every check) and the first ``ok`` one is returned (else the
+    first profile's answer); ``passive_follow`` of the result says which.
     """
+    if not plate.passive_roll:
+        return _plan_lift(room, plate, robots, program, settings, None)
+    t0 = time.perf_counter()
+    first: LiftResult | None = None
+    for follow in settings.passive_follow:
+        r = _plan_lift(room, plate, robots, program, settings, follow)
+        r = replace(r, passive_follow=follow, solve_time_s=time.perf_counter() - t0)
+        if r.ok:
+            return r
+        first = first or r
+    assert first is not None
+    return first
+
+
+def _plate_yaw(poses: FloatArray, rest: FloatArray) -> FloatArray:
+    """Turn (N,) of plate poses (N, 4, 4) about the vertical from the lying pose (rad)."""
+    rel = poses[:, :3, :3] @ rest[:3, :3].T
+    out: FloatArray = np.arctan2(rel[:, 1, 0], rel[:, 0, 0])
+    return out
+
+
+def _plan_lift(
+    room: Room,
+    plate: LargePlate,
+    robots: tuple[LiftRobot, LiftRobot],
+    program: str | tuple[LiftInstruction, ...],
+    settings: LiftSettings,
+    follow: float | None,
+) -> LiftResult:
+    """:func:`plan_lift` with one passive-joint profile: ``None`` the 5-D minimum-norm
+    projection; ``f`` the 6-D projection onto the grip frame turned about its normal by
+    ``f`` times the plate's turn (the end connector keeps that share of the turn off its own
+    roll; the turntable takes it). Ignored for a rigid plate."""
     t0 = time.perf_counter()
     instructions = parse_lift_program(program) if isinstance(program, str) else program
     text = "".join(i.text() + "\n" for i in instructions)
@@ -292,6 +334,7 @@ def plan_lift(
         model.check_joint_shape(np.asarray(r.q, dtype=np.float64), f"robots[{i}].q")
     conn = settings.connection
     passive = plate.passive_roll
+    solve_5d = passive and follow is None
     arms = [Arm(r.foothold, conn) for r in robots]
     taken: set[str] = set()
     names: list[str] = []
@@ -304,6 +347,20 @@ def plan_lift(
         taken.add(name)
         names.append(name)
     rest = plate.rest2world()
+
+    def gt(poses: FloatArray, name: str, roll: int) -> FloatArray:
+        """Grip targets (N, 4, 4): the plate's, turned about the normal for a profile."""
+        base = _grip_targets(plate, poses, name, roll)
+        if not passive or follow is None:
+            return base
+        turn = follow * _plate_yaw(poses, rest)
+        c, s_ = np.cos(turn), np.sin(turn)
+        spin = np.zeros((len(poses), 4, 4))
+        spin[:, 0, 0] = spin[:, 3, 3] = 1.0
+        spin[:, 1, 1], spin[:, 1, 2], spin[:, 2, 1], spin[:, 2, 2] = c, -s_, s_, c
+        out: FloatArray = base @ spin
+        return out
+
     legs = program_segments(instructions, rest)
     key = np.stack([rest, *[g.b for _l, g in legs]])
     samples = [_segment_samples(g, settings.path_step) for _l, g in legs]
@@ -329,15 +386,15 @@ def plan_lift(
         for full in (False, True):
             options: list[tuple[float, int, FloatArray]] = []
             for roll in range(4):
-                tgt = _grip_targets(plate, dense_poses[:1], names[i], roll)[0]
-                cands, _why = _candidates(arm, tgt, q_seed, settings, full, passive)
+                tgt = gt(dense_poses[:1], names[i], roll)[0]
+                cands, _why = _candidates(arm, tgt, q_seed, settings, full, solve_5d)
                 cands = [q_seed + model.wrap_angle(c - q_seed) for c in cands]
                 options += [(float(np.abs(c - q_seed).sum()), roll, c) for c in cands]
             options.sort(key=lambda o: o[0])
             for _cost, roll, q_grip in options:
                 n_tried += 1
-                targets = _grip_targets(plate, dense_poses, names[i], roll)
-                path = _continue(arm, targets, q_grip, settings, passive)
+                targets = gt(dense_poses, names[i], roll)
+                path = _continue(arm, targets, q_grip, settings, solve_5d)
                 if path is not None:
                     found = (roll, path)
                     break
@@ -388,8 +445,7 @@ def plan_lift(
         qs = []
         for i, (roll, path) in enumerate(chosen):
             seed = np.stack([np.interp(s_t, samples[j], path[a:b, c]) for c in range(6)], 1)
-            q, pe, ae = newton(arms[i], _grip_targets(plate, poses, names[i], roll), seed,
-                               settings, passive)
+            q, pe, ae = newton(arms[i], gt(poses, names[i], roll), seed, settings, solve_5d)
             if pe.max() > 1e-6 or ae.max() > 1e-6:
                 return empty(LiftStatus.NO_CONSISTENT_IK,
                              f"robot {i}: the projection at a servo step of leg "
@@ -418,8 +474,8 @@ def plan_lift(
             for f in np.linspace(0.25, 1.0, 4):
                 up = pose.copy()
                 up[2, 3] += f * settings.approach_height
-                path_t.append(_grip_targets(plate, up[None], names[i], rolls[i])[0])
-            path = _continue(arms[i], np.stack(path_t), q_grip[i], settings, passive)
+                path_t.append(gt(up[None], names[i], rolls[i])[0])
+            path = _continue(arms[i], np.stack(path_t), q_grip[i], settings, solve_5d)
             if path is None:
                 raise _Refused(LiftStatus.NO_CONSISTENT_IK,
                                f"robot {i}: no IK {settings.approach_height} m above its "
@@ -629,7 +685,7 @@ def _passive_view(result: LiftResult) -> dict[str, object]:
     servo step (rad, (T, 2)), its range per robot, and what the angle error measures."""
     a = result.passive_angle
     assert a is not None
-    return {"angles_rad": _r(a, 9),
+    return {"angles_rad": _r(a, 9), "follow": result.passive_follow,
             "range_rad": [[float(a[:, i].min()), float(a[:, i].max())] for i in range(2)]
             if len(a) else [],
             "angle_error": "angle between the end connector's normal and the plate "

@@ -79,6 +79,13 @@ class LiftSettings:
     """A robot whose free end is this close (m) to a grip pose already holds it (no
     approach)."""
     grab_angle: float = 0.1
+    passive_follow: tuple[float | None, ...] = (None,)
+    """With a passive-roll plate: the passive joints' profiles tried in order until one
+    passes every check: ``None`` the 5-D minimum-norm projection (the joint turns as the
+    arm's smallest motion wants); ``f`` the end connector keeps ``f`` of the plate's turn off
+    its own roll (1: it does not turn about the vertical at all, the turntable takes the
+    whole turn). Default: the minimum-norm one only (fixed profiles f = 0.25..1 were measured
+    to fail wherever the minimum-norm one fails, docs/lift.md)."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "connection", Connection.parse(self.connection))
@@ -90,6 +97,10 @@ class LiftSettings:
                 raise ValueError(f"{name}: expected a finite number > 0, got {v!r}")
         if not 0 < self.speed_fraction <= 1:
             raise ValueError(f"speed_fraction: expected 0 < f <= 1, got {self.speed_fraction}")
+        if not self.passive_follow or len(self.passive_follow) > 8 or not all(
+                f is None or (math.isfinite(f) and -2 <= f <= 2) for f in self.passive_follow):
+            raise ValueError(f"passive_follow: expected 1..8 profiles, each None or a number "
+                             f"in [-2, 2], got {self.passive_follow!r}")
         if not 1 <= self.newton_iterations <= 100:
             raise ValueError(f"newton_iterations: expected 1..100, got {self.newton_iterations}")
         if not 1 <= self.chunk_steps <= 1000:

@@ -126,3 +126,21 @@ def test_passive_roll_must_be_a_bool() -> None:
     import pytest
     with pytest.raises(ValueError, match=r"plate\.passive_roll: expected true or false"):
         LargePlate((0.44, 0.22, 0.0016), (6.0, 3, 1), passive_roll=1)  # type: ignore[arg-type]
+
+
+def test_a_fixed_passive_profile_keeps_the_end_connector_off_the_plate_turn() -> None:
+    # follow = 1: the turntable takes the whole turn, the end connector does not turn about
+    # the vertical while the plate turns under it
+    r = plan_lift(ROOM, PASSIVE, passive_grip(), "lift 0.1\nturn 10\nput\n",
+                  LiftSettings(clouds=False, passive_follow=(1.0,)))
+    assert r.status is LiftStatus.OK, r.reason
+    assert r.passive_follow == 1.0 and r.passive_angle is not None and r.grip is not None
+    held = (r.times >= r.grip[0]) & (r.times <= r.grip[1])
+    for i in range(2):
+        y = connector2world(FEET[i], r.q[held, i], "SRS", 17)[:, :3, 1]
+        yaw = np.unwrap(np.arctan2(y[:, 1], y[:, 0]))
+        assert np.ptp(yaw) < 1e-3
+        assert np.ptp(r.passive_angle[held, i]) > math.radians(9.5)
+    import pytest
+    with pytest.raises(ValueError, match="passive_follow"):
+        LiftSettings(passive_follow=())
