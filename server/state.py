@@ -12,6 +12,7 @@ from __future__ import annotations
 import threading
 from collections import OrderedDict
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +44,9 @@ class ServedCloud:
         self_collision: ``None`` or ``(submodule a, submodule b, time_s)``.
         source: ``"database"`` (a roadmap edge or a stored direct pair) or ``"computed"``.
         from_id, to_id: milestone ids of the two ends, or ``None``.
+        mask: ``words`` as one Python int (:meth:`Grid.mask_from_words`) for a roadmap edge's
+            stored cloud (inside the grid, boxes sorted): the check's AND in plain Python;
+            ``None`` for the others.
     """
 
     boxes: IntArray
@@ -52,6 +56,7 @@ class ServedCloud:
     source: str
     from_id: MilestoneId | None
     to_id: MilestoneId | None
+    mask: int | None = None
 
     @property
     def size(self) -> int:
@@ -76,6 +81,32 @@ class ConnectionData:
                              f"row), got {len(milestones)}")
         return cls(roadmap, milestones, MilestoneIndex.build(
             roadmap.q_rad, milestones.ids, milestones.names, milestones.kinds))
+
+    # Per-edge data of the check's hot path, built once on first use (plain Python: a dict
+    # lookup instead of numpy's per-call overhead on arrays of a few elements).
+    @cached_property
+    def edge_of(self) -> dict[tuple[int, int], int]:
+        """(from row, to row) -> edge id: :meth:`Roadmap.edge_between` (its first edge)."""
+        rm = self.roadmap
+        offsets, out, dst = rm.out_offsets.tolist(), rm.out_edges.tolist(), rm.dst.tolist()
+        table: dict[tuple[int, int], int] = {}
+        for i in range(rm.n_milestones):
+            for e in out[offsets[i]:offsets[i + 1]]:
+                table.setdefault((i, dst[e]), e)
+        return table
+
+    @cached_property
+    def _steps(self) -> dict[int, list[float]]:
+        return {}
+
+    def edge_step(self, e: int) -> list[float]:
+        """The wrapped joint difference (6,) of edge ``e`` (rad) as Python floats (cached)."""
+        step = self._steps.get(e)
+        if step is None:
+            rm = self.roadmap
+            i, j = int(rm.src[e]), int(rm.dst[e])
+            step = self._steps[e] = wrap_angle(rm.q_rad[j] - rm.q_rad[i]).tolist()
+        return step
 
 
 def sorted_boxes(boxes: IntArray) -> IntArray:
@@ -264,12 +295,14 @@ class Supervisor:
         j = self.milestone_row(connection, q_to) if i is not None else None
         if i is None or j is None:
             return None, i, j
-        rm = self.connection(connection).roadmap
-        e = rm.edge_between(i, j)
+        data = self.connection(connection)
+        e = data.edge_of.get((i, j))
         if e is None:
             return None, i, j
-        step = wrap_angle(rm.q_rad[j] - rm.q_rad[i])
-        if np.abs((q_to - q_from) - step).max() > MATCH_TOLERANCE:
+        # np.abs((q_to - q_from) - step).max() on six Python floats (the same IEEE values)
+        step = data.edge_step(e)
+        if max(abs((b - a) - s) for a, b, s in zip(q_from.tolist(), q_to.tolist(), step,
+                                                   strict=True)) > MATCH_TOLERANCE:
             return None, i, j
         return e, i, j
 
@@ -287,7 +320,7 @@ class Supervisor:
             sc = (-1, -1, 0.0)
         served = ServedCloud(sorted_boxes(self.grid.boxes_from_words(words)), words,
                              float(rm.duration[e]), sc, "database", data.index.id_of(i),
-                             data.index.id_of(j))
+                             data.index.id_of(j), self.grid.mask_from_words(words))
         self._edge_clouds[key] = served  # at most one per edge
         return served
 

@@ -163,6 +163,63 @@ class Grid:
     def words_from_hex(self, text: str, name: str = "bits") -> U64:
         """Bitset from its hex string; a wrong length, a non-hex digit or a bit past the grid
         is a ``ValueError`` naming ``name``."""
+        raw = self._hex_bytes(text, name)
+        buf = bytearray(raw)
+        buf += bytes(self.n_words * 8 - len(raw))
+        return np.frombuffer(buf, dtype=np.uint64)
+
+    # --- bitsets as one Python int (bit b of the int is bit b of the bitset) ----------------
+    # A bitset of a few dozen words is one Python int: an AND is one operation, without
+    # numpy's per-call overhead (the hot path of POST /v1/check).
+
+    def mask_from_hex(self, text: str, name: str = "bits") -> int:
+        """:meth:`words_from_hex` as one Python int (the same errors)."""
+        return int.from_bytes(self._hex_bytes(text, name), "little")
+
+    def mask_from_box_list(self, boxes: Sequence[Sequence[int]], name: str = "boxes") -> int:
+        """:meth:`words_from_box_list` as one Python int (the same errors)."""
+        lo_i, lo_j, lo_k = self.lo
+        hi_i, hi_j, hi_k = self.hi
+        nx, ny, _ = self.shape
+        nxy = nx * ny
+        offset = (lo_k * ny + lo_j) * nx + lo_i  # bit of (i, j, k): k*nxy + j*nx + i - offset
+        acc = 0
+        try:
+            for i, j, k in boxes:
+                if not (lo_i <= i <= hi_i and lo_j <= j <= hi_j and lo_k <= k <= hi_k):
+                    return self.mask_from_words(self.words_from_boxes(boxes, name))
+                acc |= 1 << (k * nxy + j * nx + i - offset)  # TypeError unless ints
+        except (TypeError, ValueError):
+            return self.mask_from_words(self.words_from_boxes(boxes, name))
+        return acc
+
+    @staticmethod
+    def mask_from_words(words: npt.ArrayLike) -> int:
+        """A bitset (n_words,) uint64 as one Python int."""
+        return int.from_bytes(np.ascontiguousarray(words, dtype=np.uint64).tobytes(), "little")
+
+    def words_from_mask(self, mask: int) -> U64:
+        """The bitset (n_words,) uint64 of a Python int of at most ``n_words * 64`` bits."""
+        raw = bytearray(mask.to_bytes(self.n_words * 8, "little"))
+        return np.frombuffer(raw, dtype=np.uint64)
+
+    def box_list_from_mask(self, mask: int) -> list[list[int]]:
+        """Boxes ``[i, j, k]`` of the set bits of a Python int, in bit order (plain Python:
+        for the few boxes of a collision)."""
+        lo_i, lo_j, lo_k = self.lo
+        nx, ny, _ = self.shape
+        out = []
+        while mask:
+            low = mask & -mask
+            b = low.bit_length() - 1
+            mask ^= low
+            r, i = divmod(b, nx)
+            k, j = divmod(r, ny)
+            out.append([i + lo_i, j + lo_j, k + lo_k])
+        return out
+
+    def _hex_bytes(self, text: str, name: str) -> bytes:
+        """The bytes of a bitset's hex string, checked (see :meth:`words_from_hex`)."""
         if not isinstance(text, str):
             raise ValueError(f"{name}: expected a hex string, got {type(text).__name__}")
         if len(text) != self.n_hex:
@@ -178,6 +235,4 @@ class Grid:
         spare = self.n_bits % 8
         if spare and raw and raw[-1] >> spare:
             raise ValueError(f"{name}: bits set past the last box {self.n_bits - 1} of the grid")
-        buf = bytearray(raw)
-        buf += bytes(self.n_words * 8 - len(raw))
-        return np.frombuffer(buf, dtype=np.uint64)
+        return raw

@@ -53,4 +53,18 @@ def check_move(boxes: IntArray, words: U64 | None, self_collides: bool, occupanc
     return MoveCheck(len(hits) == 0 and not self_collides, hits)
 
 
-__all__ = ["MoveCheck", "check_move", "occupied_boxes"]
+def check_mask(cloud_mask: int, self_collides: bool, occupancy_mask: int,
+               grid: Grid) -> tuple[bool, list[list[int]]]:
+    """:func:`check_move` of a cloud that lies inside ``grid`` and whose boxes are sorted
+    lexicographically (a roadmap edge's stored cloud), on bitsets as Python ints (see
+    :meth:`Grid.mask_from_words`): (free, the occupied boxes of the cloud as ``[i, j, k]``
+    lists, sorted as the cloud). The same answer as :func:`check_move`, one AND of two ints."""
+    hit = cloud_mask & occupancy_mask
+    if not hit:
+        return not self_collides, []
+    boxes = grid.box_list_from_mask(hit)
+    boxes.sort()
+    return False, boxes
+
+
+__all__ = ["MoveCheck", "check_mask", "check_move", "occupied_boxes"]

@@ -7,17 +7,18 @@ with the occupancy, and the colliding boxes are returned.
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Any
 
 from fastapi import APIRouter, Response
 from starlette.concurrency import run_in_threadpool
 
 from roombots.clouds.views import self_collision_view
-from roombots.planning.checks import check_move
+from roombots.model.grid import Grid
+from roombots.planning.checks import check_mask, check_move
 from server.deps import SupervisorDep
-from server.occupancy import words_from_occupancy
 from server.responses import json_response
-from server.schemas import ERROR_RESPONSES, CheckIn, CheckOut
+from server.schemas import ERROR_RESPONSES, CheckIn, CheckOut, Occupancy
 from server.state import ServedCloud
 from server.units import rad_from_units, units_from_rad
 
@@ -34,7 +35,7 @@ async def check(body: CheckIn, sup: SupervisorDep) -> Response:
     limit = sup.settings.max_segments
     if n_seg > limit:
         raise ValueError(f"path: expected at most {limit + 1} joint vectors, got {len(q)}")
-    occ = words_from_occupancy(body.occupancy, sup.grid)
+    occ_mask = occupancy_mask(body.occupancy, sup.grid)
 
     clouds: list[ServedCloud | None] = [sup.lookup(conn, q[k], q[k + 1]) for k in range(n_seg)]
     missing = [k for k, c in enumerate(clouds) if c is None]
@@ -55,15 +56,37 @@ async def check(body: CheckIn, sup: SupervisorDep) -> Response:
     segments: list[dict[str, Any]] = []
     all_free = True
     shown = units_from_rad(q, body.units)  # every joint vector at once (elementwise)
+    occ = None  # the occupancy as numpy words, only for a cloud without a mask
     for k, c in enumerate(clouds):
         assert c is not None
-        res = check_move(c.boxes, c.words, c.self_collision is not None, occ, sup.grid)
-        all_free &= res.free
+        free: bool
+        if c.mask is not None:  # a roadmap edge: one AND of two Python ints
+            free, hits = check_mask(c.mask, c.self_collision is not None, occ_mask, sup.grid)
+        else:
+            if occ is None:
+                occ = sup.grid.words_from_mask(occ_mask)
+            res = check_move(c.boxes, c.words, c.self_collision is not None, occ, sup.grid)
+            free, hits = res.free, res.colliding_boxes.tolist()
+        all_free &= free
         segments.append({
             "from": shown[k], "to": shown[k + 1],
-            "free": res.free, "colliding_boxes": res.colliding_boxes.tolist(), "size": c.size,
+            "free": free, "colliding_boxes": hits, "size": c.size,
             "duration_s": c.duration_s, "self_collision": self_collision_view(c.self_collision),
             "source": c.source,
         })
     # The body of CheckOut, serialised once (see server.responses).
     return json_response({"free": all_free, "segments": segments})
+
+
+def occupancy_mask(occupancy: Occupancy, grid: Grid, name: str = "occupancy") -> int:
+    """:func:`server.occupancy.words_from_occupancy` as one Python int (the same errors). A
+    hex bitset is decoded once per distinct string (firmware posts its occupancy every step,
+    often unchanged): a small LRU keyed by the string and the grid."""
+    if occupancy.bits is not None:
+        return _mask_from_hex(occupancy.bits.strip().lower(), grid, f"{name}.bits")
+    return grid.mask_from_box_list(occupancy.boxes or [], f"{name}.boxes")
+
+
+@lru_cache(maxsize=256)
+def _mask_from_hex(text: str, grid: Grid, name: str) -> int:
+    return grid.mask_from_hex(text, name)  # an error is raised each time (not cached)
