@@ -23,6 +23,7 @@ import hmac
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import replace
 from typing import Annotated, Any, Literal
 
 import numpy as np
@@ -42,7 +43,7 @@ from roombots.room.fleet import (
 )
 from roombots.room.reservations import box_keys
 from roombots.room.room import Room
-from roombots.room.walk import WalkSettings, prepare_room
+from roombots.room.walk import prepare_room
 from server.deps import SettingsDep, SupervisorDep
 from server.schemas import ERROR_RESPONSES, ErrorOut
 from server.settings import ServerSettings
@@ -441,7 +442,8 @@ def walk(room: str, robot: RobotId, body: WalkIn, world: WorldDep, settings: Set
     r, snap = _room(request, room, world)
     with _mapped():
         _prepare_once(r, sup.connection(snap.robot(robot).connection).roadmap)
-    fleet = FleetSettings(walk=WalkSettings(max_ms=settings.room_walk_ms))
+    # The fleet's walk settings (FAST_WALK phases) with this server's time budget.
+    fleet = FleetSettings(walk=replace(FleetSettings().walk, max_ms=settings.room_walk_ms))
     planner = snapshot_planner(goal, lambda c: sup.connection(c).roadmap,
                                request.app.state.room_cache, fleet, sup.cloud_settings)
     with _mapped():
