@@ -46,6 +46,24 @@ WORLD_SCHEMA_VERSION: Final = 1
 BLOCKING: Final = ("active", "failed", "stale")
 """Reservation states that hold their boxes."""
 ROBOT_STATES: Final = ("idle", "moving", "waiting", "failed", "stale")
+PROGRESS_SCHEMA: Final = """
+CREATE TABLE IF NOT EXISTS progress_reports (
+    id          INTEGER PRIMARY KEY AUTOINCREMENT,
+    room        TEXT NOT NULL,
+    robot       INTEGER NOT NULL REFERENCES robots(id),
+    plan        INTEGER,               -- the robot's plan when it reported
+    plan_after  INTEGER,               -- its plan after (a relay may grant the next leg)
+    step        INTEGER NOT NULL,
+    status      TEXT NOT NULL,         -- done | failed
+    pose        TEXT,                  -- the reported pose (failed with q), JSON, or NULL
+    answer      TEXT NOT NULL,         -- the answer given (JSON): what a resend gets back
+    time        REAL NOT NULL
+);
+CREATE INDEX IF NOT EXISTS progress_reports_robot ON progress_reports (robot, plan, step);
+"""
+"""Every applied progress report and its answer (``World.progress``: a resent report is
+answered from here, idempotently). Created beside ``world_schema.sql``'s tables (an older
+world file gains it on open; the schema version is unchanged: nothing else moved)."""
 
 
 class NotFound(LookupError):
@@ -209,6 +227,7 @@ class World:
                              ) from None
         con = self._con()
         con.executescript(WORLD_SCHEMA_PATH.read_text())
+        con.executescript(PROGRESS_SCHEMA)
         with self._tx() as c:
             row = c.execute("SELECT value FROM world_meta WHERE key='schema_version'").fetchone()
             if row is None:
@@ -335,9 +354,10 @@ class World:
         return Snapshot(room, rj, version, self._robots(c, room), self._reservations(c, room),
                         self._plates(c, room), now)
 
-    def snapshot(self, room: str) -> Snapshot:
-        """The room's state now (expired leases turned stale first)."""
-        self.expire(room)
+    def snapshot(self, room: str, alive: int | None = None) -> Snapshot:
+        """The room's state now (expired leases turned stale first; ``alive``: the calling
+        robot, whose lease is renewed instead)."""
+        self.expire(room, alive)
         with self._read() as c:
             return self._snapshot(c, room, self.clock())
 
@@ -472,7 +492,13 @@ class World:
 
     # --- leases ---------------------------------------------------------------------
 
-    def _expire(self, c: sqlite3.Connection, room: str, now: float) -> list[int]:
+    def _expire(self, c: sqlite3.Connection, room: str, now: float,
+                alive: int | None = None) -> list[int]:
+        """Turn expired active leases stale. ``alive``: the robot whose authenticated call
+        this is: its lease is renewed first (a call is a sign of life; a robot already
+        marked stale stays stale)."""
+        if alive is not None:
+            self._renew(c, alive, now)
         rows = c.execute("SELECT id, robot FROM reservations WHERE room=? AND state='active' "
                          "AND expires_at < ?", (room, now)).fetchall()
         out = []
@@ -485,8 +511,9 @@ class World:
             out.append(int(robot))
         return out
 
-    def expire(self, room: str) -> list[int]:
-        """Turn the room's expired leases stale (their boxes stay reserved); the robots."""
+    def expire(self, room: str, alive: int | None = None) -> list[int]:
+        """Turn the room's expired leases stale (their boxes stay reserved); the robots.
+        ``alive``: the calling robot, whose own lease is renewed first."""
         now = self.clock()
         with self._read() as c:
             due = c.execute("SELECT 1 FROM reservations WHERE room=? AND state='active' AND "
@@ -494,7 +521,39 @@ class World:
         if due is None:
             return []
         with self._tx() as c:
-            return self._expire(c, room, now)
+            return self._expire(c, room, now, alive)
+
+    def heartbeat(self, room: str, robot: int) -> dict[str, Any]:
+        """Robot ``robot`` is alive: renew its lease (every active reservation it holds runs
+        ``lease_s`` from now). No event (heartbeats would flood the log; ``GET`` shows the
+        new ``expires_at``). A stale robot is a :class:`Conflict` (an admin must clear it)."""
+        now = self.clock()
+        with self._tx() as c:
+            self._expire(c, room, now, alive=robot)
+            me = self._snapshot(c, room, now).robot(robot)
+            if me.state == "stale":
+                raise Conflict(f"robot: {robot} is stale (its lease expired before this "
+                               f"heartbeat); an admin must clear it")
+            rows = c.execute("SELECT expires_at FROM reservations WHERE robot=? AND "
+                             "state='active'", (robot,)).fetchall()
+        return {"robot": robot, "state": me.state, "lease_s": self.lease_s,
+                "expires_at": max((float(r[0]) for r in rows), default=None)}
+
+    def restart_grace(self) -> int:
+        """Start-up grace: every active lease runs at least a full ``lease_s`` from now
+        (a robot cannot report while the supervisor is down, nor while its report waits for
+        a worker that is starting). Called when a server process opens the world; returns
+        how many leases were extended (each with a ``lease`` event)."""
+        now = self.clock()
+        until = now + self.lease_s
+        with self._tx() as c:
+            rows = c.execute("SELECT id, robot, room FROM reservations WHERE state='active' "
+                             "AND expires_at < ?", (until,)).fetchall()
+            for rid, robot, room in rows:
+                c.execute("UPDATE reservations SET expires_at=? WHERE id=?", (until, rid))
+                self._event(c, room, "lease", int(robot), {
+                    "reservation": int(rid), "expires_at": until, "grace": True}, now)
+        return len(rows)
 
     # --- walks ----------------------------------------------------------------------
 
@@ -511,7 +570,7 @@ class World:
             raise ValueError(f"horizon: expected an integer >= 1 or null, got {horizon!r}")
         replans = 0
         while True:
-            snap = self.snapshot(room)
+            snap = self.snapshot(room, alive=robot)
             me = snap.robot(robot)
             if me.state in ("stale", "failed"):
                 raise Conflict(f"robot: {robot} is {me.state}; "
@@ -521,7 +580,7 @@ class World:
             prop = planner(snap, me)
             now = self.clock()
             with self._tx() as c:
-                self._expire(c, room, now)
+                self._expire(c, room, now, alive=robot)
                 cur = self._snapshot(c, room, now)
                 me = cur.robot(robot)
                 if me.state in ("stale", "failed"):
@@ -554,20 +613,37 @@ class World:
                                       prop.reason, prop.extra)
                 c.execute("DELETE FROM waits WHERE robot=?", (robot,))
                 self._renew(c, robot, now)
-                return WalkAnswer(prop.status, (), None, (), replans, None, prop.reason, None,
-                                  prop.extra)
+                return WalkAnswer(prop.status, (), None, tuple(prop.waiting_for), replans,
+                                  None, prop.reason, None, prop.extra)
 
     def _renew(self, c: sqlite3.Connection, robot: int, now: float) -> None:
         c.execute("UPDATE reservations SET expires_at=? WHERE robot=? AND state='active'",
                   (now + self.lease_s, robot))
 
-    def _release_all(self, c: sqlite3.Connection, room: str, robot: int, now: float) -> None:
-        for (rid,) in c.execute("SELECT id FROM reservations WHERE robot=? AND state IN "
-                                "('active', 'failed', 'stale')", (robot,)).fetchall():
+    def _release_all(self, c: sqlite3.Connection, room: str, robot: int, now: float) -> bool:
+        """Release every reservation ``robot`` holds (and wake who waits for it); whether
+        there was one."""
+        rows = c.execute("SELECT id FROM reservations WHERE robot=? AND state IN "
+                         "('active', 'failed', 'stale')", (robot,)).fetchall()
+        for (rid,) in rows:
             c.execute("UPDATE reservations SET state='released', boxes='[]' WHERE id=?", (rid,))
             self._event(c, room, "reservation", robot, {"reservation": int(rid),
                                                         "robot": robot, "boxes": [],
                                                         "state": "released"}, now)
+        if rows:
+            self._wake(c, room, robot, now)
+        return bool(rows)
+
+    def _wake(self, c: sqlite3.Connection, room: str, robot: int, now: float) -> None:
+        """``robot`` gave up boxes (a reservation released or shrunk, a step done, a yield,
+        a clear): a ``wake`` event naming the robots waiting for it, so that they ask again
+        now instead of polling (``robot`` of the event: the one that gave way)."""
+        waiters = sorted(int(r) for r, wf in c.execute(
+            "SELECT robot, waiting_for FROM waits WHERE room=?", (room,))
+            if robot in json.loads(wf) and int(r) != robot)
+        if waiters:
+            self._event(c, room, "wake", robot, {"waiting": waiters, "released_by": robot},
+                        now)
 
     def _grant(self, c: sqlite3.Connection, snap: Snapshot, me: RobotRow,
                goal: dict[str, Any], prop: Proposal, n: int, wanted: set[int], replans: int,
@@ -642,11 +718,13 @@ class World:
         c.execute("UPDATE robots SET state=? WHERE id=?",
                   ("moving" if any(v.robot == robot and v.next_step < v.last_step
                                    for v in snap.reservations) else "idle", robot))
+        self._wake(c, snap.room, robot, now)
 
     # --- progress and admin -----------------------------------------------------------
 
     def progress(self, room: str, robot: int, step: int, status: str,
-                 pose: dict[str, Any] | None = None) -> dict[str, Any]:
+                 pose: dict[str, Any] | None = None, plan: int | None = None
+                 ) -> dict[str, Any]:
         """Robot ``robot`` reports plan step ``step`` ``done`` or ``failed``.
 
         ``done``: it must be the reservation's next step; the robot's state becomes the
@@ -655,80 +733,144 @@ class World:
         step the reservation is released. ``failed``: the reservation keeps everything
         (state ``failed``) until the robot reports where it is: ``pose`` = ``{fixed, site, q,
         boxes}`` (with ``failed``) releases it and stands the robot there.
-        Returns the robot's new state and its reservation (or ``None``)."""
+        Returns the robot's new state and its reservation (or ``None``), ``repeated``
+        ``False``.
+
+        Idempotent: every applied report is stored with its answer (``progress_reports``,
+        in the report's transaction). A report of a step already reported (of the robot's
+        current plan, or ``plan`` when given; also the last report before a relay granted
+        the robot its next leg) with the same status and pose is answered with the first
+        answer and ``repeated: True``, changing nothing and writing no event (a resend after
+        a lost answer, also across a restart). A *different* report of a reported step is a
+        :class:`Conflict` naming the first one, except ``failed`` with the pose after a
+        ``failed`` without it (the protocol's follow-up). The calling robot's own lease is
+        renewed before leases are checked (a report is a sign of life)."""
         if status not in ("done", "failed"):
             raise ValueError(f"status: expected 'done' or 'failed', got {status!r}")
         now = self.clock()
         with self._tx() as c:
-            self._expire(c, room, now)
+            self._expire(c, room, now, alive=robot)
             snap = self._snapshot(c, room, now)
             me = snap.robot(robot)
-            mine = [v for v in snap.reservations if v.robot == robot]
-            if status == "failed":
-                if pose is not None:
-                    hit = conflicts(frozenset(pose["boxes"]), robot, snap.holdings(),
-                                    snap.lying_plates())
-                    self._release_all(c, room, robot, now)
-                    self._set_pose(c, room, robot, pose, "idle", now,
-                                   {"failed_at": step, "meets": hit})
-                    for hook in self.progress_hooks:
-                        hook(self, c, room, robot, step, status, now)
-                    return {"robot": robot, "state": "idle", "reservation": None}
-                if not mine:
-                    raise Conflict(f"robot: {robot} holds no reservation to fail")
-                for v in mine:
-                    c.execute("UPDATE reservations SET state='failed' WHERE id=?", (v.id,))
-                    self._event(c, room, "reservation", robot, {
-                        "reservation": v.id, "robot": robot, "boxes": sorted(v.boxes),
-                        "state": "failed", "step": step}, now)
-                c.execute("UPDATE robots SET state='failed' WHERE id=?", (robot,))
+            pose_json = None if pose is None else _pose_json(pose)
+            prev = self._previous_report(c, robot, me.plan, step, plan)
+            if prev is not None:
+                p_status, p_pose, p_answer, p_plan = prev
+                if p_status == status and p_pose == pose_json:
+                    out: dict[str, Any] = {**json.loads(p_answer), "repeated": True}
+                    return out
+                if not (p_status == "failed" and p_pose is None and status == "failed"
+                        and pose is not None):
+                    raise Conflict(
+                        f"step: step {step} of plan {p_plan} was already reported "
+                        f"{p_status}" + (f" with pose {json.loads(p_pose)}" if p_pose else
+                                         " (without q)")
+                        + f"; this report ({status}" + (" with q" if pose else "") + ") "
+                        "differs: resend the same report to get its answer again")
+            elif plan is not None and plan != me.plan:
+                raise Conflict(f"plan: robot {robot} is on plan {me.plan}, not {plan}")
+            out = self._progress(c, snap, me, step, status, pose, now)
+            after = c.execute("SELECT plan FROM robots WHERE id=?", (robot,)).fetchone()
+            c.execute("INSERT INTO progress_reports (room, robot, plan, plan_after, step, "
+                      "status, pose, answer, time) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                      (room, robot, me.plan, after[0] if after else None, step, status,
+                       pose_json, json.dumps(out), now))
+            return {**out, "repeated": False}
+
+    @staticmethod
+    def _previous_report(c: sqlite3.Connection, robot: int, current: int | None, step: int,
+                         plan: int | None) -> tuple[str, str | None, str, int | None] | None:
+        """The stored report of ``step`` this one repeats, if any: (status, pose, answer,
+        plan). Looked up in ``plan`` if given, else the robot's current plan, else (a relay
+        granted the next leg in that report's transaction) the robot's last report if it
+        led to the current plan."""
+        want = current if plan is None else plan
+        if want is not None:
+            row = c.execute("SELECT status, pose, answer, plan FROM progress_reports WHERE "
+                            "robot=? AND plan=? AND step=? ORDER BY id DESC LIMIT 1",
+                            (robot, want, step)).fetchone()
+            if row is not None:
+                return row[0], row[1], row[2], row[3]
+        if plan is None:
+            row = c.execute("SELECT status, pose, answer, plan, plan_after, step FROM "
+                            "progress_reports WHERE robot=? ORDER BY id DESC LIMIT 1",
+                            (robot,)).fetchone()
+            if (row is not None and int(row[5]) == step and row[4] == current
+                    and row[3] != current):
+                return row[0], row[1], row[2], row[3]
+        return None
+
+    def _progress(self, c: sqlite3.Connection, snap: Snapshot, me: RobotRow, step: int,
+                  status: str, pose: dict[str, Any] | None, now: float) -> dict[str, Any]:
+        """Apply one (new) progress report in the transaction ``c``; the answer."""
+        room, robot = snap.room, me.id
+        mine = [v for v in snap.reservations if v.robot == robot]
+        if status == "failed":
+            if pose is not None:
+                hit = conflicts(frozenset(pose["boxes"]), robot, snap.holdings(),
+                                snap.lying_plates())
+                self._release_all(c, room, robot, now)
+                self._set_pose(c, room, robot, pose, "idle", now,
+                               {"failed_at": step, "meets": hit})
                 for hook in self.progress_hooks:
                     hook(self, c, room, robot, step, status, now)
-                return {"robot": robot, "state": "failed",
-                        "reservation": self._res_view(mine[0], "failed")}
-            if me.state == "stale":
-                raise Conflict(f"robot: {robot} is stale (its lease expired); an admin must "
-                               f"clear it")
-            active = [v for v in mine if v.state == "active"]
-            if not active:
-                raise Conflict(f"robot: {robot} holds no active reservation (state "
-                               f"{me.state})")
-            v = active[0]
-            if step != v.next_step:
-                raise Conflict(f"step: expected {v.next_step} (the next step of reservation "
-                               f"{v.id}, steps {v.first_step}..{v.last_step - 1}), got {step}")
-            steps = json.loads(c.execute("SELECT steps FROM plans WHERE id=?",
-                                         (v.plan,)).fetchone()[0])
-            after = steps[step]["after"]
-            nxt = step + 1
-            keep = set(after["boxes"])
-            for st in steps[nxt:v.last_step]:
-                keep.update(st["boxes"])
-            finished = nxt >= v.last_step
-            state = "idle" if finished else "moving"
-            self._set_pose(c, room, robot, after, state, now, {"step": step})
-            if steps[step].get("plate") is not None:  # a relay's grab or release
-                self._plate_step(c, room, steps[step]["plate"], now)
-            if finished:
-                c.execute("UPDATE reservations SET state='released', boxes='[]', next_step=? "
-                          "WHERE id=?", (nxt, v.id))
+                return {"robot": robot, "state": "idle", "reservation": None}
+            if not mine:
+                raise Conflict(f"robot: {robot} holds no reservation to fail")
+            for v in mine:
+                c.execute("UPDATE reservations SET state='failed' WHERE id=?", (v.id,))
                 self._event(c, room, "reservation", robot, {
-                    "reservation": v.id, "robot": robot, "boxes": [], "state": "released",
-                    "step": step}, now)
-                res = None
-            else:
-                exp = now + self.lease_s
-                c.execute("UPDATE reservations SET next_step=?, boxes=?, expires_at=? "
-                          "WHERE id=?", (nxt, _dump_keys(keep), exp, v.id))
-                self._event(c, room, "reservation", robot, {
-                    "reservation": v.id, "robot": robot, "boxes": sorted(keep),
-                    "state": "active", "step": step, "expires_at": exp}, now)
-                res = {"id": v.id, "boxes": sorted(keep), "steps": [nxt, v.last_step],
-                       "expires_at": exp, "plan": v.plan, "state": "active"}
+                    "reservation": v.id, "robot": robot, "boxes": sorted(v.boxes),
+                    "state": "failed", "step": step}, now)
+            c.execute("UPDATE robots SET state='failed' WHERE id=?", (robot,))
             for hook in self.progress_hooks:
                 hook(self, c, room, robot, step, status, now)
-            return {"robot": robot, "state": state, "reservation": res,
-                    "plan_done": finished and v.last_step >= len(steps)}
+            return {"robot": robot, "state": "failed",
+                    "reservation": self._res_view(mine[0], "failed")}
+        if me.state == "stale":
+            raise Conflict(f"robot: {robot} is stale (its lease expired); an admin must "
+                           f"clear it")
+        active = [v for v in mine if v.state == "active"]
+        if not active:
+            raise Conflict(f"robot: {robot} holds no active reservation (state "
+                           f"{me.state})")
+        v = active[0]
+        if step != v.next_step:
+            raise Conflict(f"step: expected {v.next_step} (the next step of reservation "
+                           f"{v.id}, steps {v.first_step}..{v.last_step - 1}), got {step}")
+        steps = json.loads(c.execute("SELECT steps FROM plans WHERE id=?",
+                                     (v.plan,)).fetchone()[0])
+        after = steps[step]["after"]
+        nxt = step + 1
+        keep = set(after["boxes"])
+        for st in steps[nxt:v.last_step]:
+            keep.update(st["boxes"])
+        finished = nxt >= v.last_step
+        state = "idle" if finished else "moving"
+        self._set_pose(c, room, robot, after, state, now, {"step": step})
+        if steps[step].get("plate") is not None:  # a relay's grab or release
+            self._plate_step(c, room, steps[step]["plate"], now)
+        if finished:
+            c.execute("UPDATE reservations SET state='released', boxes='[]', next_step=? "
+                      "WHERE id=?", (nxt, v.id))
+            self._event(c, room, "reservation", robot, {
+                "reservation": v.id, "robot": robot, "boxes": [], "state": "released",
+                "step": step}, now)
+            res = None
+        else:
+            exp = now + self.lease_s
+            c.execute("UPDATE reservations SET next_step=?, boxes=?, expires_at=? "
+                      "WHERE id=?", (nxt, _dump_keys(keep), exp, v.id))
+            self._event(c, room, "reservation", robot, {
+                "reservation": v.id, "robot": robot, "boxes": sorted(keep),
+                "state": "active", "step": step, "expires_at": exp}, now)
+            res = {"id": v.id, "boxes": sorted(keep), "steps": [nxt, v.last_step],
+                   "expires_at": exp, "plan": v.plan, "state": "active"}
+        self._wake(c, room, robot, now)
+        for hook in self.progress_hooks:
+            hook(self, c, room, robot, step, status, now)
+        return {"robot": robot, "state": state, "reservation": res,
+                "plan_done": finished and v.last_step >= len(steps)}
 
     def _plate_step(self, c: sqlite3.Connection, room: str, change: dict[str, Any],
                     now: float) -> None:
@@ -769,13 +911,15 @@ class World:
         with self._tx() as c:
             snap = self._snapshot(c, room, now)
             snap.robot(robot)
-            self._release_all(c, room, robot, now)
+            released = self._release_all(c, room, robot, now)
             c.execute("DELETE FROM waits WHERE robot=?", (robot,))
             if pose is not None:
                 self._set_pose(c, room, robot, pose, "idle", now, {"cleared": True})
             else:
                 c.execute("UPDATE robots SET state='idle' WHERE id=?", (robot,))
                 self._event(c, room, "robot", robot, {"state": "idle", "cleared": True}, now)
+            if pose is not None and not released:  # it stood elsewhere: its boxes moved
+                self._wake(c, room, robot, now)
 
     def remove_robot(self, room: str, robot: int) -> None:
         """Admin: the robot leaves the room (its reservations released)."""
@@ -783,12 +927,14 @@ class World:
         with self._tx() as c:
             snap = self._snapshot(c, room, now)
             snap.robot(robot)
-            self._release_all(c, room, robot, now)
+            released = self._release_all(c, room, robot, now)
             c.execute("DELETE FROM waits WHERE robot=?", (robot,))
             c.execute("UPDATE robots SET room=room || '/removed', boxes='[]', state='idle' "
                       "WHERE id=?", (robot,))
             self._event(c, room, "robot", robot, {"robot_boxes": {str(robot): []},
                                                   "state": "removed"}, now)
+            if not released:  # its standing boxes are free now
+                self._wake(c, room, robot, now)
 
     def state_view(self, room: str) -> dict[str, Any]:
         """The room's state as ``GET /v1/rooms/{room}`` answers it (boxes as flat keys here;
@@ -799,6 +945,14 @@ class World:
             waits = {int(r): json.loads(w) for r, w in c.execute(
                 "SELECT robot, waiting_for FROM waits WHERE room=?", (room,))}
         return {"snapshot": snap, "waits": waits, "last_event": int(last or 0)}
+
+
+def _pose_json(pose: dict[str, Any]) -> str:
+    """A reported pose as canonical JSON (to compare a resend with the first report)."""
+    return json.dumps({"fixed": pose["fixed"], "site": [int(v) for v in pose["site"]],
+                       "q": [float(v) for v in pose["q"]],
+                       "boxes": sorted(int(k) for k in pose["boxes"])},
+                      separators=(",", ":"))
 
 
 def _check_name(name: str, what: str) -> None:

@@ -13,6 +13,11 @@ Outcome (:func:`propose`):
   free: decided by **re-planning with the reserved boxes free** (a reserving robot's current
   boxes are part of its reservation and free too; robots holding no reservation and plates
   stay solid); ``waiting_for`` are the robots whose reservations that walk meets;
+- a goal site that is a site of the room but whose box another robot takes (stands in, or
+  holds reserved) is never ``invalid_goal``: ``wait`` with ``waiting_for`` when every robot
+  in the way holds a reservation (it is moving: ask again when it gives the box up),
+  ``goal_occupied`` with ``waiting_for`` when a robot stands there holding none (it will
+  not leave by itself); the robot's own boxes never block it (:func:`goal_blockers`);
 - otherwise the walk planner's status (``no_path``, ``limit_reached``, ``invalid_start``,
   ``invalid_goal``) with its reason.
 
@@ -165,6 +170,29 @@ class FleetProposal:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
+def goal_blockers(room: Room, goal: WalkGoal, me: RobotLike, others: Sequence[RobotLike],
+                  reserved: Mapping[int, frozenset[int]], plate_keys: Iterable[int]
+                  ) -> tuple[list[int], list[int], bool] | None:
+    """Who takes the box of ``goal``'s site (its free box, where the robot's root element
+    would stand), if the site is one of ``room`` at all: (robots standing in it, robots
+    holding it reserved, whether a lying plate is in it); ``None`` when the site is not a
+    site of the bare room (a real ``invalid_goal``) or nothing takes its box. The robot
+    ``me`` itself never counts."""
+    if not room.is_site(goal.site):
+        return None
+    i, j, k = (int(v) for v in goal.site[:3])
+    nx, ny, _ = room.shape
+    key = (k * ny + j) * nx + i
+    if key in set(me.boxes):
+        return None
+    standing = sorted(int(r.id) for r in others if r.id != me.id and key in r.boxes)
+    holding = sorted(int(rid) for rid, keys in reserved.items() if rid != me.id and key in keys)
+    on_plate = key in set(plate_keys)
+    if not standing and not holding and not on_plate:
+        return None
+    return standing, holding, on_plate
+
+
 def propose(room: Room, me: RobotLike, others: Sequence[RobotLike],
             reservations: Sequence[ReservationLike], plates: Iterable[frozenset[int]],
             goal: WalkGoal, roadmap: Roadmap, settings: FleetSettings = DEFAULT_FLEET,
@@ -200,6 +228,25 @@ def propose(room: Room, me: RobotLike, others: Sequence[RobotLike],
         steps = walk_steps(r1, roadmap.connection, room.shape)
         extra.update(duration_s=r1.duration_s, planning_ms=(time.perf_counter() - t0) * 1e3)
         return FleetProposal("found", steps, (), "", extra)
+    taken = (goal_blockers(room, goal, me, others, reserved, plate_keys)
+             if r1.status == WalkStatus.INVALID_GOAL else None)
+    if taken is not None:
+        standing, holding, on_plate = taken
+        box = [int(v) for v in goal.site[:3]]
+        extra.update(planning_ms=(time.perf_counter() - t0) * 1e3)
+        parked_there = [rid for rid in standing if rid not in reserving]
+        who = sorted(set(standing) | set(holding))
+        if on_plate:
+            return FleetProposal("invalid_goal", (), (), f"goal.site: its box {box} is "
+                                 "taken by a lying plate", extra)
+        if parked_there:
+            return FleetProposal("goal_occupied", (), tuple(who), f"goal.site: its box {box} "
+                                 f"is taken by robot(s) {parked_there} standing there with no "
+                                 "reservation (they will not leave by themselves: move them, "
+                                 "or choose another goal)", extra)
+        return FleetProposal("wait", (), tuple(who), f"goal.site: its box {box} is taken by "
+                             f"robot(s) {who} (standing there or reserved while they move); "
+                             "ask again when they give it up", extra)
     if (r1.status in (WalkStatus.NO_PATH, WalkStatus.INVALID_GOAL) and res_keys
             and settings.decide_wait):
         r2 = plan_walk(room, start, goal, roadmap, settings.walk, cloud_settings,
@@ -277,6 +324,7 @@ __all__ = [
     "FleetProposal",
     "FleetSettings",
     "RoomCache",
+    "goal_blockers",
     "keys_to_boxes",
     "parse_goal",
     "propose",

@@ -8,7 +8,9 @@
   steps, reservation, waiting_for, ...}`` (:mod:`roombots.room.fleet` plans,
   :mod:`db.world` grants in one write transaction).
 - ``POST .../robots/{id}/progress`` (the robot's token) ``{step, status: done|failed, q?,
-  fixed?, site?}``.
+  fixed?, site?, plan?}``: idempotent (a resend of a reported step answers the first answer
+  with ``repeated: true``; a different report of it is a 409).
+- ``POST .../robots/{id}/heartbeat`` (the robot's token): renews its lease.
 - ``POST .../robots/{id}/clear`` (admin), ``POST .../plates`` (admin).
 
 Tokens: the robot routes need ``Authorization: Bearer <robot token>`` (401 without a known
@@ -71,6 +73,7 @@ def world_of(app: Any) -> World:
             s: ServerSettings = app.state.settings
             path = s.world_db if s.world_db is not None else default_world_path(s.db)
             w = World(path, lease_s=s.lease_s)
+            w.restart_grace()  # a start (or a restart) gives every active lease a full one
             app.state.world = w
             app.state.room_cache = RoomCache()
     return w
@@ -265,6 +268,8 @@ class ProgressIn(BaseModel):
     fixed: Literal["C0X", "C3X"] | None = None
     site: list[int] | None = None
     units: Literal["move", "rad"] = "move"
+    plan: int | None = Field(None, ge=1, le=2**63 - 1, description="the plan the step belongs "
+                             "to (the walk answer's plan); null: the robot's current plan")
 
 
 class ProgressOut(BaseModel):
@@ -272,6 +277,16 @@ class ProgressOut(BaseModel):
     state: str
     reservation: ReservationOut | None
     plan_done: bool = False
+    repeated: bool = Field(False, description="true: this step was already reported the same "
+                           "way; this is the first answer again and nothing changed")
+
+
+class HeartbeatOut(BaseModel):
+    robot: int
+    state: str
+    lease_s: float
+    expires_at: float | None = Field(description="when its lease now runs out (null: it holds "
+                                     "no active reservation)")
 
 
 class PoseIn(BaseModel):
@@ -300,9 +315,12 @@ class PlateCreated(BaseModel):
 # --- helpers -------------------------------------------------------------------------------
 
 
-def _room(request: Request, name: str, world: World) -> tuple[Room, Any]:
+def _room(request: Request, name: str, world: World,
+          alive: int | None = None) -> tuple[Room, Any]:
+    """The room (parsed, cached) and a snapshot; ``alive``: the robot calling (its own lease
+    is renewed, not expired, by its call)."""
     with _mapped():
-        snap = world.snapshot(name)
+        snap = world.snapshot(name, alive)
     cache: RoomCache = request.app.state.room_cache
     return cache.get(snap.room, snap.version, snap.room_json), snap
 
@@ -439,7 +457,7 @@ def walk(room: str, robot: RobotId, body: WalkIn, world: WorldDep, settings: Set
     (``wait`` with ``waiting_for`` when only others' reservations are in the way)."""
     _need_robot(world, room, robot, authorization, settings, admin_ok=True)
     goal = parse_goal(body.goal.model_dump(exclude_none=True), body.units)
-    r, snap = _room(request, room, world)
+    r, snap = _room(request, room, world, alive=robot)
     with _mapped():
         _prepare_once(r, sup.connection(snap.robot(robot).connection).roadmap)
     # The fleet's walk settings (FAST_WALK phases) with this server's time budget.
@@ -464,7 +482,7 @@ def progress(room: str, robot: RobotId, body: ProgressIn, world: WorldDep, setti
     kept reserved until the robot says where it is: ``q``, and ``fixed``/``site`` if they
     changed)."""
     _need_robot(world, room, robot, authorization, settings, admin_ok=False)
-    r, snap = _room(request, room, world)
+    r, snap = _room(request, room, world, alive=robot)
     pose = None
     if body.q is not None:
         if body.status != "failed":
@@ -475,8 +493,18 @@ def progress(room: str, robot: RobotId, body: ProgressIn, world: WorldDep, setti
         pose = _pose(r, body.fixed or me.fixed, body.site if body.site is not None
                      else list(me.site), q, me.connection, "progress")
     with _mapped():
-        out = world.progress(room, robot, body.step, body.status, pose)
+        out = world.progress(room, robot, body.step, body.status, pose, body.plan)
     return {**out, "reservation": _res_out(out["reservation"], r.shape, robot)}
+
+
+@router.post("/{room}/robots/{robot}/heartbeat", response_model=HeartbeatOut)
+def heartbeat(room: str, robot: RobotId, world: WorldDep, settings: SettingsDep,
+              authorization: AuthHeader = None) -> dict[str, Any]:
+    """The robot is alive: its lease runs ``lease_s`` from now (send one every lease / 3
+    while a step takes long or reports may be delayed); 409 once it is stale."""
+    _need_robot(world, room, robot, authorization, settings, admin_ok=False)
+    with _mapped():
+        return world.heartbeat(room, robot)
 
 
 @router.post("/{room}/robots/{robot}/clear", response_model=ClearedOut)
