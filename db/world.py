@@ -217,6 +217,7 @@ class World:
         self.clock = clock
         self.max_replans = int(max_replans)
         self.busy_timeout_s = busy_timeout_s
+        self._grace_until = float("-inf")
         self._local = threading.local()
         self._all: list[sqlite3.Connection] = []
         self._all_lock = threading.Lock()
@@ -499,6 +500,8 @@ class World:
         marked stale stays stale)."""
         if alive is not None:
             self._renew(c, alive, now)
+        if now < self._grace_until:
+            return []
         rows = c.execute("SELECT id, robot FROM reservations WHERE room=? AND state='active' "
                          "AND expires_at < ?", (room, now)).fetchall()
         out = []
@@ -515,6 +518,8 @@ class World:
         """Turn the room's expired leases stale (their boxes stay reserved); the robots.
         ``alive``: the calling robot, whose own lease is renewed first."""
         now = self.clock()
+        if now < self._grace_until:
+            return []
         with self._read() as c:
             due = c.execute("SELECT 1 FROM reservations WHERE room=? AND state='active' AND "
                             "expires_at < ? LIMIT 1", (room, now)).fetchone()
@@ -539,21 +544,16 @@ class World:
         return {"robot": robot, "state": me.state, "lease_s": self.lease_s,
                 "expires_at": max((float(r[0]) for r in rows), default=None)}
 
-    def restart_grace(self) -> int:
-        """Start-up grace: every active lease runs at least a full ``lease_s`` from now
-        (a robot cannot report while the supervisor is down, nor while its report waits for
-        a worker that is starting). Called when a server process opens the world; returns
-        how many leases were extended (each with a ``lease`` event)."""
-        now = self.clock()
-        until = now + self.lease_s
-        with self._tx() as c:
-            rows = c.execute("SELECT id, robot, room FROM reservations WHERE state='active' "
-                             "AND expires_at < ?", (until,)).fetchall()
-            for rid, robot, room in rows:
-                c.execute("UPDATE reservations SET expires_at=? WHERE id=?", (until, rid))
-                self._event(c, room, "lease", int(robot), {
-                    "reservation": int(rid), "expires_at": until, "grace": True}, now)
-        return len(rows)
+    def start_grace(self) -> float:
+        """Start-up grace: this process expires no lease during its first ``lease_s`` (a
+        robot cannot report while the supervisor is down or a restarted worker is not yet
+        answering, so a lease is never shorter than one full lease after a (re)start).
+        Nothing in the database changes (``expires_at`` stays as granted: the state after a
+        restart is what the last answers said); a lease still past its end after the grace
+        turns stale as usual. Called when a server process opens the world; returns the
+        time the grace ends."""
+        self._grace_until = self.clock() + self.lease_s
+        return self._grace_until
 
     # --- walks ----------------------------------------------------------------------
 

@@ -73,7 +73,7 @@ def world_of(app: Any) -> World:
             s: ServerSettings = app.state.settings
             path = s.world_db if s.world_db is not None else default_world_path(s.db)
             w = World(path, lease_s=s.lease_s)
-            w.restart_grace()  # a start (or a restart) gives every active lease a full one
+            w.start_grace()  # no lease expires in this process's first lease_s
             app.state.world = w
             app.state.room_cache = RoomCache()
     return w

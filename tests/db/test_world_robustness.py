@@ -62,7 +62,7 @@ def test_a_different_report_of_a_reported_step_is_a_conflict_naming_the_first(
     a = _robot(world, "a", 0)
     _walk(world, a, step({1, 2}, {2}), step({3}, {3}))
     world.progress("r", a, 0, "done")
-    with pytest.raises(Conflict, match="step 0 of plan .* already reported done"):
+    with pytest.raises(Conflict, match=r"step 0 of plan .* already reported done"):
         world.progress("r", a, 0, "failed")
     pose = {"fixed": "C0X", "site": SITE, "q": [0.0] * 6, "boxes": [2]}
     with pytest.raises(Conflict, match="already reported done"):
@@ -117,7 +117,7 @@ def test_the_plan_names_which_walk_a_report_belongs_to(world: World) -> None:
     # ... and step 0 of the new plan is a new report
     new = world.progress("r", a, 0, "done", plan=p2)
     assert not new["repeated"] and world.snapshot("r").robot(a).boxes == {2}
-    with pytest.raises(Conflict, match="plan: robot .* is on plan"):
+    with pytest.raises(Conflict, match=r"plan: robot .* is on plan"):
         world.progress("r", a, 0, "done", plan=p2 + 5)
 
 
@@ -167,19 +167,27 @@ def test_heartbeats_keep_a_slow_step_alive(world: World) -> None:
     assert world.progress("r", a, 0, "done")["plan_done"]
 
 
-def test_restart_grace_gives_every_active_lease_a_full_one(world: World) -> None:
-    clock = world.clock
-    assert isinstance(clock, Clock)
-    a = _robot(world, "a", 0)
-    _walk(world, a, step({1}, {1}))
-    clock.t += 9  # 1 s left: the server restarts now
-    assert world.restart_grace() == 1
-    clock.t += 9.5  # 10.5 s after the grant, 9.5 s after the restart
-    assert world.snapshot("r").robot(a).state == "moving"
-    assert [e["data"]["grace"] for e in world.events("r") if e["kind"] == "lease"] == [True]
-    clock.t += 1
-    assert world.snapshot("r").robot(a).state == "stale"
-    assert world.restart_grace() == 0  # a stale robot stays stale
+def test_start_grace_expires_no_lease_in_a_new_process_s_first_lease(tmp_path: Path) -> None:
+    path = tmp_path / "w.sqlite"
+    clock = Clock()
+    w = World(path, lease_s=10.0, clock=clock)
+    w.put_room("r", room_json())
+    a, _ = w.add_robot("r", "a", "SRS", "C0X", SITE, [0] * 6, {0})
+    w.request_walk("r", a, {}, fixed_planner(Proposal("found", (step({1}, {1}),))))
+    granted = w.snapshot("r").reservations
+    clock.t += 9  # 1 s left: the server is killed and restarts now
+    del w
+    w2 = World(path, lease_s=10.0, clock=clock)
+    assert w2.start_grace() == clock.t + 10.0
+    clock.t += 9.5  # 18.5 s after the grant, 9.5 s after the restart: not stale
+    snap = w2.snapshot("r")
+    assert snap.robot(a).state == "moving"
+    assert snap.reservations == granted  # the database is as the last answer left it
+    clock.t += 1  # the grace is over and the lease long past: stale as usual
+    assert w2.snapshot("r").robot(a).state == "stale"
+    # a process without the grace (a script, a test) expires at once
+    w3 = World(path, lease_s=10.0, clock=clock)
+    assert w3.snapshot("r").robot(a).state == "stale"
 
 
 def test_a_waiting_robot_is_woken_when_the_blocker_gives_boxes_up(world: World) -> None:
