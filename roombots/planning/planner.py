@@ -172,11 +172,34 @@ def _row(value: object, name: str) -> int:
 # --- Validity checker and motion validator --------------------------------------------
 
 
+_BLOCKED: weakref.WeakKeyDictionary[Roadmap, U64] = weakref.WeakKeyDictionary()
+
+
+def _blocked_by(roadmap: Roadmap) -> U64:
+    """For each bit b of a bitset, the milestones whose element boxes hold b, as a bitset
+    over the milestones (bit m: roadmap row m), shape (n_words * 64, ceil(M / 64)); built
+    once per roadmap."""
+    table = _BLOCKED.get(roadmap)
+    if table is None:
+        ew = np.ascontiguousarray(roadmap.element_words, dtype=np.uint64)
+        bits = np.unpackbits(ew.view(np.uint8), axis=1, bitorder="little")  # (M, W*64)
+        packed = np.packbits(bits.T, axis=1, bitorder="little")  # (W*64, ceil(M/8))
+        pad = (-packed.shape[1]) % 8
+        table = np.ascontiguousarray(np.pad(packed, ((0, 0), (0, pad)))).view(np.uint64)
+        _BLOCKED[roadmap] = table
+    return table
+
+
 def valid_milestones(roadmap: Roadmap, occupancy_words: npt.ArrayLike) -> BoolArray:
-    """Whether each milestone's element boxes are clear of the occupancy, shape (M,)."""
+    """Whether each milestone's element boxes are clear of the occupancy, shape (M,): the OR
+    of the milestones each occupied bit blocks (a few dozen rows of a table by bit, instead
+    of an AND over every milestone's words)."""
     occ = check_occupancy(roadmap, occupancy_words)
-    idx = np.flatnonzero(occ)
-    return ~((roadmap.element_words[:, idx] & occ[idx]) != 0).any(axis=1)
+    occupied = np.flatnonzero(np.unpackbits(occ.view(np.uint8), bitorder="little"))
+    blocked = np.bitwise_or.reduce(_blocked_by(roadmap)[occupied], axis=0)
+    out: BoolArray = np.unpackbits(blocked.view(np.uint8), bitorder="little",
+                                   count=roadmap.n_milestones) == 0
+    return out
 
 
 def milestone_valid(roadmap: Roadmap, milestone: int, occupancy_words: npt.ArrayLike) -> bool:

@@ -16,8 +16,10 @@ from hypothesis import strategies as st
 from roombots import model
 from roombots.model.constants import Connection, wrap_angle
 from roombots.model.grid import Grid
+from roombots.planning import planner
 from roombots.planning.checks import check_mask, check_move
 from roombots.planning.lookup import MATCH_TOLERANCE
+from roombots.planning.roadmap import Roadmap
 from server.app import create_app
 from server.routes.check import occupancy_mask
 from server.schemas import Occupancy
@@ -209,3 +211,38 @@ def test_a_bad_hex_body_is_refused_every_time(tc: TestClient, sup: Supervisor) -
         r = tc.post("/v1/check", json=body)
         assert r.status_code == 422
         assert "occupancy.bits: expected only hex digits" in r.text
+
+
+@pytest.fixture(scope="module")
+def full_roadmap() -> Roadmap:
+    """The full default database's SRS roadmap (read-only), else the test's tiny one."""
+    from db.store import open_store
+
+    path = Path(__file__).resolve().parents[2] / "db" / "roombots.sqlite"
+    if not path.is_file():
+        pytest.skip("no full database at db/roombots.sqlite")
+    with open_store(path) as store:
+        return store.roadmap("SRS")
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.data())
+def test_valid_milestones_is_the_and_over_every_milestone(full_roadmap: Roadmap,
+                                                          data: st.DataObject) -> None:
+    """The table by bit against the AND of every milestone's element words (the formula
+    before issue 12), for sparse, dense, empty and full occupancies and bits past the grid."""
+    rm = full_roadmap
+    grid = rm.grid
+    n_bits = data.draw(st.sampled_from([grid.n_bits, grid.n_words * 64]))
+    occ_mask = data.draw(st.one_of(
+        st.integers(0, (1 << n_bits) - 1),
+        st.sets(st.integers(0, grid.n_bits - 1), max_size=60).map(
+            lambda s: sum(1 << b for b in s)),
+        st.just(0), st.just((1 << grid.n_bits) - 1)))
+    occ = grid.words_from_mask(occ_mask)
+    old = ~((rm.element_words & occ[None, :]) != 0).any(axis=1)
+    new = planner.valid_milestones(rm, occ)
+    assert new.dtype == np.bool_ and new.shape == (rm.n_milestones,)
+    assert np.array_equal(new, old)
+    for m in range(0, rm.n_milestones, 97):
+        assert planner.milestone_valid(rm, m, occ) == bool(new[m])
