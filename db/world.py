@@ -496,10 +496,11 @@ class World:
     def _expire(self, c: sqlite3.Connection, room: str, now: float,
                 alive: int | None = None) -> list[int]:
         """Turn expired active leases stale. ``alive``: the robot whose authenticated call
-        this is: its lease is renewed first (a call is a sign of life; a robot already
-        marked stale stays stale)."""
+        this is: a lease of its that ran out is renewed first (a call is a sign of life; a
+        robot already marked stale stays stale; a lease still running is left as it is)."""
         if alive is not None:
-            self._renew(c, alive, now)
+            c.execute("UPDATE reservations SET expires_at=? WHERE robot=? AND state='active' "
+                      "AND expires_at < ?", (now + self.lease_s, alive, now))
         if now < self._grace_until:
             return []
         rows = c.execute("SELECT id, robot FROM reservations WHERE room=? AND state='active' "
@@ -539,6 +540,7 @@ class World:
             if me.state == "stale":
                 raise Conflict(f"robot: {robot} is stale (its lease expired before this "
                                f"heartbeat); an admin must clear it")
+            self._renew(c, robot, now)
             rows = c.execute("SELECT expires_at FROM reservations WHERE robot=? AND "
                              "state='active'", (robot,)).fetchall()
         return {"robot": robot, "state": me.state, "lease_s": self.lease_s,
