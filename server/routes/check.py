@@ -14,6 +14,7 @@ from fastapi import APIRouter, Response
 from starlette.concurrency import run_in_threadpool
 
 from roombots.clouds.views import self_collision_view
+from roombots.model.constants import FloatArray
 from roombots.model.grid import Grid
 from roombots.planning.checks import check_mask, check_move
 from server.deps import SupervisorDep
@@ -30,7 +31,7 @@ async def check(body: CheckIn, sup: SupervisorDep) -> Response:
     """``free`` when no segment's cloud meets the occupancy and no segment self-collides."""
     conn = body.connection
     name = "path" if body.path is not None else "to"
-    q = rad_from_units(body.joint_path(), body.units, name)
+    q, shown = _joints(body.joint_path(), body.units, name)
     n_seg = len(q) - 1
     limit = sup.settings.max_segments
     if n_seg > limit:
@@ -55,7 +56,6 @@ async def check(body: CheckIn, sup: SupervisorDep) -> Response:
 
     segments: list[dict[str, Any]] = []
     all_free = True
-    shown = units_from_rad(q, body.units)  # every joint vector at once (elementwise)
     occ = None  # the occupancy as numpy words, only for a cloud without a mask
     for k, c in enumerate(clouds):
         assert c is not None
@@ -90,3 +90,32 @@ def occupancy_mask(occupancy: Occupancy, grid: Grid, name: str = "occupancy") ->
 @lru_cache(maxsize=256)
 def _mask_from_hex(text: str, grid: Grid, name: str) -> int:
     return grid.mask_from_hex(text, name)  # an error is raised each time (not cached)
+
+
+def _joints(values: list[list[float]], units: str,
+            name: str) -> tuple[FloatArray, list[Any]]:
+    """The joint vectors in rad (K, 6) and as the answer shows them (the request's units):
+    a single move (firmware posts the same moves again and again) from a small LRU, keyed by
+    its values (equal values give equal arrays and answers), a path computed each time."""
+    if len(values) == 2:
+        try:
+            key = (tuple(values[0]), tuple(values[1]), units)
+        except TypeError:
+            key = None
+        if key is not None:
+            return _move_joints(key, name)
+    return _joints_of(values, units, name)
+
+
+def _joints_of(values: list[list[float]], units: str,
+               name: str) -> tuple[FloatArray, list[Any]]:
+    q = rad_from_units(values, units, name)
+    return q, units_from_rad(q, units)  # every joint vector at once (elementwise)
+
+
+@lru_cache(maxsize=1024)
+def _move_joints(key: tuple[tuple[float, ...], tuple[float, ...], str],
+                 name: str) -> tuple[FloatArray, list[Any]]:
+    q, shown = _joints_of([list(key[0]), list(key[1])], key[2], name)
+    q.flags.writeable = False  # shared by the requests of this move
+    return q, shown  # an error is raised each time (not cached)

@@ -246,3 +246,34 @@ def test_valid_milestones_is_the_and_over_every_milestone(full_roadmap: Roadmap,
     assert np.array_equal(new, old)
     for m in range(0, rm.n_milestones, 97):
         assert planner.milestone_valid(rm, m, occ) == bool(new[m])
+
+
+def test_memoised_moves_answer_as_fresh_ones(tc: TestClient, sup: Supervisor) -> None:
+    """A single move's joints come from an LRU: the same bytes as with an empty LRU, for
+    edges and computed moves, ints or floats, in both units; a path of 3 is not memoised."""
+    from server.routes.check import _move_joints
+
+    rm = sup.connection(Connection.SRS).roadmap
+    e = 0
+    a = model.move_from_rad(rm.q_rad[rm.src[e]])
+    b = a + model.move_from_rad(wrap_angle(rm.q_rad[rm.dst[e]] - rm.q_rad[rm.src[e]]))
+    occ = {"boxes": [[1, 0, 0], [0, 1, 1]]}
+    bodies = [{"from": a.tolist(), "to": b.tolist(), "occupancy": occ},
+              {"from": [int(v) for v in a], "to": b.tolist(), "occupancy": occ},
+              {"from": [0.0] * 6, "to": [0.0, 0.0, 0.25, 0.0, 0.0, 0.0], "occupancy": occ},
+              {"from": [-0.0] * 6, "to": [0.0, 0.0, 0.25, 0.0, 0.0, 0.0], "occupancy": occ},
+              {"from": [0.0] * 6, "to": [0.0, 0.0, 0.4, 0.0, 0.0, 0.0], "units": "rad",
+               "occupancy": occ},
+              {"path": [[0.0] * 6, [0.0, 0.0, 0.25, 0.0, 0.0, 0.0], [0.0] * 6],
+               "occupancy": occ}]
+    fresh = []
+    for body in bodies:
+        _move_joints.cache_clear()
+        r = tc.post("/v1/check", json=body)
+        assert r.status_code == 200, r.text
+        fresh.append(r.content)
+    for _ in range(2):
+        assert [tc.post("/v1/check", json=body).content for body in bodies] == fresh
+    assert _move_joints.cache_info().hits > 0
+    q, _ = _move_joints(((0.0,) * 6, (0.0,) * 6, "move"), "to")
+    assert not q.flags.writeable
