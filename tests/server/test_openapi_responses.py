@@ -78,6 +78,7 @@ REQUESTS: list[Request] = [
     ("POST", "/v1/rooms/{room}/robots/{robot}/progress", {"json": {"step": 0,
                                                                    "status": "done"}}),
     ("POST", "/v1/rooms/{room}/robots/{robot}/clear", {}),
+    ("POST", "/v1/rooms/{room}/robots/{robot}/heartbeat", {}),
     ("POST", "/v1/rooms/{room}/plates", {"json": {"name": "p", "boxes": [[1, 1, 1]]}}),
     ("POST", "/v1/rooms/{room}/tasks/relay", {"json": {"plate": 999, "to": {"at": [1, 1, 1]}}}),
     ("POST", "/v1/rooms/{room}/tasks/relay", {"json": {"plate": 1, "to": {"at": [1, 1]}}}),
