@@ -114,14 +114,17 @@ def run_room(name: str, store: Any, n: int, seed: int, baseline_s: float,
         if cold:  # nothing cached from the pairs before (the room's graph rebuilt, untimed)
             clear_room_caches()
             prepare_room(room, roadmap)
+        c0 = time.process_time()
         res = plan_walk(room, start, goal, roadmap, settings, store.cloud_settings)
+        cpu_ms = (time.process_time() - c0) * 1e3
         base = (baseline_walk(room, start, goal, roadmap, max_s=baseline_s) if baseline_s > 0
                 else BaselineResult("skipped", math.inf, 0, 0.0))
         row: dict[str, Any] = {
             "start": {"fixed": start.fixed.value, "site": list(start.site),
                       "q_move": np.rint(model.move_from_rad(start.q_rad)).tolist()},
             "goal": list(goal.site), "status": res.status.value,
-            "elapsed_ms": res.elapsed_ms, "duration_s": res.duration_s if res.found else None,
+            "elapsed_ms": res.elapsed_ms, "cpu_ms": cpu_ms,
+            "duration_s": res.duration_s if res.found else None,
             "cost_s": res.cost_s if res.found else None, "locks": res.n_locks,
             "unlocks": res.n_unlocks, "states": res.footholds_expanded,
             "footholds": res.footholds_prepared, "optimal": res.optimal,
@@ -134,6 +137,7 @@ def run_room(name: str, store: Any, n: int, seed: int, baseline_s: float,
             row["approaches"] = [s.approach for s in res.steps if isinstance(s, MoveStep)]
         rows.append(row)
         log(f"  {name} {k + 1}/{n}: {res.status.value} {res.elapsed_ms:.0f} ms "
+            f"(CPU {cpu_ms:.0f} ms) "
             f"(baseline {base.status} {base.elapsed_s:.1f} s)")
     found = [r for r in rows if r["status"] == "found"]
     base_found = [r for r in rows if r["baseline"] == "found"]
@@ -167,6 +171,10 @@ def run_room(name: str, store: Any, n: int, seed: int, baseline_s: float,
         "time_ms_max": max(times) if times else None,
         "found_time_ms_p50": pct(ftimes, 50), "found_time_ms_p99": pct(ftimes, 99),
         "found_states_p50": pct([r["states"] for r in found], 50),
+        "cpu_ms_p50": pct([r["cpu_ms"] for r in rows], 50),
+        "cpu_ms_p99": pct([r["cpu_ms"] for r in rows], 99),
+        "found_cpu_ms_p50": pct([r["cpu_ms"] for r in found], 50),
+        "found_cpu_ms_p99": pct([r["cpu_ms"] for r in found], 99),
         "walk_s_p50": pct([r["duration_s"] for r in found], 50),
         "walk_s_max": max((r["duration_s"] for r in found), default=None),
         "locks_max": max((r["locks"] for r in found), default=None),
@@ -207,9 +215,9 @@ def markdown(out: dict[str, Any]) -> str:
         "",
         "| room | footholds | prepare ms | found | optimal | no_path | limit | baseline "
         "found / no_path / capped | mismatches | cost / baseline (mean, max) | p50 ms | "
-        "p99 ms | p50 ms (found) | p99 ms (found) | walk s p50 / max | runs: problems | "
-        "peer (s) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "p99 ms | p50 ms (found) | p99 ms (found) | CPU p50 / p99 ms | CPU p50 / p99 ms "
+        "(found) | walk s p50 / max | runs: problems | peer (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in out["rooms"]:
         s = r["summary"]
@@ -224,6 +232,8 @@ def markdown(out: dict[str, Any]) -> str:
             f"{s['mismatches']} | {f(s['cost_ratio_mean'], 3)}, {f(s['cost_ratio_max'], 3)} | "
             f"{f(s['time_ms_p50'])} | {f(s['time_ms_p99'])} | {f(s['found_time_ms_p50'])} | "
             f"{f(s['found_time_ms_p99'])} | "
+            f"{f(s.get('cpu_ms_p50'))} / {f(s.get('cpu_ms_p99'))} | "
+            f"{f(s.get('found_cpu_ms_p50'))} / {f(s.get('found_cpu_ms_p99'))} | "
             f"{f(s['walk_s_p50'], 1)} / {f(s['walk_s_max'], 1)} | {s['run_problems']} | "
             f"{'–' if s['peer_s'] is None else s['peer_s']} |")
     rechecked = [r["summary"] for r in out["rooms"] if "recheck" in r["summary"]]

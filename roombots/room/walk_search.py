@@ -39,7 +39,10 @@ from roombots.room.walk_tables import (
     _room_graph,
     _side_index,
     _site_position,
+    goal_footholds,
     heuristic_many,
+    lookahead_bound,
+    swap_move_bound,
     tables,
 )
 from roombots.room.walk_types import (
@@ -70,18 +73,26 @@ def _free_kernel(words_t: npt.NDArray[np.uint64], base_free: BoolArray, occ_idx:
 
 @numba.njit(cache=True, nogil=True)
 def _dijkstra_kernel(offsets: IntArray, dst: IntArray, cost: FloatArray, free: BoolArray,
-                     valid: BoolArray, source: int, cutoff: float
+                     valid: BoolArray, source: int, cutoff: float, targets: IntArray,
+                     keys: FloatArray, nodes: IntArray
                      ) -> tuple[FloatArray, IntArray, int]:
     """Shortest times from ``source`` to every milestone over the free CSR edges into valid
     milestones, up to ``cutoff`` (beyond it: inf); returns (dist (M,), predecessor CSR
-    position (M,), milestones settled)."""
+    position (M,), milestones settled). With ``targets`` (T,) non-empty it stops once each
+    of those milestones is settled (the others not settled by then: inf; the targets'
+    distances are exact). ``keys`` / ``nodes``: the heap's work space, at least
+    ``len(dst) + 1`` long (reused across calls of one query)."""
     m = offsets.shape[0] - 1
     dist = np.full(m, np.inf)
     pred = np.full(m, -1, dtype=np.int64)
     done = np.zeros(m, dtype=np.bool_)
-    cap = dst.shape[0] + 1
-    keys = np.empty(cap)
-    nodes = np.empty(cap, dtype=np.int64)
+    want = np.zeros(m, dtype=np.bool_)
+    left_t = 0
+    for i in range(targets.shape[0]):
+        if not want[targets[i]]:
+            want[targets[i]] = True
+            left_t += 1
+    early = left_t > 0
     size = 1
     keys[0] = 0.0
     nodes[0] = source
@@ -112,6 +123,10 @@ def _dijkstra_kernel(offsets: IntArray, dst: IntArray, cost: FloatArray, free: B
             break
         done[n] = True
         settled += 1
+        if early and want[n]:
+            left_t -= 1
+            if left_t == 0:
+                break
         for p in range(offsets[n], offsets[n + 1]):
             if not free[p]:
                 continue
@@ -137,6 +152,9 @@ def _dijkstra_kernel(offsets: IntArray, dst: IntArray, cost: FloatArray, free: B
         if not done[i]:
             dist[i] = np.inf
     return dist, pred, settled
+
+
+_NO_TARGETS: Final = np.zeros(0, dtype=np.int64)
 
 
 @dataclass(frozen=True, eq=False)
@@ -237,9 +255,14 @@ class _Search:
         # extra solid boxes masked out: the graph of ``room`` itself, numbered as the base's.
         self.graph = _room_graph(base, roadmap)
         self.graph_h = _graph_bound(self.graph, goal, self.t.min_duration, removed)
+        self.at_goal = goal_footholds(self.graph, goal, removed)
+        self.swap = swap_move_bound(roadmap)
         g = roadmap.grid
         self.grid_lo = np.asarray(g.lo, dtype=np.int64)
         self.grid_hi = self.grid_lo + np.asarray(g.shape, dtype=np.int64) - 1
+        # The local Dijkstra's heap work space (one per query: queries may run in threads).
+        self._heap_keys = np.empty(len(self.t.dst) + 1)
+        self._heap_nodes = np.empty(len(self.t.dst) + 1, dtype=np.int64)
 
     def _reaches_added(self, p: Placement) -> bool:
         """Whether the foothold grid placed by ``p`` holds an added solid box."""
@@ -307,7 +330,9 @@ class _Search:
         other = f.fixed.other
         dock_h = np.maximum(heuristic_many(fb.dock_pos, _site_position(f.site), self.goal_pos,
                                            t.reach, t.min_duration, t.end_speed, False),
-                            self.graph_h[fb.dock_fid])
+                            lookahead_bound(self.graph, self.swap, self.graph_h,
+                                            self.at_goal, fb.dock_fid,
+                                            t.rev_row[fb.dock_rows]))
         goal = self.goal
         n = len(goal.site)
         dock_goal = (fb.dock_sites[:, :n] == np.asarray(goal.site)[None]).all(axis=1)
@@ -324,6 +349,8 @@ class _Search:
         """The local Dijkstra's times from ``source`` to each docking milestone of ``fd``
         (D,), inf beyond ``cutoff``: from the room's cache when a search from there went as
         far (distances of settled milestones do not depend on the cutoff)."""
+        if not len(fd.dock_rows):
+            return np.zeros(0)
         key = (fd.foothold, source)
         cache = self.shared.dist if fd.shared else self.own_dist
         hit = cache.get(key)
@@ -332,17 +359,22 @@ class _Search:
                 self.shared.dist.move_to_end(key)
             dd = hit[1]
             return dd if hit[0] == cutoff else np.where(dd <= cutoff, dd, np.inf)
-        dist, _ = self.local(fd, source, cutoff)
+        dist, _ = self.local(fd, source, cutoff, fd.dock_rows)
         dd = dist[fd.dock_rows]
         cache[key] = (cutoff, dd)
         if fd.shared and len(self.shared.dist) > DIJKSTRA_CACHE:
             self.shared.dist.popitem(last=False)
         return dd
 
-    def local(self, fd: _FootholdData, source: int, cutoff: float = math.inf
-              ) -> tuple[FloatArray, IntArray]:
+    def local(self, fd: _FootholdData, source: int, cutoff: float = math.inf,
+              targets: IntArray | None = None) -> tuple[FloatArray, IntArray]:
+        """The local Dijkstra from ``source`` (dist (M,), pred (M,)); with ``targets`` (T,)
+        (non-empty) only their distances are exact (the search stops once they are
+        settled; the others may be inf)."""
+        tg = _NO_TARGETS if targets is None or not len(targets) else targets
         dist, pred, _ = _dijkstra_kernel(self.t.offsets, self.t.dst, self.t.duration,
-                                         fd.free, fd.valid, source, cutoff)
+                                         fd.free, fd.valid, source, cutoff, tg,
+                                         self._heap_keys, self._heap_nodes)
         return dist, pred
 
     def free_position(self, f: Foothold, row: int) -> FloatArray:

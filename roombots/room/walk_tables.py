@@ -194,6 +194,81 @@ def _build_tables(rm: Roadmap) -> _Tables:
 
 
 
+def dock_keys(t: _Tables, e: int) -> tuple[IntArray, IntArray]:
+    """The distinct free-connector keys ``(box (3), side, roll)`` of end ``e``'s docking
+    milestones in the cloud frame, shape (K, 5), and each milestone's key index (M,) (-1:
+    not a docking milestone)."""
+    keys = np.concatenate([t.dock_box[e], t.dock_side[e][:, None], t.dock_roll[e][:, None]],
+                          axis=1)
+    ok = t.dock_ok[e]
+    uk, inv = np.unique(keys[ok], axis=0, return_inverse=True)
+    idx = np.full(len(keys), -1, dtype=np.int64)
+    idx[ok] = inv.reshape(-1)
+    return uk, idx
+
+
+_SWAP: weakref.WeakKeyDictionary[Roadmap, tuple[FloatArray, FloatArray]] = (
+    weakref.WeakKeyDictionary())
+
+
+def swap_move_bound(roadmap: Roadmap) -> tuple[FloatArray, FloatArray]:
+    """Per end held (0: C0X, 1: C3X): the least move time (s) from each milestone ``m`` to a
+    docking milestone ``d != m`` of each free-connector key ``k`` (:func:`dock_keys`), shape
+    (M, K), inf where none is reachable: shortest paths over the roadmap's edges that do not
+    self-collide, ignoring every obstacle and milestone validity (a relaxation: a lower
+    bound of the move before any lock from a state at ``m``; the walk never re-locks at
+    the milestone it arrived at). Computed once per roadmap (all-pairs Dijkstra)."""
+    out = _SWAP.get(roadmap)
+    if out is not None:
+        return out
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    t = tables(roadmap)
+    m = len(t.offsets) - 1
+    src = np.repeat(np.arange(m), np.diff(t.offsets))
+    ok = t.base_free
+    g = csr_matrix((t.duration[ok], (src[ok], t.dst[ok])), shape=(m, m))
+    d0 = np.asarray(dijkstra(g, directed=True))  # (M, M); inf unreachable
+    np.fill_diagonal(d0, np.inf)  # d != m
+    res = []
+    for e in (0, 1):
+        uk, idx = dock_keys(t, e)
+        rows = np.nonzero(idx >= 0)[0]
+        rows = rows[np.argsort(idx[rows], kind="stable")]
+        starts = np.searchsorted(idx[rows], np.arange(len(uk)))
+        res.append(np.ascontiguousarray(np.minimum.reduceat(d0[:, rows], starts, axis=1)
+                                        if len(rows) else np.zeros((m, 0))))
+    out = (res[0], res[1])
+    _SWAP[roadmap] = out
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _lookahead_kernel(fwd_offsets: IntArray, fwd_dst: IntArray, fwd_key: IntArray,
+                      swap0: FloatArray, swap1: FloatArray, h_at: FloatArray,
+                      at_goal: BoolArray, fid: IntArray, row: IntArray) -> FloatArray:
+    """For states (foothold ``fid[i]``, milestone ``row[i]``) (N,): 0 at a goal foothold,
+    else the least over the foothold's relaxed swaps ``p`` of the move bound
+    ``swap[row, key[p]]`` plus ``h_at[dst[p]]`` (the lock(s) and the graph bound from
+    there), shape (N,)."""
+    out = np.empty(fid.shape[0])
+    for i in range(fid.shape[0]):
+        f = fid[i]
+        if at_goal[f]:
+            out[i] = 0.0
+            continue
+        sw = swap0 if f % 2 == 0 else swap1
+        best = np.inf
+        r = row[i]
+        for p in range(fwd_offsets[f], fwd_offsets[f + 1]):
+            c = sw[r, fwd_key[p]] + h_at[fwd_dst[p]]
+            if c < best:
+                best = c
+        out[i] = best
+    return out
+
+
 def _site_position(site: tuple[int, ...]) -> FloatArray:
     return (np.asarray(site[:3], dtype=np.float64) + 0.5 * np.asarray(site[3:6])) * BOX
 
@@ -255,6 +330,8 @@ class _RoomGraph:
     dst: IntArray  # (G,)
     rev_offsets: IntArray  # (n_footholds + 1,) the reversed edges as CSR by ``dst`` ...
     rev_src: IntArray  # (G,) ... to their ``src``
+    key: IntArray  # (G,) the edge's free-connector key (:func:`dock_keys` of src's end)
+    fwd_offsets: IntArray  # (n_footholds + 1,) the edges as CSR by ``src`` (their order)
 
     @property
     def n_footholds(self) -> int:
@@ -291,10 +368,9 @@ def _room_graph(room: Room, roadmap: Roadmap) -> _RoomGraph:
     rot_of = rot_table[end_of, site_side[sid_of], roll_of]
     shift_of = sites[sid_of, :3]
     shape = np.asarray(room.shape)
+    keys_out: list[IntArray] = []
     for e in (0, 1):
-        keys = np.unique(np.concatenate(
-            [t.dock_box[e], t.dock_side[e][:, None], t.dock_roll[e][:, None]],
-            axis=1)[t.dock_ok[e]], axis=0)  # (K, 5) distinct free-connector keys
+        keys, _ = dock_keys(t, e)  # (K, 5) distinct free-connector keys
         for ri in range(24):
             us = np.nonzero((end_of == e) & (rot_of == ri))[0]
             if not len(us):
@@ -310,14 +386,18 @@ def _room_graph(room: Room, roadmap: Roadmap) -> _RoomGraph:
             ok = (target >= 0) & (target != sid_of[us][ui])
             srcs.append(us[ui[ok]])
             dsts.append((target[ok] * 4 + r2[ui, ki][ok]) * 2 + (1 - e))
+            keys_out.append(ki[ok])
     src = np.concatenate([np.zeros(0, dtype=np.int64), *srcs])
     dst = np.concatenate([np.zeros(0, dtype=np.int64), *dsts])
-    pairs = np.unique(src * max(n_f, 1) + dst)
-    src, dst = pairs // max(n_f, 1), pairs % max(n_f, 1)
+    key = np.concatenate([np.zeros(0, dtype=np.int64), *keys_out])
+    pairs, first = np.unique(src * max(n_f, 1) + dst, return_index=True)
+    src, dst, key = pairs // max(n_f, 1), pairs % max(n_f, 1), key[first]
     order = np.argsort(dst, kind="stable")
     rev_offsets = np.concatenate([[0], np.cumsum(np.bincount(dst, minlength=n_f))])
+    fwd_offsets = np.concatenate([[0], np.cumsum(np.bincount(src, minlength=n_f))])
     return _RoomGraph(sites, site_id, src, dst, rev_offsets.astype(np.int64),
-                      np.ascontiguousarray(src[order]))
+                      np.ascontiguousarray(src[order]), np.ascontiguousarray(key),
+                      fwd_offsets.astype(np.int64))
 
 
 def prepare_room(room: Room, roadmap: Roadmap) -> int:
@@ -414,4 +494,40 @@ def _graph_bound(graph: _RoomGraph, goal: WalkGoal, min_move_s: float,
     dist = _bound_kernel(graph.rev_offsets, graph.rev_src, is_goal, alive,
                          lock_s + min_move_s, 2 * lock_s + min_move_s)
     out: FloatArray = dist * (1 - 1e-9)
+    return out
+
+
+def goal_footholds(graph: _RoomGraph, goal: WalkGoal, removed: BoolArray | None = None
+                   ) -> BoolArray:
+    """Which foothold ids hold the goal (and are alive), shape (n_footholds,)."""
+    n = graph.n_footholds
+    fid = np.arange(n)
+    site = graph.sites[fid // 8]
+    roll = (fid // 2) % 4
+    full = np.concatenate([site, roll[:, None]], axis=1)
+    k = len(goal.site)
+    is_goal = (full[:, :k] == np.asarray(goal.site)[None]).all(axis=1)
+    if goal.fixed is not None:
+        is_goal &= (fid % 2) == _end_index(goal.fixed)
+    if removed is not None:
+        is_goal &= ~removed[fid // 8]
+    out: BoolArray = is_goal
+    return out
+
+
+def lookahead_bound(graph: _RoomGraph, swap: tuple[FloatArray, FloatArray],
+                    graph_h: FloatArray, at_goal: BoolArray, fid: IntArray, row: IntArray
+                    ) -> FloatArray:
+    """A lower bound of the time to the goal from states (foothold id ``fid``, arrival
+    milestone ``row``) (N,) that may not re-lock at ``row``: the first swap's move bounded
+    from the state's own milestone (:func:`swap_move_bound`) instead of by the shortest
+    edge, then its lock (``LOCK_S``, and the unlock ``LOCK_S`` unless it holds the goal)
+    and the graph bound ``graph_h`` after it; shape (N,). Never below
+    ``graph_h[fid]`` (each swap's move is at least one edge)."""
+    lock_s = model.LOCK_S
+    h_at = np.where(at_goal, lock_s, 2 * lock_s) + graph_h / (1 - 1e-9)
+    out: FloatArray = _lookahead_kernel(
+        graph.fwd_offsets, graph.dst, graph.key, swap[0], swap[1], h_at, at_goal,
+        np.ascontiguousarray(fid, dtype=np.int64), np.ascontiguousarray(row, dtype=np.int64)
+    ) * (1 - 1e-9)
     return out
