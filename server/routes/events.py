@@ -7,6 +7,10 @@ Every change of the world database is an event (``seq``, ``time``, ``kind``, ``r
 (shared by every worker process) every ``poll_ms``. ``once=true`` sends what is there and
 ends (scripts and tests); ``format=json`` answers the same events as one JSON object
 ``{events, last}``.
+
+A robot whose walk answered ``wait`` (or ``yield``) follows this stream and asks again when
+a ``wake`` event (``data: {waiting: [robot ids], released_by}``) names it: the supervisor
+appends one whenever a robot others wait for gives boxes up (docs/fleet.md, "After a wait").
 """
 
 from __future__ import annotations
