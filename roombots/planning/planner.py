@@ -225,18 +225,21 @@ def verify_path(roadmap: Roadmap, edge_ids: npt.ArrayLike, occupancy_words: npt.
     edge's cloud AND the occupancy is zero, and every milestone of ``path`` is clear of it."""
     occ = check_occupancy(roadmap, occupancy_words)
     e = np.asarray(edge_ids, dtype=np.int64).reshape(-1)
-    if len(e) and (e.min() < 0 or e.max() >= roadmap.n_edges):
+    # The chain checks on Python lists (a path has a few edges: cheaper than numpy's calls)
+    el = e.tolist()
+    if el and (min(el) < 0 or max(el) >= roadmap.n_edges):
         return False
-    if len(e) > 1 and not np.array_equal(roadmap.dst[e[:-1]], roadmap.src[e[1:]]):
+    src, dst = roadmap.src[e].tolist(), roadmap.dst[e].tolist()
+    if len(el) > 1 and dst[:-1] != src[1:]:
         return False
     if path is not None:
         p = np.asarray(path, dtype=np.int64).reshape(-1)
-        if len(p) != len(e) + 1 or len(p) == 0:
+        pl = p.tolist()
+        if len(pl) != len(el) + 1 or len(pl) == 0:
             return False
-        if p.min() < 0 or p.max() >= roadmap.n_milestones:
+        if min(pl) < 0 or max(pl) >= roadmap.n_milestones:
             return False
-        if len(e) and not (np.array_equal(roadmap.src[e], p[:-1])
-                           and np.array_equal(roadmap.dst[e], p[1:])):
+        if el and not (src == pl[:-1] and dst == pl[1:]):
             return False
         if bool((roadmap.element_words[p] & occ[None, :]).any()):
             return False

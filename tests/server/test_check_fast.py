@@ -277,3 +277,69 @@ def test_memoised_moves_answer_as_fresh_ones(tc: TestClient, sup: Supervisor) ->
     assert _move_joints.cache_info().hits > 0
     q, _ = _move_joints(((0.0,) * 6, (0.0,) * 6, "move"), "to")
     assert not q.flags.writeable
+
+
+def old_verify_path(roadmap: Roadmap, edge_ids: np.ndarray, occ: np.ndarray,
+                    path: np.ndarray | None) -> bool:
+    """planner.verify_path before issue 12 (numpy chain checks)."""
+    e = np.asarray(edge_ids, dtype=np.int64).reshape(-1)
+    if len(e) and (e.min() < 0 or e.max() >= roadmap.n_edges):
+        return False
+    if len(e) > 1 and not np.array_equal(roadmap.dst[e[:-1]], roadmap.src[e[1:]]):
+        return False
+    if path is not None:
+        p = np.asarray(path, dtype=np.int64).reshape(-1)
+        if len(p) != len(e) + 1 or len(p) == 0:
+            return False
+        if p.min() < 0 or p.max() >= roadmap.n_milestones:
+            return False
+        if len(e) and not (np.array_equal(roadmap.src[e], p[:-1])
+                           and np.array_equal(roadmap.dst[e], p[1:])):
+            return False
+        if bool((roadmap.element_words[p] & occ[None, :]).any()):
+            return False
+    if roadmap.self_collides is not None and roadmap.self_collides[e].any():
+        return False
+    return not bool((roadmap.words[e] & occ).any())
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.data())
+def test_verify_path_answers_as_before(full_roadmap: Roadmap, data: st.DataObject) -> None:
+    """Chained walks over the roadmap (then broken: an edge swapped, a row changed, out of
+    range, lengths off, no path rows) against random occupancies."""
+    rm = full_roadmap
+    offsets, out = rm.out_offsets, rm.out_edges
+    row = data.draw(st.integers(0, rm.n_milestones - 1))
+    rows, edges = [row], []
+    for _ in range(data.draw(st.integers(0, 6))):
+        lo, hi = int(offsets[row]), int(offsets[row + 1])
+        if lo == hi:
+            break
+        e = int(out[data.draw(st.integers(lo, hi - 1))])
+        edges.append(e)
+        row = int(rm.dst[e])
+        rows.append(row)
+    n = rm.n_edges
+    edit = data.draw(st.sampled_from(["none", "edge", "row", "edge_out", "row_out", "short",
+                                      "no_path", "empty"]))
+    if edit == "edge" and edges:
+        edges[data.draw(st.integers(0, len(edges) - 1))] = data.draw(st.integers(0, n - 1))
+    elif edit == "row":
+        rows[data.draw(st.integers(0, len(rows) - 1))] = data.draw(
+            st.integers(0, rm.n_milestones - 1))
+    elif edit == "edge_out" and edges:
+        edges[-1] = data.draw(st.sampled_from([-1, n]))
+    elif edit == "row_out":
+        rows[0] = data.draw(st.sampled_from([-1, rm.n_milestones]))
+    elif edit == "short":
+        rows = rows[:-1]
+    elif edit == "empty":
+        rows, edges = [], []
+    path = None if edit == "no_path" else np.array(rows, dtype=np.int64)
+    e_arr = np.array(edges, dtype=np.int64)
+    grid = rm.grid
+    occ = grid.words_from_mask(data.draw(st.one_of(
+        st.just(0), st.sets(st.integers(0, grid.n_bits - 1), max_size=30).map(
+            lambda s: sum(1 << b for b in s)))))
+    assert planner.verify_path(rm, e_arr, occ, path) == old_verify_path(rm, e_arr, occ, path)
