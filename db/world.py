@@ -22,7 +22,12 @@ Geometry stays out of this module: callers (``roombots.room.fleet``) plan and gi
 (flat room keys ``(k*ny + j)*nx + i``). Times come from ``clock`` (seconds; the benchmark
 runs an accelerated one). Leases: a reservation expires ``lease_s`` after its grant or its
 robot's last call; an expired one marks the robot ``stale`` and **keeps its boxes reserved**
-(a robot that stopped reporting may still be in them) until an admin clears it.
+(a robot that stopped reporting may still be in them) until an admin clears it. A robot's
+own call renews a lease that ran out before anyone marked it stale, ``heartbeat`` renews
+it on demand, and a process expires no lease during its first ``lease_s`` after it starts
+(``start_grace``). Progress reports are idempotent (``progress_reports``: a resend gets the
+first answer, ``repeated``); a robot that gives boxes up wakes the robots waiting for it
+(a ``wake`` event).
 """
 
 from __future__ import annotations
