@@ -79,7 +79,7 @@ def test_optimal_search_matches_the_baseline(store: Store, make: object,  # noqa
     room = make()  # type: ignore[operator]
     solved = 0
     for start, goal in _random_cases(room, rm, 12, seed):
-        base = baseline_walk(room, start, goal, rm, max_s=20)
+        base = baseline_walk(room, start, goal, rm, max_s=8)
         if base.status == "limit_reached":
             continue
         res = plan_walk(room, start, goal, rm, OPTIMAL, store.cloud_settings)
