@@ -41,6 +41,7 @@ from roombots.planning.roadmap import Roadmap  # noqa: E402
 
 OUT_JSON = ROOT / "benchmarks" / "out" / "server.json"
 OUT_MD = ROOT / "docs" / "results" / "server.md"
+HAND_WRITTEN = "<!-- Written by hand below this line: benchmarks/server.py keeps it. -->"
 
 
 def percentiles(ms: list[float]) -> dict[str, float]:
@@ -673,6 +674,17 @@ def _policy(h: dict[str, Any] | None) -> str:
     return str((h or {}).get("check", {}).get("freeze_meter", "-"))
 
 
+def kept_by_hand(path: Path) -> str:
+    """The part of an existing results file from the :data:`HAND_WRITTEN` marker on (the
+    analysis and status sections people write after a run), so a new run replaces only the
+    measured tables; empty when there is no file or no marker."""
+    if not path.exists():
+        return ""
+    text = path.read_text()
+    at = text.find(HAND_WRITTEN)
+    return "" if at < 0 else "\n\n" + text[at:]
+
+
 PROFILE_NOTES = """## Where the server CPU goes (issue 12)
 
 Before (this benchmark on the code before issue 12, one run, load average 1.4 -> 2.1 from
@@ -1015,7 +1027,7 @@ def main(argv: list[str] | None = None) -> int:
     OUT_JSON.parent.mkdir(parents=True, exist_ok=True)
     OUT_JSON.write_text(json.dumps(res, indent=2))
     OUT_MD.parent.mkdir(parents=True, exist_ok=True)
-    OUT_MD.write_text(markdown(res))
+    OUT_MD.write_text(markdown(res) + kept_by_hand(OUT_MD))
     print(f"wrote {OUT_JSON} and {OUT_MD}")
     return 0
 
