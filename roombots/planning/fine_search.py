@@ -289,6 +289,27 @@ def _sift_down(hkey: np.ndarray, hnode: np.ndarray, hpos: np.ndarray, size: int,
     hpos[node] = i
 
 
+@numba.njit(cache=True, nogil=True, inline="always", **NO_NRT)
+def _node_blocked(code: int, node_state: np.ndarray, node_boxes: np.ndarray,
+                  occ_cube: np.ndarray, cube_lo: int, cube_side: int) -> bool:
+    """Whether lattice node ``code`` has an element centre in an occupied box, memoised in
+    ``node_state`` (0 unknown, 1 free, 2 blocked); ``node_boxes`` shape (N, E, 3) (E element centres per node), the
+    occupancy a cube of side ``cube_side`` from ``cube_lo``, flattened x-major."""
+    st = node_state[code]
+    if st == 0:
+        st = 1
+        for e in range(node_boxes.shape[1]):
+            x = node_boxes[code, e, 0] - cube_lo
+            y = node_boxes[code, e, 1] - cube_lo
+            z = node_boxes[code, e, 2] - cube_lo
+            if (0 <= x < cube_side and 0 <= y < cube_side and 0 <= z < cube_side
+                    and occ_cube[(x * cube_side + y) * cube_side + z]):
+                st = 2
+                break
+        node_state[code] = st
+    return st == 2
+
+
 @numba.njit(cache=True, nogil=True, **NO_NRT)
 def _search_chunk(
     period: np.ndarray, moves: np.ndarray, class_radix: np.ndarray, keypos: np.ndarray,
@@ -347,19 +368,7 @@ def _search_chunk(
                 code = code * period[j] + s
             if closed[code]:
                 continue
-            st = node_state[code]
-            if st == 0:
-                st = 1
-                for e in range(node_boxes.shape[1]):
-                    x = node_boxes[code, e, 0] - cube_lo
-                    y = node_boxes[code, e, 1] - cube_lo
-                    z = node_boxes[code, e, 2] - cube_lo
-                    if (0 <= x < cube_side and 0 <= y < cube_side and 0 <= z < cube_side
-                            and occ_cube[(x * cube_side + y) * cube_side + z]):
-                        st = 2
-                        break
-                node_state[code] = st
-            if st == 2:
+            if _node_blocked(code, node_state, node_boxes, occ_cube, cube_lo, cube_side):
                 continue
             pos = keypos[cls * n_moves + k]
             if pos < 0:
@@ -482,19 +491,7 @@ def _flood_chunk(
                 code = code * period[j] + s
             if seen[code]:
                 continue
-            st = node_state[code]
-            if st == 0:
-                st = 1
-                for e in range(node_boxes.shape[1]):
-                    x = node_boxes[code, e, 0] - cube_lo
-                    y = node_boxes[code, e, 1] - cube_lo
-                    z = node_boxes[code, e, 2] - cube_lo
-                    if (0 <= x < cube_side and 0 <= y < cube_side and 0 <= z < cube_side
-                            and occ_cube[(x * cube_side + y) * cube_side + z]):
-                        st = 2
-                        break
-                node_state[code] = st
-            if st == 2:
+            if _node_blocked(code, node_state, node_boxes, occ_cube, cube_lo, cube_side):
                 continue
             pos = keypos[cls * n_moves + k]
             if pos < 0:
