@@ -25,6 +25,7 @@ from server.routes.check import occupancy_mask
 from server.schemas import Occupancy
 from server.settings import ServerSettings
 from server.state import Supervisor, sorted_boxes
+from tests.roombots.room.test_walk import full_srs_db
 
 GRIDS = [Grid.centred((4, 4, 4)), Grid.centred((3, 2, 1)), Grid.centred((0, 0, 0)),
          Grid((2, -5, 0), (5, 3, 7))]
@@ -214,14 +215,12 @@ def test_a_bad_hex_body_is_refused_every_time(tc: TestClient, sup: Supervisor) -
 
 
 @pytest.fixture(scope="module")
-def full_roadmap() -> Roadmap:
-    """The full default database's SRS roadmap (read-only), else the test's tiny one."""
+def full_roadmap(tmp_path_factory: pytest.TempPathFactory) -> Roadmap:
+    """A full SRS roadmap (every milestone an edge source): the session's shared full SRS
+    database, built by the real builder on a clean clone (``full_srs_db``)."""
     from db.store import open_store
 
-    path = Path(__file__).resolve().parents[2] / "db" / "roombots.sqlite"
-    if not path.is_file():
-        pytest.skip("no full database at db/roombots.sqlite")
-    with open_store(path) as store:
+    with open_store(full_srs_db(tmp_path_factory)) as store:
         return store.roadmap("SRS")
 
 
