@@ -293,8 +293,9 @@ def _sift_down(hkey: np.ndarray, hnode: np.ndarray, hpos: np.ndarray, size: int,
 def _node_blocked(code: int, node_state: np.ndarray, node_boxes: np.ndarray,
                   occ_cube: np.ndarray, cube_lo: int, cube_side: int) -> bool:
     """Whether lattice node ``code`` has an element centre in an occupied box, memoised in
-    ``node_state`` (0 unknown, 1 free, 2 blocked); ``node_boxes`` shape (N, E, 3) (E element centres per node), the
-    occupancy a cube of side ``cube_side`` from ``cube_lo``, flattened x-major."""
+    ``node_state`` (0 unknown, 1 free, 2 blocked); ``node_boxes`` shape (N, E, 3), the box
+    of each of a node's E element centres; the occupancy a cube of side ``cube_side`` from
+    ``cube_lo``, flattened x-major."""
     st = node_state[code]
     if st == 0:
         st = 1
