@@ -290,6 +290,39 @@ def _sift_down(hkey: np.ndarray, hnode: np.ndarray, hpos: np.ndarray, size: int,
 
 
 @numba.njit(cache=True, nogil=True, inline="always", **NO_NRT)
+def _decode_node(node: int, period: np.ndarray, class_radix: np.ndarray,
+                 steps: np.ndarray) -> tuple[int, int]:
+    """Write lattice node ``node``'s six joint steps into ``steps`` (shape (6,)) and return
+    its start class (the key table's row) and the turn of joint 0 (0..2)."""
+    c = node
+    for j in range(5, -1, -1):
+        steps[j] = c % period[j]
+        c //= period[j]
+    cls = 0
+    for j in range(6):
+        v = steps[j] % 2 if (j == 0 or j == 5) else steps[j]
+        cls = cls * class_radix[j] + v
+    return cls, (steps[0] // 2) % 3
+
+
+@numba.njit(cache=True, nogil=True, inline="always", **NO_NRT)
+def _successor(steps: np.ndarray, moves: np.ndarray, k: int, period: np.ndarray,
+               succ: np.ndarray) -> int:
+    """The node reached from ``steps`` by move ``k`` (joint steps wrapped by ``period``);
+    its steps are written into ``succ`` (shape (6,))."""
+    code = 0
+    for j in range(6):
+        s = steps[j] + moves[k, j]
+        if s < 0:
+            s += period[j]
+        elif s >= period[j]:
+            s -= period[j]
+        succ[j] = s
+        code = code * period[j] + s
+    return code
+
+
+@numba.njit(cache=True, nogil=True, inline="always", **NO_NRT)
 def _node_blocked(code: int, node_state: np.ndarray, node_boxes: np.ndarray,
                   occ_cube: np.ndarray, cube_lo: int, cube_side: int) -> bool:
     """Whether lattice node ``code`` has an element centre in an occupied box, memoised in
@@ -348,25 +381,9 @@ def _search_chunk(
         if node == goal:
             return 1
         gn = g[node]
-        c = node
-        for j in range(5, -1, -1):
-            steps[j] = c % period[j]
-            c //= period[j]
-        cls = 0
-        for j in range(6):
-            v = steps[j] % 2 if (j == 0 or j == 5) else steps[j]
-            cls = cls * class_radix[j] + v
-        turn = (steps[0] // 2) % 3
+        cls, turn = _decode_node(node, period, class_radix, steps)
         for k in range(n_moves):
-            code = 0
-            for j in range(6):
-                s = steps[j] + moves[k, j]
-                if s < 0:
-                    s += period[j]
-                elif s >= period[j]:
-                    s -= period[j]
-                succ[j] = s
-                code = code * period[j] + s
+            code = _successor(steps, moves, k, period, succ)
             if closed[code]:
                 continue
             if _node_blocked(code, node_state, node_boxes, occ_cube, cube_lo, cube_side):
@@ -455,7 +472,7 @@ def _flood_chunk(
     rm_words: np.ndarray, rm_self: np.ndarray, occ_idx: np.ndarray, occ_vals: np.ndarray,
     use_roadmap: bool, goal: int, seen: np.ndarray, node_state: np.ndarray,
     unknown_to: np.ndarray, stack: np.ndarray, counters: np.ndarray, steps: np.ndarray,
-    chunk: int,
+    succ: np.ndarray, chunk: int,
 ) -> int:
     """Up to ``chunk`` nodes of a depth-first flood fill over the free edges (the same edges
     as :func:`_search_chunk`, no costs, no heap); counters: stack size, nodes taken, edges
@@ -472,24 +489,9 @@ def _flood_chunk(
         counters[0] = size
         counters[1] += 1
         done += 1
-        c = node
-        for j in range(5, -1, -1):
-            steps[j] = c % period[j]
-            c //= period[j]
-        cls = 0
-        for j in range(6):
-            v = steps[j] % 2 if (j == 0 or j == 5) else steps[j]
-            cls = cls * class_radix[j] + v
-        turn = (steps[0] // 2) % 3
+        cls, turn = _decode_node(node, period, class_radix, steps)
         for k in range(n_moves):
-            code = 0
-            for j in range(6):
-                s = steps[j] + moves[k, j]
-                if s < 0:
-                    s += period[j]
-                elif s >= period[j]:
-                    s -= period[j]
-                code = code * period[j] + s
+            code = _successor(steps, moves, k, period, succ)
             if seen[code]:
                 continue
             if _node_blocked(code, node_state, node_boxes, occ_cube, cube_lo, cube_side):
@@ -595,7 +597,7 @@ def indexed_search(
         r = _flood_chunk(fine.PERIOD, fine.FINE_MOVES, _CLASS_RADIX, index.keypos, blocked,
                          nb, occ_cube, lo, side, adj.offsets, adj.edge, adj.dst, words, rm_self,
                          occ_idx, occ_vals, use_roadmap_edges, goal, seen, node_state,
-                         unknown_to, stack, fc, work[0],
+                         unknown_to, stack, fc, work[0], work[1],
                          max(1, min(8 * chunk, max_expansions - int(fc[1]))))
         if r == _FOUND:
             reached = True
