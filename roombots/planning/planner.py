@@ -48,6 +48,7 @@ from roombots import model
 from roombots._jit import NO_NRT
 from roombots.model.constants import BoolArray, FloatArray, IntArray
 from roombots.model.grid import U64
+from roombots.planning.heap import heap_pop, heap_push
 from roombots.planning.roadmap import Roadmap, Row
 
 Cost = Literal["time", "volume", "hops"]
@@ -463,45 +464,6 @@ def _heuristic_kernel(q: FloatArray, end: FloatArray, goal: int, max_joint_step:
 # --- A* ---------------------------------------------------------------------------------
 
 
-@numba.njit(cache=True, nogil=True, **NO_NRT)
-def _heap_push(keys: FloatArray, nodes: IntArray, size: int, key: float, node: int) -> int:
-    i = size
-    keys[i] = key
-    nodes[i] = node
-    while i > 0:
-        parent = (i - 1) >> 1
-        if keys[parent] <= keys[i]:
-            break
-        keys[parent], keys[i] = keys[i], keys[parent]
-        nodes[parent], nodes[i] = nodes[i], nodes[parent]
-        i = parent
-    return size + 1
-
-
-@numba.njit(cache=True, nogil=True, **NO_NRT)
-def _heap_pop(keys: FloatArray, nodes: IntArray, size: int) -> int:
-    """Move the last item to the root and sift it down; returns the new size (the popped
-    item must be read from index 0 before the call)."""
-    size -= 1
-    keys[0] = keys[size]
-    nodes[0] = nodes[size]
-    i = 0
-    while True:
-        left = 2 * i + 1
-        if left >= size:
-            break
-        child = left
-        right = left + 1
-        if right < size and keys[right] < keys[left]:
-            child = right
-        if keys[i] <= keys[child]:
-            break
-        keys[child], keys[i] = keys[i], keys[child]
-        nodes[child], nodes[i] = nodes[i], nodes[child]
-        i = child
-    return size
-
-
 @numba.njit(cache=True, nogil=True)
 def _astar_kernel(
     offsets: IntArray, dst: IntArray, cost: FloatArray, words: U64, occ_idx: IntArray,
@@ -521,14 +483,14 @@ def _astar_kernel(
     keys = np.empty(cap, dtype=np.float64)
     nodes = np.empty(cap, dtype=np.int64)
     g[start] = 0.0
-    size = _heap_push(keys, nodes, 0, h[start], start)
+    size = heap_push(keys, nodes, 0, h[start], start)
     expanded = 0
     checked = 0
     n_occ = len(occ_idx)
     limited = False
     while size > 0:
         n = nodes[0]
-        size = _heap_pop(keys, nodes, size)
+        size = heap_pop(keys, nodes, size)
         if closed[n]:
             continue
         closed[n] = True
@@ -559,7 +521,7 @@ def _astar_kernel(
                 continue
             g[v] = ng
             pred[v] = p
-            size = _heap_push(keys, nodes, size, ng + h[v], v)
+            size = heap_push(keys, nodes, size, ng + h[v], v)
     return g[goal], pred, expanded, checked, limited
 
 

@@ -20,6 +20,7 @@ import numpy.typing as npt
 
 from roombots import model
 from roombots.model.constants import BOX, BoolArray, FloatArray, IntArray
+from roombots.planning.heap import heap_pop, heap_push
 from roombots.planning.planner import valid_milestones
 from roombots.planning.roadmap import Roadmap
 from roombots.room.footholds import (
@@ -101,22 +102,7 @@ def _dijkstra_kernel(offsets: IntArray, dst: IntArray, cost: FloatArray, free: B
     while size > 0:
         k = keys[0]
         n = nodes[0]
-        size -= 1
-        keys[0] = keys[size]
-        nodes[0] = nodes[size]
-        i = 0
-        while True:
-            left = 2 * i + 1
-            if left >= size:
-                break
-            child = left
-            if left + 1 < size and keys[left + 1] < keys[left]:
-                child = left + 1
-            if keys[i] <= keys[child]:
-                break
-            keys[child], keys[i] = keys[i], keys[child]
-            nodes[child], nodes[i] = nodes[i], nodes[child]
-            i = child
+        size = heap_pop(keys, nodes, size)
         if done[n] or k > dist[n]:
             continue
         if k > cutoff:
@@ -137,17 +123,7 @@ def _dijkstra_kernel(offsets: IntArray, dst: IntArray, cost: FloatArray, free: B
             if nd < dist[v]:
                 dist[v] = nd
                 pred[v] = p
-                j = size
-                keys[j] = nd
-                nodes[j] = v
-                size += 1
-                while j > 0:
-                    parent = (j - 1) >> 1
-                    if keys[parent] <= keys[j]:
-                        break
-                    keys[parent], keys[j] = keys[j], keys[parent]
-                    nodes[parent], nodes[j] = nodes[j], nodes[parent]
-                    j = parent
+                size = heap_push(keys, nodes, size, nd, v)
     for i in range(m):
         if not done[i]:
             dist[i] = np.inf

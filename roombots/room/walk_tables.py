@@ -18,6 +18,7 @@ import numpy.typing as npt
 from roombots import model
 from roombots.model.constants import BOX, BoolArray, FloatArray, IntArray
 from roombots.model.ik import target_from_reach
+from roombots.planning.heap import heap_pop, heap_push
 from roombots.planning.lookup import default_index
 from roombots.planning.roadmap import Roadmap
 from roombots.room.footholds import (
@@ -429,22 +430,7 @@ def _bound_kernel(offsets: IntArray, targets: IntArray, is_goal: BoolArray, aliv
     while size > 0:
         k = keys[0]
         v = nodes[0]
-        size -= 1
-        keys[0] = keys[size]
-        nodes[0] = nodes[size]
-        i = 0
-        while True:
-            left = 2 * i + 1
-            if left >= size:
-                break
-            child = left
-            if left + 1 < size and keys[left + 1] < keys[left]:
-                child = left + 1
-            if keys[i] <= keys[child]:
-                break
-            keys[child], keys[i] = keys[i], keys[child]
-            nodes[child], nodes[i] = nodes[i], nodes[child]
-            i = child
+        size = heap_pop(keys, nodes, size)
         if done[v] or k > dist[v]:
             continue
         done[v] = True
@@ -456,17 +442,7 @@ def _bound_kernel(offsets: IntArray, targets: IntArray, is_goal: BoolArray, aliv
             nd = k + w
             if nd < dist[u]:
                 dist[u] = nd
-                j = size
-                keys[j] = nd
-                nodes[j] = u
-                size += 1
-                while j > 0:
-                    parent = (j - 1) >> 1
-                    if keys[parent] <= keys[j]:
-                        break
-                    keys[parent], keys[j] = keys[j], keys[parent]
-                    nodes[parent], nodes[j] = nodes[j], nodes[parent]
-                    j = parent
+                size = heap_push(keys, nodes, size, nd, u)
     return dist
 
 
