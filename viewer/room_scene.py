@@ -257,11 +257,12 @@ class RoomScene:
             raise ValueError(f"{name}: expected a site of 6 or 7 integers, got {list(s)}")
         check_site(s, name, roll=len(s) == 7)
         with self._lock:
-            self.unmark(name)
             centres, scales = self._site_faces(np.asarray([s[:6]]), self.settings.mark_side,
                                                2.0 * self.settings.site_thickness)
             node = self._batched(f"{self.prefix}/marks/{name}", centres, scales,
                                  np.array([colour], dtype=np.uint8))
+            # a node of the same name replaces the old one in viser, and the entry is
+            # swapped in one step: a reader of ``marks`` never sees the mark missing
             self.marks[name] = (s, node)
             return node
 
