@@ -58,8 +58,12 @@ class WalkSettings:
     """The search runs in phases: A* with these heuristic weights in turn (key g + w·h; 1.0
     is optimal, w > 1 finds a walk within w times the least cost, ``optimal`` False), each
     started afresh (the prepared footholds are kept) when the one before stops at its ..."""
-    phase_expansions: tuple[int, ...] = (400, 3_000)
-    """... budget of states; the last phase has what is left of ``max_expansions``."""
+    phase_expansions: tuple[int, ...] = (400, 300)
+    """... budget of states; the last phase has what is left of ``max_expansions``. The
+    middle phase is short: where ``g + 3h`` has not reached the goal in 300 states, it
+    usually spends thousands more (one 32 x 32 x 16 walk: 3,000 states, 1.6 s) while
+    ``g + 8h`` from scratch finds the same walk in a few hundred (docs/results/walk.md,
+    round 3)."""
 
     def __post_init__(self) -> None:
         if not (isinstance(self.max_expansions, int) and self.max_expansions >= 1):
@@ -76,11 +80,11 @@ class WalkSettings:
 
 
 DEFAULT_WALK = WalkSettings()
-FAST_WALK: Final = WalkSettings(phase_expansions=(50, 3_000))
+FAST_WALK: Final = WalkSettings(phase_expansions=(50, 300))
 """Optimal A* for 50 states only, then the weighted phases: the weighted phase finds most
 walks in a few dozen states where proving the least cost of a long walk takes hundreds, so
 most walks come several times faster, fewer proved optimal (within 3x of the least cost,
-or 8x after 3,050 states). The fleet plans with it."""
+or 8x after 350 states). The fleet plans with it."""
 
 
 @dataclass(frozen=True)
