@@ -9,17 +9,22 @@ Outcome (:func:`propose`):
 
 - ``found``: the walk, each step with the room boxes it sweeps (``boxes``, flat keys) and the
   robot after it (``after``: foothold, joints in move units, boxes);
-- ``wait``: no walk avoids the others' reservations, but one exists with the reserved boxes
-  free: decided by **re-planning with the reserved boxes free** (a reserving robot's current
-  boxes are part of its reservation and free too; robots holding no reservation and plates
-  stay solid); ``waiting_for`` are the robots whose reservations that walk meets;
+- ``wait``: the walk goes through moving robots and no detour around them is worth it.
+  Decided in two searches: first **around what does not move by itself** (plates, robots
+  holding no reservation: ``no_path`` there is a proof, nothing the others do opens a walk);
+  if that walk misses every moving robot (where it stands and what it has reserved) it is
+  the answer (it avoids every extra box, so planning with them solid finds it as well);
+  otherwise a second search with the moving robots solid too, for a walk cheaper than the
+  first one plus ``FleetSettings.detour_s`` (``WalkSettings.max_cost_s``: the search stays
+  near, even where a long detour exists): found, the answer; else ``wait``, with
+  ``waiting_for`` the moving robots the first walk meets;
 - a goal site that is a site of the room but whose box another robot takes (stands in, or
   holds reserved) is never ``invalid_goal``: ``wait`` with ``waiting_for`` when every robot
   in the way holds a reservation (it is moving: ask again when it gives the box up),
   ``goal_occupied`` with ``waiting_for`` when a robot stands there holding none (it will
   not leave by itself); the robot's own boxes never block it (:func:`goal_blockers`);
-- otherwise the walk planner's status (``no_path``, ``limit_reached``, ``invalid_start``,
-  ``invalid_goal``) with its reason.
+- otherwise the walk planner's status of the first search (``no_path``,
+  ``limit_reached``, ``invalid_start``, ``invalid_goal``) with its reason.
 
 Pure: rooms, robots and reservations come in as values (a :class:`Fleet` of them, or the
 world database's snapshot, which has the same fields).
@@ -27,9 +32,10 @@ world database's snapshot, which has the same fields).
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -64,8 +70,16 @@ class FleetSettings:
         max_ms=5_000.0, phase_expansions=FAST_WALK.phase_expansions))
     """The walk planner's bounds for one request (its phases those of ``FAST_WALK``)."""
     decide_wait: bool = True
-    """On no walk, re-plan with the others' reserved boxes free to tell ``wait`` from
-    ``no_path``."""
+    """Tell ``wait`` from a detour (see the module docstring); ``False``: plan around the
+    moving robots too, with no cost bound, and answer what that search says."""
+    detour_s: float = 10.0
+    """A walk around the moving robots is taken when it costs less than the walk through
+    them plus this (s); else the robot waits for them."""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.detour_s) and self.detour_s >= 0):
+            raise ValueError(f"detour_s: expected a finite number >= 0, got "
+                             f"{self.detour_s!r}")
 
 
 DEFAULT_FLEET = FleetSettings()
@@ -220,50 +234,76 @@ def propose(room: Room, me: RobotLike, others: Sequence[RobotLike],
     res_keys -= set(me.boxes)  # cannot happen when the invariant holds; never block oneself
     start = WalkStart(Fixed.parse(me.fixed), tuple(me.site),  # type: ignore[arg-type]
                       model.rad_from_move(np.asarray(me.q, dtype=np.float64)))
-    blocked = (current | res_keys | plate_keys) - set(me.boxes)
-    r1 = plan_walk(room, start, goal, roadmap, settings.walk, cloud_settings,
-                   extra_solid=sorted(blocked))
-    extra: dict[str, Any] = {"plans": 1, "walk_ms": r1.elapsed_ms}
-    if r1.found:
-        steps = walk_steps(r1, roadmap.connection, room.shape)
-        extra.update(duration_s=r1.duration_s, planning_ms=(time.perf_counter() - t0) * 1e3)
-        return FleetProposal("found", steps, (), "", extra)
-    taken = (goal_blockers(room, goal, me, others, reserved, plate_keys)
-             if r1.status == WalkStatus.INVALID_GOAL else None)
+    extra: dict[str, Any] = {"plans": 0, "walk_ms": 0.0}
+
+    def done(p: FleetProposal) -> FleetProposal:
+        p.extra.update(planning_ms=(time.perf_counter() - t0) * 1e3)
+        return p
+
+    def plan(solid: set[int], walk: WalkSettings) -> WalkResult:
+        r = plan_walk(room, start, goal, roadmap, walk, cloud_settings,
+                      extra_solid=sorted(solid - set(me.boxes)))
+        extra["plans"] += 1
+        extra["walk_ms"] += r.elapsed_ms
+        return r
+
+    def granted(r: WalkResult) -> FleetProposal:
+        extra.update(duration_s=r.duration_s)
+        return done(FleetProposal("found", walk_steps(r, roadmap.connection, room.shape), (),
+                                  "", extra))
+
+    # The goal's box taken by another robot or a plate: wait / goal_occupied, no search.
+    taken = goal_blockers(room, goal, me, others, reserved, plate_keys)
     if taken is not None:
         standing, holding, on_plate = taken
         box = [int(v) for v in goal.site[:3]]
-        extra.update(planning_ms=(time.perf_counter() - t0) * 1e3)
         parked_there = [rid for rid in standing if rid not in reserving]
         who = sorted(set(standing) | set(holding))
         if on_plate:
-            return FleetProposal("invalid_goal", (), (), f"goal.site: its box {box} is "
-                                 "taken by a lying plate", extra)
+            return done(FleetProposal("invalid_goal", (), (), f"goal.site: its box {box} is "
+                                      "taken by a lying plate", extra))
         if parked_there:
-            return FleetProposal("goal_occupied", (), tuple(who), f"goal.site: its box {box} "
-                                 f"is taken by robot(s) {parked_there} standing there with no "
-                                 "reservation (they will not leave by themselves: move them, "
-                                 "or choose another goal)", extra)
-        return FleetProposal("wait", (), tuple(who), f"goal.site: its box {box} is taken by "
-                             f"robot(s) {who} (standing there or reserved while they move); "
-                             "ask again when they give it up", extra)
-    if (r1.status in (WalkStatus.NO_PATH, WalkStatus.INVALID_GOAL) and res_keys
-            and settings.decide_wait):
-        r2 = plan_walk(room, start, goal, roadmap, settings.walk, cloud_settings,
-                       extra_solid=sorted((parked | plate_keys) - set(me.boxes)))
-        extra["plans"] = 2
-        if r2.found:
-            swept: set[int] = set()
-            for st in r2.steps:
-                if isinstance(st, MoveStep):
-                    swept.update(box_keys(st.cloud, room.shape))
-            waiting = tuple(sorted(rid for rid, keys in reserved.items() if keys & swept))
-            extra.update(planning_ms=(time.perf_counter() - t0) * 1e3)
-            if waiting:
-                return FleetProposal("wait", (), waiting, "the only walks found pass through "
-                                     f"boxes reserved by robots {list(waiting)}", extra)
-    extra.update(planning_ms=(time.perf_counter() - t0) * 1e3)
-    return FleetProposal(r1.status.value, (), (), r1.reason, extra)
+            return done(FleetProposal(
+                "goal_occupied", (), tuple(who), f"goal.site: its box {box} is taken by "
+                f"robot(s) {parked_there} standing there with no reservation (they will not "
+                "leave by themselves: move them, or choose another goal)", extra))
+        return done(FleetProposal("wait", (), tuple(who), f"goal.site: its box {box} is taken "
+                                  f"by robot(s) {who} (standing there or reserved while they "
+                                  "move); ask again when they give it up", extra))
+    # 1. Around what does not move by itself: plates, robots holding no reservation.
+    static = parked | plate_keys
+    r0 = plan(static, settings.walk)
+    if not r0.found:  # nothing the moving robots do opens a walk: the planner's answer
+        return done(FleetProposal(r0.status.value, (), (), r0.reason, extra))
+    moving = dict(reserved)  # the moving robots' reservations and boxes
+    for r in others:
+        if r.id != me.id and r.id in reserving:
+            moving[r.id] = moving.get(r.id, frozenset()) | frozenset(r.boxes)
+    swept: set[int] = set()
+    for st in r0.steps:
+        if isinstance(st, MoveStep):
+            swept.update(box_keys(st.cloud, room.shape))
+    swept -= set(me.boxes)
+    meets = tuple(sorted(rid for rid, keys in moving.items() if keys & swept))
+    if not meets:  # that walk is free of the moving robots too: the same answer as planning
+        return granted(r0)  # with them solid (it avoids every extra box), one search less
+    # 2. Around the moving robots as well, but only a detour worth it: cheaper than the
+    #    walk through them plus ``detour_s``; else wait for them.
+    cap = r0.cost_s + settings.detour_s
+    r1 = plan(static | current | res_keys,
+              replace(settings.walk, max_cost_s=cap) if settings.decide_wait else
+              settings.walk)
+    if r1.found:
+        return granted(r1)
+    if not settings.decide_wait:
+        return done(FleetProposal(r1.status.value, (), (), r1.reason, extra))
+    why = ("no walk around them was found within the time limit"
+           if r1.status == WalkStatus.LIMIT_REACHED else
+           f"no walk around them costs less than {cap:.1f} s (the walk through them: "
+           f"{r0.cost_s:.1f} s, plus detour_s={settings.detour_s:g} s)")
+    return done(FleetProposal("wait", (), meets, f"the walk found ({r0.cost_s:.1f} s) passes "
+                              f"through boxes of moving robots {list(meets)} (where they "
+                              f"stand or have reserved); {why}", extra))
 
 
 @dataclass

@@ -34,7 +34,8 @@ fixed connector to the goal site. Both are lower bounds (admissible; their maxim
 consistent, so closed states are reopened). **Phases**: optimal A* for
 ``WalkSettings.phase_expansions[0]`` states (400; :data:`FAST_WALK`: 50), then weighted
 A* (``g + 3h``: within 3x the least cost) and ``g + 8h`` to the limits (``max_expansions``,
-``max_ms``: ``limit_reached``, never ``no_path``, when they stop it). ``optimal`` is true only
+``max_ms``: ``limit_reached``, never ``no_path``, when they stop it; ``max_cost_s``: only
+walks cheaper than it, ``cost_limit`` when there is none). ``optimal`` is true only
 when the first phase decided; a ``no_path`` from any phase is a proof. The approach segments
 of the docking moves replace the last edge of those moves after the search
 (:mod:`roombots.room.walk_build`; ``duration_s`` is the executed time, ``cost_s`` the search
@@ -193,6 +194,12 @@ def plan_walk(
         return _result(WalkStatus.NO_PATH, t0, "no walk reaches the goal: no chain of "
                        "footholds joins the start to the goal site, even ignoring collisions",
                        0, 1, search.clouds_checked, start)
+    capped = math.isfinite(settings.max_cost_s)
+    cap_reason = (f"no walk costs less than max_cost_s={settings.max_cost_s:g} s (a costlier "
+                  f"one may exist)")
+    if h0 >= settings.max_cost_s:
+        return _result(WalkStatus.COST_LIMIT, t0, f"{cap_reason}: the lower bound from the "
+                       f"start is {h0:.1f} s", 0, 1, search.clouds_checked, start)
 
     def at_goal_foothold(f: Foothold) -> bool:
         return goal.matches_site(f.site) and (goal.fixed is None or goal.fixed is f.fixed)
@@ -205,17 +212,18 @@ def plan_walk(
         last = n == len(settings.weights) - 1
         cap = budget - expanded if last else min(settings.phase_expansions[n],
                                                  budget - expanded)
-        out = _astar(search, s0, h0, weight, cap, deadline)
+        out = _astar(search, s0, h0, weight, cap, deadline, settings.max_cost_s)
         expanded += out.expanded
         if not out.limited or time.perf_counter() > deadline or expanded >= budget:
             break
     prepared = len(search.cache)
     if out.limited or out.record is None:
-        status = WalkStatus.LIMIT_REACHED if out.limited else WalkStatus.NO_PATH
+        status = (WalkStatus.LIMIT_REACHED if out.limited else WalkStatus.COST_LIMIT if capped
+                  else WalkStatus.NO_PATH)
         reason = (f"stopped after {expanded} states and "
                   f"{(time.perf_counter() - t0) * 1e3:.0f} ms (max_expansions="
                   f"{settings.max_expansions}, max_ms={settings.max_ms:g})"
-                  if out.limited else "no walk reaches the goal")
+                  if out.limited else cap_reason if capped else "no walk reaches the goal")
         return _result(status, t0, reason, expanded, prepared, search.clouds_checked, start)
     return _build(search, start, goal, out.record, out.cost, out.parent, settings,
                   cloud_settings, t0, expanded, weight == 1.0)

@@ -161,7 +161,7 @@ class _FootholdData:
     dock_states: list[tuple[Fixed, Site, int]]  # (D,) the state after lock + unlock
     dock_h: FloatArray  # (D,) heuristic of each of those states
     dock_goal: BoolArray  # (D,) locking there reaches the goal
-    shared: bool  # its base data is the base room's (no extra solid box in its reach)
+    key: tuple[Foothold, tuple[int, ...]]  # the foothold and the added boxes in its reach
 
 
 def _site_lookup(room: Room) -> BoolArray:
@@ -174,15 +174,35 @@ def _site_lookup(room: Room) -> BoolArray:
     return out
 
 
+FootholdKey = tuple[Foothold, tuple[int, ...]]
+"""A foothold and the extra solid boxes in its reach (flat room keys, sorted; ``()``: none,
+the base room's data)."""
+
+
 class _RoomCache:
     """Per room and roadmap, kept across queries: the site lookup, each foothold's
     goal-independent data (LRU, :data:`FOOTHOLD_CACHE`) and each (foothold, milestone)'s
-    local Dijkstra distances to its docking milestones (LRU, :data:`DIJKSTRA_CACHE`)."""
+    local Dijkstra distances to its docking milestones (LRU, :data:`DIJKSTRA_CACHE`); and
+    the same for footholds that extra solid boxes reach, keyed by the boxes in their reach
+    (``local_*``, :data:`LOCAL_CACHE`): a robot that stays where it is gives the footholds
+    around it the same data in every query of the others."""
 
     def __init__(self, room: Room) -> None:
         self.sites = _site_lookup(room)
-        self.footholds: OrderedDict[Foothold, _FootholdBase] = OrderedDict()
-        self.dist: OrderedDict[tuple[Foothold, int], tuple[float, FloatArray]] = OrderedDict()
+        self.footholds: OrderedDict[FootholdKey, _FootholdBase] = OrderedDict()
+        self.dist: OrderedDict[tuple[FootholdKey, int], tuple[float, FloatArray]] = \
+            OrderedDict()
+        self.local_footholds: OrderedDict[FootholdKey, _FootholdBase] = OrderedDict()
+        self.local_dist: OrderedDict[tuple[FootholdKey, int], tuple[float, FloatArray]] = \
+            OrderedDict()
+
+    def lru(self, key: FootholdKey) -> tuple[OrderedDict[FootholdKey, _FootholdBase],
+                                             OrderedDict[tuple[FootholdKey, int],
+                                                         tuple[float, FloatArray]], int, int]:
+        """The foothold and distance caches for ``key`` with their sizes."""
+        if key[1]:
+            return self.local_footholds, self.local_dist, LOCAL_CACHE, 10 * LOCAL_CACHE
+        return self.footholds, self.dist, FOOTHOLD_CACHE, DIJKSTRA_CACHE
 
 
 FOOTHOLD_CACHE: Final = 2048
@@ -192,6 +212,9 @@ rooms fits)."""
 DIJKSTRA_CACHE: Final = 20_000
 """(foothold, milestone) local searches kept per room (their docking distances, about 1 kB
 each)."""
+LOCAL_CACHE: Final = 1024
+"""Footholds reached by extra solid boxes kept per room (by the boxes in their reach), and
+ten times as many of their local searches."""
 
 
 @lru_cache(maxsize=4)
@@ -220,9 +243,11 @@ class _Search:
         # Boxes solid here and not in the base room: a foothold whose grid reaches none of
         # them has the base room's data (the occupancy it masks is the same).
         self.added = np.argwhere(room.solid & ~base.solid) if base is not room else None
+        nx, ny, _ = room.shape
+        self.added_keys = (None if self.added is None else
+                           (self.added[:, 2] * ny + self.added[:, 1]) * nx + self.added[:, 0])
         self.sites = self.shared.sites if self.added is None else _site_lookup(room)
         self.cache: dict[Foothold, _FootholdData] = {}
-        self.own_dist: dict[tuple[Foothold, int], tuple[float, FloatArray]] = {}
         self.clouds_checked = 0
         self.goal = goal
         self.goal_rows = goal_rows
@@ -240,15 +265,18 @@ class _Search:
         self._heap_keys = np.empty(len(self.t.dst) + 1)
         self._heap_nodes = np.empty(len(self.t.dst) + 1, dtype=np.int64)
 
-    def _reaches_added(self, p: Placement) -> bool:
-        """Whether the foothold grid placed by ``p`` holds an added solid box."""
-        if self.added is None or not len(self.added):
-            return False
+    def _added_in_reach(self, p: Placement) -> tuple[int, ...]:
+        """The added solid boxes in the foothold grid placed by ``p`` (flat keys, sorted):
+        everything of the query's room that the foothold's data depends on beyond the base
+        room (its occupancy, and the sites whose free box they take)."""
+        if self.added is None or self.added_keys is None or not len(self.added):
+            return ()
         a = p.rotation @ self.grid_lo
         b = p.rotation @ self.grid_hi
         lo = np.minimum(a, b) + p.shift_array
         hi = np.maximum(a, b) + p.shift_array
-        return bool(((self.added >= lo) & (self.added <= hi)).all(axis=1).any())
+        inside = ((self.added >= lo) & (self.added <= hi)).all(axis=1)
+        return tuple(np.sort(self.added_keys[inside]).tolist())
 
     def _base(self, f: Foothold, p: Placement, room: Room, sites: BoolArray) -> _FootholdBase:
         t, rm = self.t, self.rm
@@ -288,19 +316,16 @@ class _Search:
         t, rm = self.t, self.rm
         p = cloud2world(f)
         self.clouds_checked += rm.n_edges
-        shared = not self._reaches_added(p)
-        if shared:
-            cache = self.shared.footholds
-            fb = cache.get(f)
-            if fb is None:
-                fb = self._base(f, p, self.room, self.sites)
-                cache[f] = fb
-                if len(cache) > FOOTHOLD_CACHE:
-                    cache.popitem(last=False)
-            else:
-                cache.move_to_end(f)
-        else:
+        key = (f, self._added_in_reach(p))
+        cache, _, size, _ = self.shared.lru(key)
+        fb = cache.get(key)
+        if fb is None:
             fb = self._base(f, p, self.room, self.sites)
+            cache[key] = fb
+            if len(cache) > size:
+                cache.popitem(last=False)
+        else:
+            cache.move_to_end(key)
         free = np.unpackbits(fb.free_bits, count=len(t.order), bitorder="little").view(
             np.bool_)
         other = f.fixed.other
@@ -317,7 +342,7 @@ class _Search:
         if goal.q_rad is not None:
             dock_goal &= fb.dock_rows == self.goal_rows[f.fixed]
         fd = _FootholdData(f, p, free, fb.valid, fb.dock_rows, fb.dock_sites,
-                           fb.dock_states, dock_h, dock_goal, shared)
+                           fb.dock_states, dock_h, dock_goal, key)
         self.cache[f] = fd
         return fd
 
@@ -327,19 +352,18 @@ class _Search:
         far (distances of settled milestones do not depend on the cutoff)."""
         if not len(fd.dock_rows):
             return np.zeros(0)
-        key = (fd.foothold, source)
-        cache = self.shared.dist if fd.shared else self.own_dist
+        key = (fd.key, source)
+        _, cache, _, size = self.shared.lru(fd.key)
         hit = cache.get(key)
         if hit is not None and hit[0] >= cutoff:
-            if fd.shared:
-                self.shared.dist.move_to_end(key)
+            cache.move_to_end(key)
             dd = hit[1]
             return dd if hit[0] == cutoff else np.where(dd <= cutoff, dd, np.inf)
         dist, _ = self.local(fd, source, cutoff, fd.dock_rows)
         dd = dist[fd.dock_rows]
         cache[key] = (cutoff, dd)
-        if fd.shared and len(self.shared.dist) > DIJKSTRA_CACHE:
-            self.shared.dist.popitem(last=False)
+        if len(cache) > size:
+            cache.popitem(last=False)
         return dd
 
     def local(self, fd: _FootholdData, source: int, cutoff: float = math.inf,
@@ -454,9 +478,10 @@ class _Outcome:
 
 
 def _astar(search: _Search, s0: State, h0: float, weight: float, max_expansions: int,
-           deadline: float) -> _Outcome:
+           deadline: float, max_cost: float = math.inf) -> _Outcome:
     """A* (``weight`` 1: optimal; > 1: weighted, the cost within ``weight`` times the least)
-    over (foothold, arrival milestone) states from ``s0``."""
+    over (foothold, arrival milestone) states from ``s0``; only walks cheaper than
+    ``max_cost`` (the goal bound starts there: a state whose g + h reaches it is pruned)."""
     goal, goal_rows = search.goal, search.goal_rows
     lock_s = model.LOCK_S
 
@@ -468,7 +493,7 @@ def _astar(search: _Search, s0: State, h0: float, weight: float, max_expansions:
     closed: set[State] = set()
     counter = 0
     heap: list[tuple[float, int, int, Any]] = [(weight * h0, 0, counter, s0)]
-    goal_best = math.inf
+    goal_best = max_cost
     goal_record: tuple[State, int, str] | None = None
     expanded = 0
     limited = False

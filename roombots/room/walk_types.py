@@ -40,6 +40,9 @@ class WalkStatus(enum.StrEnum):
     INVALID_GOAL = "invalid_goal"
     LIMIT_REACHED = "limit_reached"
     """``max_expansions`` or ``max_ms`` stopped the search before it could decide."""
+    COST_LIMIT = "cost_limit"
+    """No walk costs less than ``WalkSettings.max_cost_s`` (a costlier one may exist): the
+    search pruned every state whose lower bound reached it, and ran out of the others."""
 
 
 @dataclass(frozen=True)
@@ -50,6 +53,10 @@ class WalkSettings:
     """Bound on (foothold, milestone) states expanded."""
     max_ms: float = 10_000.0
     """Bound on the wall time of the search (ms)."""
+    max_cost_s: float = math.inf
+    """Only walks cheaper than this (search cost, s) are wanted: a state whose lower bound
+    reaches it is pruned, so a search for a short walk stays local even when a long detour
+    exists (the fleet's detour test); none found: ``cost_limit``, not ``no_path``."""
     approach: bool = True
     """Dock with the approach of report 2.3 (``moveVC``) where it is free in the room."""
     verify: bool = True
@@ -71,6 +78,9 @@ class WalkSettings:
                              f"{self.max_expansions!r}")
         if not (math.isfinite(self.max_ms) and self.max_ms > 0):
             raise ValueError(f"max_ms: expected a finite number > 0, got {self.max_ms!r}")
+        if not (self.max_cost_s > 0):  # inf allowed; nan and <= 0 not
+            raise ValueError(f"max_cost_s: expected a number > 0 (or inf), got "
+                             f"{self.max_cost_s!r}")
         if not self.weights or not all(math.isfinite(w) and w >= 1.0 for w in self.weights):
             raise ValueError(f"weights: expected finite numbers >= 1, got {self.weights!r}")
         if len(self.phase_expansions) < len(self.weights) - 1 or any(
