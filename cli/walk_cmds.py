@@ -30,8 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="plan a walk across a room (moves, locks, unlocks)",
         description="Plan a walk from a start foothold (an end locked on a site, at a "
         "milestone) to a goal site on which an end ends locked. Exit status 0 when a walk is "
-        "found, 1 otherwise (no_path, limit_reached, invalid_start, invalid_goal), 2 for a "
-        "bad argument or room.",
+        "found, 1 otherwise (no_path, limit_reached, cost_limit, invalid_start, "
+        "invalid_goal), 2 for a bad argument or room.",
     )
     p.add_argument("file", nargs="?", help="room JSON file (docs/room.md), or - for stdin")
     p.add_argument("--preset", choices=list(PRESETS), help="a benchmark room instead")
@@ -50,6 +50,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    help="final joints (default: any)")
     p.add_argument("--max-ms", type=float, default=10_000.0,
                    help="search time limit in ms (default %(default)g)")
+    p.add_argument("--max-cost-s", type=float, default=float("inf"), metavar="S",
+                   help="only walks cheaper than S seconds (search cost); none: cost_limit")
     p.add_argument("--db", default=os.environ.get("ROOMBOTS_DB") or str(DEFAULT_DB_PATH),
                    help="database file (default %(default)s: ROOMBOTS_DB or the package's)")
     p.add_argument("--program", metavar="FILE", help="write the walk's program to FILE")
@@ -105,7 +107,8 @@ def walk_report(args: argparse.Namespace) -> tuple[dict[str, Any], Any]:
         raise ValueError(f"max_ms: expected > 0, got {args.max_ms}")
     with open_store(args.db) as store:
         roadmap = store.roadmap(args.connection)
-        res = plan_walk(room, start, goal, roadmap, WalkSettings(max_ms=args.max_ms),
+        res = plan_walk(room, start, goal, roadmap, WalkSettings(max_ms=args.max_ms,
+                                                                  max_cost_s=args.max_cost_s),
                         store.cloud_settings)
         out = walk_view(res, args.units)
         out["connection"] = roadmap.connection.value

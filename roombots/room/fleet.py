@@ -16,8 +16,9 @@ Outcome (:func:`propose`):
   the answer (it avoids every extra box, so planning with them solid finds it as well);
   otherwise a second search with the moving robots solid too, for a walk cheaper than the
   first one plus ``FleetSettings.detour_s`` (``WalkSettings.max_cost_s``: the search stays
-  near, even where a long detour exists): found, the answer; else ``wait``, with
-  ``waiting_for`` the moving robots the first walk meets;
+  near, even where a long detour exists; ``FleetSettings.detour_ms`` of search at most):
+  found, the answer; else ``wait``, with ``waiting_for`` the moving robots the first walk
+  meets;
 - a goal site that is a site of the room but whose box another robot takes (stands in, or
   holds reserved) is never ``invalid_goal``: ``wait`` with ``waiting_for`` when every robot
   in the way holds a reservation (it is moving: ask again when it gives the box up),
@@ -75,11 +76,17 @@ class FleetSettings:
     detour_s: float = 10.0
     """A walk around the moving robots is taken when it costs less than the walk through
     them plus this (s); else the robot waits for them."""
+    detour_ms: float = 250.0
+    """Time for the search of that detour (ms, within ``walk.max_ms``): not found by then,
+    the robot waits (it asks again when they move; waiting is always safe)."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.detour_s) and self.detour_s >= 0):
             raise ValueError(f"detour_s: expected a finite number >= 0, got "
                              f"{self.detour_s!r}")
+        if not (math.isfinite(self.detour_ms) and self.detour_ms > 0):
+            raise ValueError(f"detour_ms: expected a finite number > 0, got "
+                             f"{self.detour_ms!r}")
 
 
 DEFAULT_FLEET = FleetSettings()
@@ -291,13 +298,14 @@ def propose(room: Room, me: RobotLike, others: Sequence[RobotLike],
     #    walk through them plus ``detour_s``; else wait for them.
     cap = r0.cost_s + settings.detour_s
     r1 = plan(static | current | res_keys,
-              replace(settings.walk, max_cost_s=cap) if settings.decide_wait else
-              settings.walk)
+              replace(settings.walk, max_cost_s=cap,
+                      max_ms=min(settings.walk.max_ms, settings.detour_ms))
+              if settings.decide_wait else settings.walk)
     if r1.found:
         return granted(r1)
     if not settings.decide_wait:
         return done(FleetProposal(r1.status.value, (), (), r1.reason, extra))
-    why = ("no walk around them was found within the time limit"
+    why = (f"no walk around them was found in detour_ms={settings.detour_ms:g} ms"
            if r1.status == WalkStatus.LIMIT_REACHED else
            f"no walk around them costs less than {cap:.1f} s (the walk through them: "
            f"{r0.cost_s:.1f} s, plus detour_s={settings.detour_s:g} s)")

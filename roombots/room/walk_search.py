@@ -227,6 +227,34 @@ def clear_room_caches() -> None:
     next query of a room starts cold (benchmarks measure both)."""
     _room_cache.cache_clear()
     _room_graph.cache_clear()
+    _GOAL_TABLES.clear()
+
+
+_GOAL_TABLES: OrderedDict[tuple[Any, ...], tuple[FloatArray, BoolArray, Any]] = OrderedDict()
+GOAL_TABLES: Final = 64
+"""Relaxed-graph bounds kept (per room graph, goal and removed sites; 136 kB each in the
+32 x 32 x 16 room): a robot asking again for the same goal, or the fleet's two searches
+around the same robots, reuse them."""
+
+
+def _goal_tables(graph: Any, goal: WalkGoal, min_move_s: float, removed: BoolArray | None
+                 ) -> tuple[FloatArray, BoolArray]:
+    """The relaxed graph's bound to ``goal`` per foothold and which footholds are at the goal
+    (:func:`_graph_bound`, :func:`goal_footholds`), cached (LRU, :data:`GOAL_TABLES`)."""
+    key = (id(graph), tuple(goal.site), goal.fixed, min_move_s,
+           None if removed is None else np.packbits(removed).tobytes())
+    hit = _GOAL_TABLES.get(key)
+    if hit is not None and hit[2] is graph:
+        _GOAL_TABLES.move_to_end(key)
+        return hit[0], hit[1]
+    out = (_graph_bound(graph, goal, min_move_s, removed),
+           goal_footholds(graph, goal, removed))
+    out[0].setflags(write=False)
+    out[1].setflags(write=False)
+    _GOAL_TABLES[key] = (*out, graph)
+    if len(_GOAL_TABLES) > GOAL_TABLES:
+        _GOAL_TABLES.popitem(last=False)
+    return out
 
 
 class _Search:
@@ -255,8 +283,8 @@ class _Search:
         # The relaxed graph of the base room (cached per room), its sites ``removed`` by the
         # extra solid boxes masked out: the graph of ``room`` itself, numbered as the base's.
         self.graph = _room_graph(base, roadmap)
-        self.graph_h = _graph_bound(self.graph, goal, self.t.min_duration, removed)
-        self.at_goal = goal_footholds(self.graph, goal, removed)
+        self.graph_h, self.at_goal = _goal_tables(self.graph, goal, self.t.min_duration,
+                                                  removed)
         self.swap = swap_move_bound(roadmap)
         g = roadmap.grid
         self.grid_lo = np.asarray(g.lo, dtype=np.int64)

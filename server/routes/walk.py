@@ -20,6 +20,7 @@ route's only.
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Response
@@ -87,6 +88,9 @@ class WalkIn(Strict):
         None, description=f"search time limit (ms), default {DEFAULT_WALK_MS:g}")
     max_expansions: Annotated[int, Field(ge=1, le=1_000_000)] | None = Field(
         None, description="limit on (foothold, milestone) states expanded")
+    max_cost_s: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = Field(
+        None, description="only walks cheaper than this (search cost, s): none is "
+        "cost_limit (a costlier walk may exist), and the search stays near the start")
 
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{
         "connection": "SRS", "units": "move",
@@ -117,7 +121,8 @@ class ProgramFrameOut(BaseModel):
 
 
 class WalkOut(BaseModel):
-    status: Literal["found", "no_path", "invalid_start", "invalid_goal", "limit_reached"]
+    status: Literal["found", "no_path", "invalid_start", "invalid_goal", "limit_reached",
+                    "cost_limit"]
     reason: str
     connection: str
     steps: list[WalkStepOut]
@@ -170,7 +175,8 @@ def walk_json(sup: Supervisor, body: WalkIn) -> dict[str, Any]:
     data = sup.connection(body.connection)
     settings = WalkSettings(
         max_ms=body.max_ms if body.max_ms is not None else DEFAULT_WALK_MS,
-        max_expansions=body.max_expansions or WalkSettings().max_expansions)
+        max_expansions=body.max_expansions or WalkSettings().max_expansions,
+        max_cost_s=body.max_cost_s if body.max_cost_s is not None else math.inf)
     res = plan_walk(room, start, goal, data.roadmap, settings, sup.cloud_settings)
     out = walk_view(res, body.units)
     out["connection"] = data.roadmap.connection.value
