@@ -105,6 +105,12 @@ def test_statuses(walk_client: httpx.Client) -> None:
     assert goal_q.json()["status"] == "invalid_goal"
     lim = walk_client.post("/v1/walk", json=_with(max_expansions=1))
     assert lim.json()["status"] == "limit_reached"
+    best = walk_client.post("/v1/walk", json=BODY).json()
+    capped = walk_client.post("/v1/walk", json=_with(max_cost_s=best["cost_s"])).json()
+    assert capped["status"] == "cost_limit" and "max_cost_s" in capped["reason"]
+    assert capped["steps"] == []
+    above = walk_client.post("/v1/walk", json=_with(max_cost_s=best["cost_s"] + 1e-6)).json()
+    assert above["status"] == "found" and above["cost_s"] == pytest.approx(best["cost_s"])
     c3x = walk_client.post("/v1/walk", json=_with(
         start={"fixed": "C3X", "site": [1, 2, 1, 0, 0, -1, 0], "q": [0, 0, 1, 1, 0, 0][::-1]},
         goal={"site": [6, 3, 1, 0, 0, -1]}))
@@ -124,6 +130,8 @@ def test_statuses(walk_client: httpx.Client) -> None:
     ({"room__sites": [[0, 0, 3]]}, "room.sites"),
     ({"start__q": [0, 0, 1, 1, 0]}, "q"),
     ({"start__q": [0, 0, 1, 1, 0, 1e9]}, "q"),
+    ({"max_cost_s": 0}, "max_cost_s"),
+    ({"max_cost_s": -3.5}, "max_cost_s"),
 ])
 def test_422_names_the_field(walk_client: httpx.Client, change: dict[str, object],
                              field: str) -> None:
