@@ -200,13 +200,15 @@ def markdown(out: dict[str, Any]) -> str:
         f"{out['pairs']} seeded random pairs per room, seed {out['seed']}; baseline capped at "
         f"{_caps(out)} per pair). Machine: {out['machine']}, load average at the "
         f"start {out['load_start']}, at the end {out['load_end']} (2 cores shared with "
-        "other jobs: times are wall times on a busy machine).",
+        "other jobs: wall times depend on the load; CPU times less so).",
         "",
         "Start: a random site, roll and held end, and a random milestone valid there (its "
         "elements meet no solid box; many such starts cannot move at all: `no_path` in "
         "a few ms). Goal: a random site, any roll, either end. The planner runs with the "
-        f"settings `{out.get('settings', 'default')}` (default: optimal A* for 400 states, "
-        "fast: for 50; then weighted A* w = 3 for 3,000, then w = 8; `optimal` counts the "
+        f"settings `{out.get('settings', 'default')}` (default: optimal A* for "
+        f"{DEFAULT_WALK.phase_expansions[0]} states, fast: for "
+        f"{FAST_WALK.phase_expansions[0]}; then weighted A* w = 3 for "
+        f"{DEFAULT_WALK.phase_expansions[1]:,}, then w = 8; `optimal` counts the "
         "walks proved optimal) and a 10 s limit"
         + (", every query cold (the per-room caches cleared before it)" if out.get("cold")
            else ", the per-room caches kept from pair to pair")
