@@ -27,8 +27,8 @@ Outcome (:func:`propose`):
 - otherwise the walk planner's status of the first search (``no_path``,
   ``limit_reached``, ``invalid_start``, ``invalid_goal``) with its reason.
 
-Pure: rooms, robots and reservations come in as values (a :class:`Fleet` of them, or the
-world database's snapshot, which has the same fields).
+Pure: rooms, robots and reservations come in as values (:class:`FleetRobot`,
+:class:`FleetReservation`, or the world database's snapshot rows, which have the same fields).
 """
 
 from __future__ import annotations
@@ -102,6 +102,30 @@ class RobotLike(Protocol):
 
 
 class ReservationLike(Protocol):
+    robot: int
+    boxes: frozenset[int]
+
+
+@dataclass(frozen=True)
+class FleetRobot:
+    """A robot as :func:`propose` reads it (a :class:`RobotLike`): where it stands
+    (``fixed`` end on ``site`` [7], joints ``q`` in move units) and its room boxes (flat
+    keys); for scripts and tests (the world database's rows have the same fields)."""
+
+    id: int
+    connection: str
+    fixed: str
+    site: tuple[int, ...]
+    q: tuple[float, ...]
+    boxes: frozenset[int]
+    state: str = "idle"
+
+
+@dataclass(frozen=True)
+class FleetReservation:
+    """A reservation as :func:`propose` reads it (a :class:`ReservationLike`): the robot
+    holding it and its room boxes (flat keys)."""
+
     robot: int
     boxes: frozenset[int]
 

@@ -7,7 +7,7 @@ holds no reservation is planned around (never waited for)."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -15,6 +15,8 @@ import pytest
 from db.store import Store, open_store
 from roombots import model
 from roombots.room.builders import preset
+from roombots.room.fleet import FleetReservation as Reservation
+from roombots.room.fleet import FleetRobot as Robot
 from roombots.room.fleet import FleetSettings, propose, robot_boxes, with_solid
 from roombots.room.footholds import Fixed
 from roombots.room.reservations import box_keys
@@ -36,22 +38,6 @@ OPTIMAL = WalkSettings(weights=(1.0,), phase_expansions=(), max_ms=1e9)
 @pytest.fixture(scope="module")
 def store(tmp_path_factory: pytest.TempPathFactory) -> Store:
     return open_store(full_srs_db(tmp_path_factory))
-
-
-@dataclass(frozen=True)
-class Robot:
-    id: int
-    connection: str
-    fixed: str
-    site: tuple[int, ...]
-    q: tuple[float, ...]
-    boxes: frozenset[int]
-
-
-@dataclass(frozen=True)
-class Reservation:
-    robot: int
-    boxes: frozenset[int]
 
 
 ROOM = "furniture-8x8x4"

@@ -5,7 +5,7 @@ gap, collision, invalid) on real rooms."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -14,7 +14,7 @@ from roombots import model
 from roombots.clouds.api import Attachment, compute_clouds
 from roombots.programs.plates import PLATE_SIDE, PLATE_THICKNESS
 from roombots.room.builders import add_block, floor
-from roombots.room.fleet import robot_boxes
+from roombots.room.fleet import FleetReservation, FleetRobot, robot_boxes
 from roombots.room.footholds import site_placement
 from roombots.room.relay import (
     DEFAULT_VARIANTS,
@@ -35,21 +35,8 @@ TO = (9.0, 5.5, 1.0)
 PLATE = 7
 
 
-@dataclass(frozen=True)
-class Bot:
-    id: int
-    connection: str
-    fixed: str
-    site: tuple[int, ...]
-    q: tuple[float, ...]
-    boxes: frozenset[int]
-    state: str = "idle"
-
-
-@dataclass(frozen=True)
-class Res:
-    robot: int
-    boxes: frozenset[int]
+Bot = FleetRobot
+Res = FleetReservation
 
 
 def bot(rid: int, i: int, j: int, roll: int, room: Room = ROOM) -> Bot:
