@@ -36,6 +36,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -129,8 +130,11 @@ def place(room: Room, n: int, rng: random.Random, rm: Any = None, goal_dist: int
 
 
 def run(n: int, seed: int, rm: Any, goal_dist: int, max_ms: float,
-        preset: str = "furniture-32x32x16") -> dict[str, Any]:
-    """The in-process part for ``n`` robots (one random goal each)."""
+        preset: str = "furniture-32x32x16", walk: WalkSettings | None = None
+        ) -> dict[str, Any]:
+    """The in-process part for ``n`` robots (one random goal each), planned as the server
+    plans a walk request (``FleetSettings()`` with ``max_ms``; ``walk``: other walk planner
+    settings)."""
     rng = random.Random(seed)
     room = builders.preset(preset)
     clock = SimClock()
@@ -147,7 +151,8 @@ def run(n: int, seed: int, rm: Any, goal_dist: int, max_ms: float,
         cand = [g for g in floor.tolist() if 0 < abs(g[0] - s[0]) + abs(g[1] - s[1]) <= goal_dist]
         goals[rid] = rng.choice(cand)
     cache = RoomCache()
-    fleet = FleetSettings(walk=WalkSettings(max_ms=max_ms))
+    fleet = FleetSettings(walk=walk if walk is not None else
+                          replace(FleetSettings().walk, max_ms=max_ms))
     plan_ms: list[float] = []
     waits = replans = failed = 0
     solo_s = 0.0

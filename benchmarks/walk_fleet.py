@@ -62,10 +62,6 @@ def main() -> int:
         budget = FAST_WALK.phase_expansions if phases == "fast" else \
             WalkSettings().phase_expansions
 
-        def settings(max_ms: float, budget: tuple[int, ...] = budget) -> WalkSettings:
-            return WalkSettings(max_ms=max_ms, phase_expansions=budget)
-
-        fleet_bench.WalkSettings = settings  # type: ignore[assignment,misc]
         for n in args.robots:
             clear_room_caches()
             t = time.perf_counter()
@@ -73,7 +69,8 @@ def main() -> int:
             prepare_ms = (time.perf_counter() - t) * 1e3
             load0 = os.getloadavg()
             cpu_ms.clear()
-            r = fleet_bench.run(n, args.seed, rm, args.goal_dist, args.max_ms, args.room)
+            r = fleet_bench.run(n, args.seed, rm, args.goal_dist, args.max_ms, args.room,
+                                WalkSettings(max_ms=args.max_ms, phase_expansions=budget))
             cpu = np.array(cpu_ms) if cpu_ms else np.zeros(1)
             row = {"phases": phases, "prepare_ms": prepare_ms, "load_start": load0,
                    "load_end": os.getloadavg(), "cpu_p50_ms": float(np.percentile(cpu, 50)),
