@@ -58,12 +58,20 @@ from roombots.room.lift import (
     LiftStatus,
     plan_lift,
 )
+from roombots.room.lift_connect import (
+    APPROACH,
+    DEFAULT_CONNECT,
+    DEPART,
+    ConnectSettings,
+    GripConnection,
+    connect_grips,
+    roadmap_moves,
+)
 from roombots.room.lift_plate import LargePlate, turn_about_z
 from roombots.room.lift_program import parse_lift_program
 from roombots.room.room import Room
 from roombots.room.walk import (
     DEFAULT_WALK,
-    LockStep,
     WalkGoal,
     WalkResult,
     WalkSettings,
@@ -93,6 +101,11 @@ class RegripSettings:
     follow the leg."""
     lift: LiftSettings = field(default_factory=lambda: DEFAULT_LIFT)
     walk: WalkSettings = field(default_factory=lambda: DEFAULT_WALK)
+    connect: ConnectSettings = field(default_factory=lambda: DEFAULT_CONNECT)
+    """The planned departure and approach between a grip and the roadmap."""
+    approach_options: int = 6
+    """Approach connections (to different milestones) planned per stance; the milestone
+    planner goes from the walk's last milestone to the first it reaches."""
 
     def __post_init__(self) -> None:
         if not (0 < self.max_turn_per_leg <= math.pi and 0 < self.max_carry_per_leg <= 1):
@@ -107,9 +120,11 @@ DEFAULT_REGRIP = RegripSettings()
 
 @dataclass(frozen=True)
 class RobotWalk:
-    """One robot's regrip between two legs: the servo move back to a milestone
-    (``return_q`` (K, 6), rad, from its departure pose), the walk, the end it unlocks after
-    the walk's last lock, and the foothold and joints it stands on then."""
+    """One robot's regrip between two legs: the planned departure from its grip to a
+    milestone (``return_q`` (K, 6) servo samples, rad, from the pose above the grip; its
+    room cloud ``return_cloud``), the walk, the end it unlocks after the walk's last lock,
+    the foothold it stands on then, the planned approach and the joints ``q`` it ends at
+    (the pose above its next grip)."""
 
     robot: int
     return_q: FloatArray
@@ -118,6 +133,13 @@ class RobotWalk:
     unlock: Fixed | None
     foothold: Foothold
     q: FloatArray
+    approach_q: FloatArray = field(default_factory=lambda: np.zeros((0, 6)))
+    """Servo samples (S, 6) of the planned approach from the walk's last milestone to the
+    pose above the next grip (:func:`roombots.room.lift_connect.connect_grip`)."""
+    approach_cloud: IntArray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))
+    retreats: tuple[float | None, float | None] = (None, None)
+    """How far beyond the lift's approach height the departure and the approach went along
+    the normal (m; ``None``: no departure, the robot stood at a milestone)."""
 
 
 @dataclass(frozen=True)
@@ -260,20 +282,36 @@ def stance_candidates(room: Room, plate: LargePlate, end_pose: FloatArray, conne
     return out
 
 
+def stance_end(fixed: Fixed, site: tuple[int, ...], target: tuple[int, ...]) -> Fixed:
+    """Which end a robot held by ``fixed`` on floor ``site`` can have locked on the floor
+    site ``target`` after a walk: every lock swaps the held end and a floor-to-floor step
+    moves the lock by an odd number of boxes (the U shape: one box), so the same end on
+    sites an even number of boxes away (Manhattan, on the floor), the other end otherwise."""
+    if len(site) < 3:
+        return Fixed.C0X
+    odd = (abs(target[0] - site[0]) + abs(target[1] - site[1])
+           + abs(target[2] - site[2])) % 2 == 1
+    return fixed.other if odd else fixed
+
+
 def find_stances(room: Room, plate: LargePlate, end_pose: FloatArray, program: str,
                 connectors: tuple[str, str], seeds: Sequence[FloatArray],
                 settings: RegripSettings,
                 avoid: tuple[set[tuple[int, int]], set[tuple[int, int]]] = (set(), set()),
-                current_sites: tuple[tuple[int, ...], tuple[int, ...]] = ((), ())
+                current_sites: tuple[tuple[int, ...], tuple[int, ...]] = ((), ()),
+                current_fixed: tuple[Fixed, Fixed] = (Fixed.C0X, Fixed.C0X)
                 ) -> list[tuple[LiftRobot, LiftRobot]] | str:
     """Pairs of stances (robots holding the plate at the leg's start) whose full plan
-    (clouds on) is ``ok`` (at most 3), or why none was found."""
+    (clouds on) is ``ok`` (at most 3), or why none was found. Each stance holds the end
+    :func:`stance_end` says (the one a walk from the robot's current foothold can lock
+    there)."""
     per_arm: list[list[tuple[float, LiftRobot]]] = []
     for i in range(2):
         found: list[tuple[float, LiftRobot]] = []
         for score, site in stance_candidates(room, plate, end_pose, connectors[i], settings,
                                              avoid[i]):
-            foot = Foothold.on(room, Fixed.C0X, site)
+            foot = Foothold.on(room, stance_end(current_fixed[i], current_sites[i], site),
+                               site)
             grip = _arm_follows(plate, foot, connectors[i], program, seeds, settings.lift)
             if grip is None and len(found) < settings.min_sites:
                 grip = _arm_follows(plate, foot, connectors[i], program, seeds, settings.lift,
@@ -334,53 +372,10 @@ def _solid_or_taken(room: Room, boxes: IntArray, taken: set[tuple[int, ...]]) ->
     return hit[0] if hit else []
 
 
-def regrip_robot(room: Room, roadmap: Roadmap, robot: int, foothold: Foothold,
-                 q_depart: FloatArray, q_milestone: FloatArray, goal_site: tuple[int, ...],
-                 solid: IntArray, settings: RegripSettings) -> RobotWalk | str:
-    """Robot ``robot``: back from its departure pose to ``q_milestone``, then a walk to
-    ``goal_site`` (any end, any roll) with ``solid`` (the plate, the other robot) solid,
-    then the other end unlocks. A :class:`RobotWalk` or why not."""
-    taken = {tuple(b) for b in np.asarray(solid).reshape(-1, 3).tolist()}
-    samples, cloud, clean = _servo_cloud(foothold, q_depart, q_milestone, settings.lift)
-    if not clean:
-        return f"robot {robot}: the move back to a milestone self-collides"
-    hit = _solid_or_taken(room, cloud, taken)
-    if hit:
-        return f"robot {robot}: the move back to a milestone meets box {hit}"
-    if tuple(foothold.site[:3]) == tuple(goal_site[:3]) and \
-            tuple(foothold.site[3:6]) == tuple(goal_site[3:6]):
-        return RobotWalk(robot, samples, cloud, _no_walk(), None, foothold, q_milestone)
-    start = WalkStart(foothold.fixed, foothold.site, q_milestone)
-    walk = plan_walk(room, start, WalkGoal(tuple(goal_site[:6])), roadmap, settings.walk,
-                     settings.lift.cloud, extra_solid=np.asarray(solid).reshape(-1, 3))
-    if not walk.found or walk.final_q_rad is None:
-        return f"robot {robot}: no walk to site {list(goal_site[:6])} ({walk.status.value}" \
-               f"{': ' + walk.reason if walk.reason else ''})"
-    last_lock = next(s for s in reversed(walk.steps) if isinstance(s, LockStep))
-    locked = last_lock.connector
-    other = Fixed.C3X if locked is Fixed.C0X else Fixed.C0X
-    return RobotWalk(robot, samples, cloud, walk, other, Foothold(locked, last_lock.site),
-                     np.asarray(walk.final_q_rad, dtype=np.float64))
-
-
 def _no_walk() -> WalkResult:
     from roombots.room.walk import WalkStatus
 
     return WalkResult(WalkStatus.FOUND, (), "", 0.0, 0.0, 0, 0, 0, 0.0, True, True)
-
-
-def nearest_milestones(roadmap: Roadmap, foothold: Foothold, q: FloatArray, k: int
-                       ) -> list[FloatArray]:
-    """The ``k`` roadmap milestones (rad, forward order, each the equivalent nearest ``q``)
-    nearest ``q`` in joint space (wrapped L1), nearest first."""
-    qs = np.asarray(roadmap.q_rad)
-    qc = cloud_q(foothold, q)
-    d = np.abs(model.wrap_angle(qs - qc[None])).sum(axis=1)
-    out: list[FloatArray] = []
-    for row in np.argsort(d, kind="stable")[:k]:
-        m = cloud_q(foothold, qs[int(row)])
-        out.append(np.asarray(q + model.wrap_angle(m - q)))
-    return out
 
 
 def nearest_milestone(roadmap: Roadmap, foothold: Foothold, q: FloatArray) -> FloatArray:
@@ -401,60 +396,97 @@ def is_milestone(roadmap: Roadmap, foothold: Foothold, q: FloatArray) -> bool:
         np.ascontiguousarray(cloud_q(foothold, q), dtype=np.float64)) is not None
 
 
+def _holds(plate: LargePlate, robot: LiftRobot, q: FloatArray, settings: LiftSettings
+           ) -> bool:
+    """Whether the robot's free end connector at ``q`` is on a grip frame of its plate
+    connector (within the lift's grab tolerance)."""
+    arm = L.Arm(robot.foothold, settings.connection)
+    name = str(robot.connector)
+    frame = arm.frames(np.asarray(q, dtype=np.float64)[None])[0]
+    for roll in range(4):
+        tgt = L._grip_targets(plate, plate.rest2world()[None], name, roll)
+        pe, ae = L.frame_errors(frame, tgt)
+        if pe[0] <= settings.grab_position and (plate.passive_roll or
+                                                 ae[0] <= settings.grab_angle):
+            return True
+    return False
+
+
+def _first(out: list[GripConnection] | str) -> GripConnection | str:
+    return out if isinstance(out, str) else out[0]
+
+
+def _grip_of(result: LiftResult) -> tuple[FloatArray, FloatArray]:
+    """Both robots' joints (6,) at the end of a lift's grip (the plate put down, locked)."""
+    unlock = next(ph for ph in result.phases if ph.name == "unlock")
+    return np.asarray(result.q[unlock.start, 0]), np.asarray(result.q[unlock.start, 1])
+
+
 def _regrip(room: Room, roadmap: Roadmap, plate: LargePlate, program: str,
             current: tuple[LiftRobot, LiftRobot], q_now: tuple[FloatArray, FloatArray],
-            milestones: tuple[FloatArray, FloatArray], stances: list[tuple[LiftRobot, LiftRobot]],
-            settings: RegripSettings
+            grips: tuple[FloatArray | None, FloatArray | None],
+            stances: list[tuple[LiftRobot, LiftRobot]], settings: RegripSettings
             ) -> tuple[tuple[RobotWalk, RobotWalk], tuple[LiftRobot, LiftRobot], LiftResult] | str:
-    """Both robots back to a milestone, then walks to the first stance from which the leg
-    (approach included) is ``ok``."""
+    """Each robot in turn (robot 0 first, the other standing still): the planned departure
+    from its grip (``grips[i]``; ``None``: it stands at a milestone already), the walk, the
+    planned approach to the pose above its grip of the next leg; then the leg (its descent
+    onto the grip included) from there, for the first stance whose whole plan is ``ok``."""
     lying = plate.boxes()
-    feet = (current[0].foothold, current[1].foothold)
-    # back to the milestones, robot 0 first (robot 1 still at its pose), then robot 1
-    backs: list[tuple[FloatArray, IntArray]] = []
-    ms = list(milestones)
-    for i in range(2):
-        o = 1 - i
-        q_other = ms[o] if i == 1 else q_now[o]
-        solid = np.concatenate([lying, body_boxes(feet[o], q_other, settings.lift)])
-        taken = {tuple(b) for b in solid.tolist()}
-        why = ""
-        options = [ms[i]] + [m for m in nearest_milestones(roadmap, feet[i], q_now[i], 8)
-                             if np.abs(m - ms[i]).max() > 1e-9]
-        # and the upright I shape, then the U shape (end back on the floor), if milestones
-        for shape in ((0, 0, 0, 0, 0, 0), (0, 0, 1, 1, 0, 0)):
-            m_s: FloatArray = np.asarray(q_now[i] + model.wrap_angle(
-                model.rad_from_move(np.array(shape, dtype=float)) - q_now[i]))
-            if is_milestone(roadmap, feet[i], m_s):
-                options.append(m_s)
-        for m in options:
-            samples, cloud, clean = _servo_cloud(feet[i], q_now[i], m, settings.lift)
-            hit = _solid_or_taken(room, cloud, taken)
-            if clean and not hit:
-                backs.append((samples, cloud))
-                ms[i] = m
-                break
-            why = "self-collides" if not clean else f"meets box {hit}"
-        else:
-            return f"robot {i}: every move back to one of the {len(options)} nearest " \
-                   f"milestones collides (the last {why})"
-    milestones = (ms[0], ms[1])
     last = "no stance"
+    departures: dict[tuple[int, bytes], GripConnection | str] = {}
     for stance in stances:
         walks: list[RobotWalk] = []
-        pose = list(milestones)
-        where = list(feet)
+        pose = list(q_now)
+        where = [current[0].foothold, current[1].foothold]
         for i in range(2):
             o = 1 - i
-            solid = np.concatenate([lying, body_boxes(where[o], pose[o], settings.lift)])
-            target = stance[i].foothold
-            w = _walk_to(room, roadmap, i, where[i], pose[i], target, np.asarray(stance[i].q),
-                         solid, backs[i], settings)
+            other = body_boxes(where[o], pose[o], settings.lift)
+            key = (i, np.ascontiguousarray(np.sort(other.view(np.int64).ravel())).tobytes()
+                   + where[o].site.__repr__().encode())
+            if key not in departures:
+                g = grips[i]
+                at_grip = g is not None and bool(np.abs(g - pose[i]).max() < 1e-9)
+                departures[key] = "" if g is None else _first(connect_grips(
+                    room, roadmap, where[i], g, plate, str(current[i].connector), other,
+                    DEPART, settings.lift, settings.connect, from_grip=at_grip))
+            dep = departures[key]
+            if isinstance(dep, str) and dep:
+                last = f"robot {i}'s departure: {dep}"
+                break
+            apps = connect_grips(room, roadmap, stance[i].foothold, np.asarray(stance[i].q),
+                                 plate, str(stance[i].connector), other, APPROACH,
+                                 settings.lift, settings.connect,
+                                 max_options=settings.approach_options)
+            if isinstance(apps, str):
+                last = f"robot {i}'s approach at site {list(stance[i].foothold.site)}: {apps}"
+                break
+            start_q = pose[i] if isinstance(dep, str) else dep.milestone
+            solid = np.concatenate([lying, other])
+            w = _walk_to(room, roadmap, i, where[i], start_q, stance[i].foothold,
+                         [a.milestone for a in apps], solid, settings)
             if isinstance(w, str):
                 last = w
                 break
-            walks.append(w)
-            where[i], pose[i] = w.foothold, w.q
+            # from the walk's last milestone, the milestone planner to an approach's start
+            link = roadmap_moves(room, roadmap, stance[i].foothold, w.q,
+                                 [a.milestone for a in apps], other, settings.lift, plate,
+                                 settings.connect)
+            if isinstance(link, str):
+                last = f"robot {i} at site {list(stance[i].foothold.site)}: {link}"
+                break
+            moves, j = link
+            app = apps[j]
+            samples, m_cloud = _roadmap_samples(stance[i].foothold, moves, settings.lift)
+            back_q = np.zeros((0, 6)) if isinstance(dep, str) else dep.samples
+            back_c = np.zeros((0, 3), dtype=np.int64) if isinstance(dep, str) else dep.cloud
+            walks.append(replace(w, return_q=back_q, return_cloud=back_c,
+                                 approach_q=np.concatenate([samples, app.samples[1:]]),
+                                 approach_cloud=np.unique(np.concatenate(
+                                     [m_cloud, app.cloud]), axis=0),
+                                 q=np.asarray(app.path[-1]),
+                                 retreats=(None if isinstance(dep, str) else dep.retreat,
+                                           app.retreat)))
+            where[i], pose[i] = stance[i].foothold, np.asarray(app.path[-1])
         if len(walks) < 2:
             continue
         robots = (LiftRobot(where[0], tuple(pose[0]), stance[0].connector),
@@ -467,23 +499,40 @@ def _regrip(room: Room, roadmap: Roadmap, plate: LargePlate, program: str,
 
 
 def _walk_to(room: Room, roadmap: Roadmap, robot: int, foothold: Foothold, q: FloatArray,
-             target: Foothold, q_grip: FloatArray, solid: IntArray,
-             back: tuple[FloatArray, IntArray], settings: RegripSettings) -> RobotWalk | str:
-    """A walk of ``robot`` from (foothold, milestone q) that ends with C0X locked on the
-    target site (at the milestone nearest the grip when it can), then C3X unlocked."""
+             target: Foothold, q_goals: list[FloatArray], solid: IntArray,
+             settings: RegripSettings) -> RobotWalk | str:
+    """A walk of ``robot`` from (foothold, milestone q) that ends with the target's held end
+    locked on its site, then the other end unlocked (at the first of the milestones
+    ``q_goals`` when it can; no walk when it stands there already)."""
+    empty_q, empty_c = np.zeros((0, 6)), np.zeros((0, 3), dtype=np.int64)
     if foothold == target:
-        return RobotWalk(robot, back[0], back[1], _no_walk(), None, foothold, q)
+        return RobotWalk(robot, empty_q, empty_c, _no_walk(), None, foothold, q)
     start = WalkStart(foothold.fixed, foothold.site, q)
-    goal_q = nearest_milestone(roadmap, target, q_grip)
     why = ""
-    for gq in (goal_q, None):
-        walk = plan_walk(room, start, WalkGoal(tuple(target.site), Fixed.C0X, gq), roadmap,
+    for gq in (*q_goals[:1], None):
+        walk = plan_walk(room, start, WalkGoal(tuple(target.site), target.fixed, gq), roadmap,
                          settings.walk, settings.lift.cloud, extra_solid=solid)
         if walk.found and walk.final_q_rad is not None:
-            return RobotWalk(robot, back[0], back[1], walk, Fixed.C3X, target,
+            return RobotWalk(robot, empty_q, empty_c, walk, target.fixed.other, target,
                              np.asarray(walk.final_q_rad, dtype=np.float64))
         why = f"{walk.status.value}{': ' + walk.reason if walk.reason else ''}"
     return f"robot {robot}: no walk to site {list(target.site)} ({why})"
+
+
+def _roadmap_samples(foothold: Foothold, path: FloatArray, settings: LiftSettings
+                     ) -> tuple[FloatArray, IntArray]:
+    """Servo samples (S, 6) of the moves through the milestones ``path`` (K, 6) and the room
+    boxes they sweep."""
+    if len(path) < 2:
+        return path, np.zeros((0, 3), dtype=np.int64)
+    traj = simulate_moves(path[:-1], path[1:], settings.motion)
+    samples = [path[:1]] + [np.asarray(traj.q[i, 1:int(traj.n_samples[i])])
+                            for i in range(len(path) - 1)]
+    cs = replace(settings.cloud, motion=settings.motion)
+    clouds = compute_clouds(cloud_q(foothold, path[:-1]), cloud_q(foothold, path[1:]),
+                            settings.connection, cs)
+    boxes = np.unique(np.concatenate([c.boxes for c in clouds]), axis=0)
+    return np.concatenate(samples), cloud2world(foothold).apply(boxes)
 
 
 def plan_regrip_lift(
@@ -501,8 +550,9 @@ def plan_regrip_lift(
     connection the walks use (without it, a task that needs more than the robots' own
     footholds is ``out_of_reach``). The first leg starts from ``robots`` when their footholds
     can do it, else the robots walk to found stances first (their joints must then be
-    milestones). After a leg, each robot goes back to the milestone it approached from (the
-    nearest milestone to its grip when it started holding)."""
+    milestones, or a grip of the plate: they depart from it first). Between legs each robot
+    departs from its grip, walks and approaches its next grip by the planned connections of
+    :mod:`roombots.room.lift_connect`."""
     t0 = time.perf_counter()
     shares = split_task(carry, turn, settings)
     n = len(shares)
@@ -517,7 +567,7 @@ def plan_regrip_lift(
                replace(robots[1], connector=connectors[1]))
     q_now = (np.asarray(current[0].q, dtype=np.float64),
              np.asarray(current[1].q, dtype=np.float64))
-    milestones = q_now
+    grips: tuple[FloatArray | bool | None, ...] = (None, None)
     programs: list[str] = []
 
     def done(status: LiftStatus, reason: str) -> RegripResult:
@@ -544,19 +594,26 @@ def plan_regrip_lift(
                 why = (why + "; " if why else "") + (
                     f"leg {k + 1}: needs a regrip (walks) and no roadmap was given")
                 continue
-            if k == 0 and not all(is_milestone(roadmap, r.foothold, q)
-                                  for r, q in zip(current, q_now, strict=True)):
-                why += "; leg 1: the robots' joints are not milestones (they cannot walk)"
-                continue
+            if k == 0:
+                grips = tuple(None if is_milestone(roadmap, r.foothold, q) else (
+                    q if _holds(leg_plate, r, q, settings.lift) else False)
+                    for r, q in zip(current, q_now, strict=True))
+                if any(g is False for g in grips):
+                    why += ("; leg 1: the robots' joints are neither milestones nor a grip "
+                            "of the plate (they cannot walk)")
+                    continue
             seeds = [np.asarray(r.q, dtype=np.float64) for r in current]
             found = find_stances(room, leg_plate, poses[k + 1], program, connectors, seeds,
                                  settings, current_sites=(current[0].foothold.site[:3],
-                                                          current[1].foothold.site[:3]))
+                                                          current[1].foothold.site[:3]),
+                                 current_fixed=(current[0].foothold.fixed,
+                                                current[1].foothold.fixed))
             if isinstance(found, str):
                 why = f"leg {k + 1} (lift {h:g}): {found}"
                 continue
-            rg = _regrip(room, roadmap, leg_plate, program, current, q_now, milestones, found,
-                         settings)
+            rg = _regrip(room, roadmap, leg_plate, program, current, q_now,
+                         grips,  # type: ignore[arg-type]
+                         found, settings)
             if isinstance(rg, str):
                 why = f"leg {k + 1} (lift {h:g}): {rg}"
                 continue
@@ -571,11 +628,6 @@ def plan_regrip_lift(
         programs.append(f"# leg {k + 1}\n" + program)
         current = chosen
         q_now = (np.asarray(result.q[-1, 0]), np.asarray(result.q[-1, 1]))
-        milestones = tuple(  # type: ignore[assignment]
-            np.asarray(r.q, dtype=np.float64) if roadmap is not None and is_milestone(
-                roadmap, r.foothold, np.asarray(r.q, dtype=np.float64))
-            else (nearest_milestone(roadmap, r.foothold, np.asarray(r.q, dtype=np.float64))
-                  if roadmap is not None else np.asarray(r.q, dtype=np.float64))
-            for r in chosen)
+        grips = _grip_of(result)
     return done(LiftStatus.OK, f"{n} legs, both connectors on their plate connectors in "
                                f"every leg")

@@ -72,9 +72,12 @@ def regrip_result_to_dict(result: RegripResult, units: str = "move",
                           include_clouds: bool = True) -> dict[str, object]:
     """The JSON view of a lift in legs: every leg (the single-lift view of
     :func:`roombots.room.lift.lift_result_to_dict` plus where the plate lay and the robots'
-    footholds), every regrip between legs (per robot: the servo move back to a milestone, the
-    walk's view (:func:`roombots.room.walk.walk_view`: its steps), the end unlocked after it,
-    the new foothold), the largest constraint error over all legs and the program."""
+    footholds), every regrip between legs (per robot: the planned departure from its grip to a
+    milestone, ``back``; the walk's view (:func:`roombots.room.walk.walk_view`: its steps);
+    the end unlocked after it; the new foothold; the planned approach from the walk's last
+    milestone to the pose above the next grip, ``approach``: servo samples, room cloud, and
+    how far beyond the lift's approach height each went up along the normal), the largest
+    constraint error over all legs and the program."""
 
     def q_out(q: Any) -> Any:
         q = np.asarray(q, dtype=np.float64)
@@ -93,8 +96,12 @@ def regrip_result_to_dict(result: RegripResult, units: str = "move",
                         "robots": [{
                             "robot": w.robot,
                             "back": {"path": q_out(w.return_q),
-                                     "cloud": np.asarray(w.return_cloud).tolist()},
+                                     "cloud": np.asarray(w.return_cloud).tolist(),
+                                     "retreat_m": w.retreats[0]},
                             "walk": walk_view(w.walk, units) if w.walk.steps else None,
+                            "approach": {"path": q_out(w.approach_q),
+                                         "cloud": np.asarray(w.approach_cloud).tolist(),
+                                         "retreat_m": w.retreats[1]},
                             "unlock": None if w.unlock is None else w.unlock.value,
                             "foothold": {"fixed": w.foothold.fixed.value,
                                          "site": list(w.foothold.site)},

@@ -4,6 +4,8 @@ impossible, 422s naming the field, and the same object as ``roombots lift --json
 from __future__ import annotations
 
 import json
+import math
+from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
@@ -12,7 +14,10 @@ import pytest
 
 from cli import main as cli_main
 from roombots import model
+from server.settings import ServerSettings
 from tests.roombots.room.test_lift import ROOM, grip_q
+from tests.roombots.room.test_walk import full_srs_db
+from tests.server.conftest import start_server
 
 
 def body(target: dict[str, object], units: str = "rad", **extra: object) -> dict[str, object]:
@@ -109,3 +114,42 @@ def test_cli_allow_regrip_needs_no_database_when_the_footholds_reach(
     assert cli_main(["lift", str(f), "--json", "--db", str(tmp_path / "absent.sqlite")]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["status"] == "ok" and out["regrip"] is False
+
+
+@pytest.fixture(scope="module")
+def walk_client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[httpx.Client]:
+    """A server on the full SRS database: its roadmap serves a regrip's walks."""
+    srv = start_server(ServerSettings(db=full_srs_db(tmp_path_factory)))
+    try:
+        with httpx.Client(base_url=srv.url, timeout=300) as c:
+            yield c
+    finally:
+        srv.stop()
+
+
+def test_allow_regrip_plans_legs_with_a_planned_departure_and_approach(
+        walk_client: httpx.Client) -> None:
+    """+20° is two legs of 10° (legs of at most 15°): after leg 1 each robot departs from its
+    grip along the planned connection to a milestone and approaches leg 2's grip from one."""
+    r = walk_client.post("/v1/lifts", json=body({"lift": 0.1, "turn": math.radians(20),
+                                                 "allow_regrip": True}))
+    assert r.status_code == 200, r.text[:300]
+    out = r.json()
+    assert out["status"] == "ok", out["reason"]
+    assert out["regrip"] is True and len(out["legs"]) == 2
+    assert out["max_constraint_error"]["position_m"] <= 1e-3
+    assert [g["before_leg"] for g in out["regrips"]][-1] == 2
+    start = body({})["robots"]
+    for g in out["regrips"]:
+        leg = out["legs"][g["before_leg"] - 1]
+        for w in g["robots"]:
+            i = w["robot"]
+            # the departure starts where the robot stood (the previous leg's end, or its grip
+            # at the start), the approach ends where the leg starts it
+            was = (out["legs"][g["before_leg"] - 2]["trajectory"]["q"][-1][i]
+                   if g["before_leg"] > 1 else start[i]["q"])  # type: ignore[index]
+            back, approach = np.asarray(w["back"]["path"]), np.asarray(w["approach"]["path"])
+            assert np.allclose(back[0], was, atol=1e-8)
+            assert np.allclose(approach[-1], leg["trajectory"]["q"][0][i], atol=1e-8)
+            assert w["back"]["retreat_m"] is not None and w["approach"]["cloud"]
+        assert leg["phases"][0]["name"] == "approach"
