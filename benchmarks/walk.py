@@ -96,7 +96,7 @@ def pct(values: list[float], q: float) -> float | None:
 
 
 SETTINGS = {"default": DEFAULT_WALK, "fast": FAST_WALK}
-"""``--settings``: the planner's default (optimal A* for 400 states first) or ``FAST_WALK``
+"""``--settings``: the planner's default (optimal A* for 200 states first) or ``FAST_WALK``
 (50 states, then weighted A* w = 3; the fleet's)."""
 
 
@@ -304,7 +304,7 @@ def main() -> int:
                     help="the baseline's time cap per pair (0: no baseline)")
     ap.add_argument("--rooms", nargs="+", default=list(PRESETS), choices=list(PRESETS))
     ap.add_argument("--settings", choices=list(SETTINGS), default="default",
-                    help="the planner's phases: default (optimal A* for 400 states first) or "
+                    help="the planner's phases: default (optimal A* for 200 states first) or "
                     "fast (FAST_WALK: 50)")
     ap.add_argument("--cold", action="store_true",
                     help="clear the per-room caches before every query (each query cold)")

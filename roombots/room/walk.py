@@ -32,12 +32,14 @@ the base room's caches wherever a foothold's grid does not reach them.
 reversed Dijkstra (per room, cached) and a lock-and-travel bound from the distance of the
 fixed connector to the goal site. Both are lower bounds (admissible; their maximum is not
 consistent, so closed states are reopened). **Phases**: optimal A* for
-``WalkSettings.phase_expansions[0]`` states (400; :data:`FAST_WALK`: 50), then weighted
-A* (``g + 3h``: within 3x the least cost) and ``g + 8h`` to the limits (``max_expansions``,
-``max_ms``: ``limit_reached``, never ``no_path``, when they stop it; ``max_cost_s``: only
-walks cheaper than it, ``cost_limit`` when there is none). ``optimal`` is true only
-when the first phase decided; a ``no_path`` from any phase is a proof. The approach segments
-of the docking moves replace the last edge of those moves after the search
+``WalkSettings.phase_expansions[0]`` states (200; :data:`FAST_WALK`: 50), then weighted
+A* (``g + 3h``: within 3x the least cost; 300 states) and ``g + 8h``, each phase going on
+from where the one before stopped (its open states re-keyed: ARA*'s reuse), to the limits
+(``max_expansions``, ``max_ms``: ``limit_reached``, never ``no_path``, when they stop it;
+``max_cost_s``: only walks cheaper than it, ``cost_limit`` when there is none).
+``optimal`` is true only when the first phase decided; a ``no_path`` from any phase is a
+proof. The approach segments of the docking moves replace the last edge of those moves
+after the search
 (:mod:`roombots.room.walk_build`; ``duration_s`` is the executed time, ``cost_s`` the search
 cost of the walk).
 
@@ -208,11 +210,14 @@ def plan_walk(
     deadline = t0 + settings.max_ms / 1e3
     budget = settings.max_expansions
     expanded = 0
+    frontier = None
     for n, weight in enumerate(settings.weights):
         last = n == len(settings.weights) - 1
         cap = budget - expanded if last else min(settings.phase_expansions[n],
                                                  budget - expanded)
-        out = _astar(search, s0, h0, weight, cap, deadline, settings.max_cost_s)
+        out = _astar(search, s0, h0, weight, cap, deadline, settings.max_cost_s,
+                     frontier if settings.resume_phases else None)
+        frontier = out.frontier
         expanded += out.expanded
         if not out.limited or time.perf_counter() > deadline or expanded >= budget:
             break

@@ -503,26 +503,60 @@ class _Outcome:
     parent: dict[State, tuple[State, int] | None]
     expanded: int
     limited: bool
+    frontier: _Frontier | None = None  # where a limited search stopped (to go on from)
+
+
+@dataclass
+class _Frontier:
+    """A search stopped by its phase's budget: every state reached with its cost, parent
+    and lower bound, the expanded ones, the goal entries; the next phase goes on from it
+    with its own weight (the open states re-keyed) instead of starting again."""
+
+    g_cost: dict[State, float]
+    parent: dict[State, tuple[State, int] | None]
+    h: dict[State, float]
+    closed: set[State]
+    goal_best: float
+    goal_record: tuple[State, int, str] | None
 
 
 def _astar(search: _Search, s0: State, h0: float, weight: float, max_expansions: int,
-           deadline: float, max_cost: float = math.inf) -> _Outcome:
+           deadline: float, max_cost: float = math.inf, resume: _Frontier | None = None
+           ) -> _Outcome:
     """A* (``weight`` 1: optimal; > 1: weighted, the cost within ``weight`` times the least)
     over (foothold, arrival milestone) states from ``s0``; only walks cheaper than
-    ``max_cost`` (the goal bound starts there: a state whose g + h reaches it is pruned)."""
+    ``max_cost`` (the goal bound starts there: a state whose g + h reaches it is pruned).
+    ``resume``: go on from where an earlier phase stopped (its open states keyed
+    ``g + weight·h`` now; its expanded states stay expanded unless a cheaper path reopens
+    them: the walk found is within ``weight`` of the least cost all the same)."""
     goal, goal_rows = search.goal, search.goal_rows
     lock_s = model.LOCK_S
 
     def at_goal_foothold(f: Foothold) -> bool:
         return goal.matches_site(f.site) and (goal.fixed is None or goal.fixed is f.fixed)
 
-    g_cost: dict[State, float] = {s0: 0.0}
-    parent: dict[State, tuple[State, int] | None] = {s0: None}
-    closed: set[State] = set()
     counter = 0
-    heap: list[tuple[float, int, int, Any]] = [(weight * h0, 0, counter, s0)]
-    goal_best = max_cost
-    goal_record: tuple[State, int, str] | None = None
+    heap: list[tuple[float, int, int, Any]]
+    if resume is None:
+        g_cost: dict[State, float] = {s0: 0.0}
+        parent: dict[State, tuple[State, int] | None] = {s0: None}
+        h_of: dict[State, float] = {s0: h0}
+        closed: set[State] = set()
+        heap = [(weight * h0, 0, counter, s0)]
+        goal_best = max_cost
+        goal_record: tuple[State, int, str] | None = None
+    else:
+        g_cost, parent, h_of, closed = resume.g_cost, resume.parent, resume.h, resume.closed
+        goal_best, goal_record = resume.goal_best, resume.goal_record
+        heap = []
+        for st, gv in g_cost.items():
+            if st not in closed and gv + h_of[st] < goal_best:
+                counter += 1
+                heap.append((gv + weight * h_of[st], 0, counter, st))
+        if goal_record is not None:
+            counter += 1
+            heap.append((goal_best, 1, counter, None))
+        heapq.heapify(heap)
     expanded = 0
     limited = False
     while heap:
@@ -579,7 +613,11 @@ def _astar(search: _Search, s0: State, h0: float, weight: float, max_expansions:
             if c2 < g_cost.get(s2, math.inf):
                 g_cost[s2] = c2
                 parent[s2] = (s, int(fd.dock_rows[i]))
+                h_of[s2] = float(fd.dock_h[i])
                 closed.discard(s2)  # reopened: the heuristic is admissible, not consistent
                 counter += 1
                 heapq.heappush(heap, (float(keys[i]), 0, counter, s2))
+    if limited:  # the state popped last was not expanded: it is open for the next phase
+        return _Outcome(goal_record, goal_best, parent, expanded, limited,
+                        _Frontier(g_cost, parent, h_of, closed, goal_best, goal_record))
     return _Outcome(goal_record, goal_best, parent, expanded, limited)

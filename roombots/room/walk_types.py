@@ -64,13 +64,20 @@ class WalkSettings:
     weights: tuple[float, ...] = (1.0, 3.0, 8.0)
     """The search runs in phases: A* with these heuristic weights in turn (key g + w·h; 1.0
     is optimal, w > 1 finds a walk within w times the least cost, ``optimal`` False), each
-    started afresh (the prepared footholds are kept) when the one before stops at its ..."""
-    phase_expansions: tuple[int, ...] = (400, 300)
-    """... budget of states; the last phase has what is left of ``max_expansions``. The
-    middle phase is short: where ``g + 3h`` has not reached the goal in 300 states, it
-    usually spends thousands more (one 32 x 32 x 16 walk: 3,000 states, 1.6 s) while
-    ``g + 8h`` from scratch finds the same walk in a few hundred (docs/results/walk.md,
-    round 3)."""
+    going on (``resume_phases``) when the one before stops at its ..."""
+    phase_expansions: tuple[int, ...] = (200, 300)
+    """... budget of states; the last phase has what is left of ``max_expansions``. Both
+    are short: where ``g + 3h`` has not reached the goal in 300 states it usually spends
+    thousands more (one 32 x 32 x 16 walk: 3,000 states, 1.6 s) while ``g + 8h`` finds the
+    same walk in a few hundred; and the long walks of a large room never prove optimal
+    within the first phase (the 32 x 32 x 16 room: CPU p99 1.3 s with 400, 0.83 s with 200;
+    the 5 x 5 x 4 wall room proves 35 of 42 walks optimal with 200, 38 with 400;
+    docs/results/walk.md, round 3)."""
+    resume_phases: bool = True
+    """A phase goes on from where the one before stopped (its open states re-keyed with the
+    new weight, its expanded states kept unless a cheaper path reopens them: ARA*'s reuse;
+    the weighted bound holds all the same); ``False``: each phase starts again from the
+    start state (as before round 3; the walks found cost ~2 % more on average)."""
 
     def __post_init__(self) -> None:
         if not (isinstance(self.max_expansions, int) and self.max_expansions >= 1):
@@ -94,7 +101,7 @@ FAST_WALK: Final = WalkSettings(phase_expansions=(50, 300))
 """Optimal A* for 50 states only, then the weighted phases: the weighted phase finds most
 walks in a few dozen states where proving the least cost of a long walk takes hundreds, so
 most walks come several times faster, fewer proved optimal (within 3x of the least cost,
-or 8x after 350 states). The fleet plans with it."""
+or 8x after 350 states; the default's: 200, 500). The fleet plans with it."""
 
 
 @dataclass(frozen=True)
