@@ -168,3 +168,34 @@ def test_goal_bound_equals_scipy_on_the_reversed_graph(store: Store, name: str) 
         fin = np.isfinite(ref)
         assert np.isfinite(ref).sum() > 0 or removed.any()
         np.testing.assert_allclose(ours[fin], ref[fin], rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize("name,seed", [("bridge-8x6x4", 7), ("furniture-8x8x4", 8)])
+def test_phases_resumed_or_restarted_keep_the_weighted_bound(store: Store, name: str,
+                                                             seed: int) -> None:
+    """Small phase budgets so that most walks need all three phases: with the phases going
+    on from one another (the default) or each starting again, a walk is found exactly when
+    plain A* finds one, its cost within the last phase's weight of the least, and
+    ``optimal`` only when it is the least."""
+    rm = store.roadmap("SRS")
+    room = preset(name)
+    rng = np.random.default_rng(seed)
+    sites = room.sites()
+    optimal = WalkSettings(weights=(1.0,), phase_expansions=(), max_ms=1e9)
+    found = multi = cases = 0
+    while found < 5 and cases < 80:
+        cases += 1
+        start = _random_start(room, store, rng)
+        goal = WalkGoal(tuple(sites[rng.integers(len(sites))].tolist()))
+        best = plan_walk(room, start, goal, rm, optimal, store.cloud_settings)
+        for resume in (True, False):
+            s = WalkSettings(phase_expansions=(2, 3), max_ms=1e9, resume_phases=resume)
+            r = plan_walk(room, start, goal, rm, s, store.cloud_settings)
+            assert r.status == best.status
+            if r.found:
+                assert best.cost_s - 1e-9 <= r.cost_s <= 8.0 * best.cost_s + 1e-9
+                if r.optimal:
+                    assert r.cost_s == pytest.approx(best.cost_s)
+                multi += r.footholds_expanded > 5
+        found += best.found
+    assert found >= 5 and multi >= 2  # walks, and walks that went past the first phases
