@@ -322,8 +322,13 @@ def find_stances(room: Room, plate: LargePlate, end_pose: FloatArray, program: s
             return f"robot {i}: no floor site from which connector {connectors[i]} follows " \
                    f"the leg"
         per_arm.append(found)
-    pairs = sorted(((a[0] + b[0] - 0.5 * (a[1].foothold.site[:3] == current_sites[0])
-                     - 0.5 * (b[1].foothold.site[:3] == current_sites[1]), ia, ib)
+    def stay(r: LiftRobot, i: int) -> float:
+        """Preference for a robot's current box (0.5) and for its very site (another 0.5:
+        no walk then; turning on its own box is a walk that the plate may block)."""
+        site, cur = tuple(r.foothold.site), tuple(current_sites[i])
+        return 0.5 * (site[:3] == cur[:3]) + 0.5 * (site == cur)
+
+    pairs = sorted(((a[0] + b[0] - stay(a[1], 0) - stay(b[1], 1), ia, ib)
                     for ia, a in enumerate(per_arm[0])
                     for ib, b in enumerate(per_arm[1])), key=lambda p: p[0])
     last = "no pair of stances tried"
@@ -604,8 +609,8 @@ def plan_regrip_lift(
                     continue
             seeds = [np.asarray(r.q, dtype=np.float64) for r in current]
             found = find_stances(room, leg_plate, poses[k + 1], program, connectors, seeds,
-                                 settings, current_sites=(current[0].foothold.site[:3],
-                                                          current[1].foothold.site[:3]),
+                                 settings, current_sites=(current[0].foothold.site,
+                                                          current[1].foothold.site),
                                  current_fixed=(current[0].foothold.fixed,
                                                 current[1].foothold.fixed))
             if isinstance(found, str):
