@@ -18,19 +18,21 @@ grips again.
    the leg's pick-up and put-down poses) are searched: per robot, the sites whose box centre
    is ``reach_min``..``reach_max`` boxes horizontally from the connector, away from the
    plate, each of the 4 site rolls, kept if the arm alone follows the leg (grip and
-   continuation, :func:`roombots.room.lift._candidates` / ``_continue``); then pairs, nearest
-   the working set-up's 1.5 boxes first, are planned in full (clouds and collisions on) with
-   both robots already holding, until one is ``ok``.
-3. **Walks**: after a leg, each robot in turn goes back to the milestone it gripped from
-   (the servo move from its departure pose, its cloud checked against the room, the lying
-   plate and the other robot), walks to its next stance site (either end may lock there;
-   then the other end unlocks), and the next leg is planned from there (its approach
-   included). Robot 0 walks first, then robot 1, each with the other's body solid.
+   continuation, :func:`roombots.room.lift._candidates` / ``_continue``); then pairs, the
+   robots' own sites and then the working set-up's 1.5 boxes first, are planned in full
+   (clouds and collisions on) with both robots already holding, until three are ``ok``.
+3. **Regrips**: after a leg, each robot in turn (robot 0 first, the other standing still)
+   departs from its grip by a planned connection to a milestone
+   (:func:`roombots.room.lift_connect.connect_grip`: a retreat up the normal, one servo move,
+   the lying plate's slab checked exactly), walks to its next stance site (the end
+   :func:`stance_end` names locks there; then the other end unlocks), goes by the milestone
+   planner (:func:`roombots.room.lift_connect.roadmap_moves`) to the start of a planned
+   approach and along it to 2 cm above its next grip; the next leg descends from there.
 
 The result carries every leg (its :class:`~roombots.room.lift.LiftResult`: both
 trajectories, plate poses, clouds, constraint errors), every walk (the walk's steps), the
 largest constraint error over all legs and the program (the legs' lift programs with the
-walks' programs between them).
+walks between them as comments).
 """
 
 from __future__ import annotations
@@ -42,7 +44,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from roombots import model
 from roombots.clouds.api import compute_clouds
 from roombots.model.constants import BOX, FloatArray, IntArray
 from roombots.model.motion import simulate_moves
@@ -360,37 +361,10 @@ def body_boxes(foothold: Foothold, q: FloatArray, settings: LiftSettings) -> Int
     return cloud2world(foothold).apply(c.boxes)
 
 
-def _servo_cloud(foothold: Foothold, qa: FloatArray, qb: FloatArray, settings: LiftSettings
-                 ) -> tuple[FloatArray, IntArray, bool]:
-    traj = simulate_moves(qa[None], qb[None], settings.motion)
-    samples = np.asarray(traj.q[0, :int(traj.n_samples[0])])
-    c = compute_clouds(cloud_q(foothold, qa)[None], cloud_q(foothold, qb)[None],
-                       settings.connection, replace(settings.cloud, motion=settings.motion))[0]
-    return samples, cloud2world(foothold).apply(c.boxes), c.self_collision is None
-
-
-def _solid_or_taken(room: Room, boxes: IntArray, taken: set[tuple[int, ...]]) -> list[int]:
-    if len(boxes) == 0:
-        return []
-    bad = ~room.contains(boxes) | room.is_solid(boxes)
-    hit = [b for b, x in zip(boxes.tolist(), bad, strict=True) if x or tuple(b) in taken]
-    return hit[0] if hit else []
-
-
 def _no_walk() -> WalkResult:
     from roombots.room.walk import WalkStatus
 
     return WalkResult(WalkStatus.FOUND, (), "", 0.0, 0.0, 0, 0, 0, 0.0, True, True)
-
-
-def nearest_milestone(roadmap: Roadmap, foothold: Foothold, q: FloatArray) -> FloatArray:
-    """The roadmap milestone (rad, forward order) nearest ``q`` in joint space (wrapped)."""
-    qs = np.asarray(roadmap.q_rad)
-    qc = cloud_q(foothold, q)
-    d = np.abs(model.wrap_angle(qs - qc[None])).sum(axis=1)
-    best = qs[int(np.argmin(d))]
-    out = cloud_q(foothold, best)
-    return np.asarray(q + model.wrap_angle(out - q))
 
 
 # --- The planner ----------------------------------------------------------------------------
