@@ -391,6 +391,16 @@ def _holds(plate: LargePlate, robot: LiftRobot, q: FloatArray, settings: LiftSet
     return False
 
 
+def _regrip_comment(w: RobotWalk) -> str:
+    """The program's comment line for one robot's regrip."""
+    dep = ("stands at a milestone" if w.retreats[0] is None
+           else f"departs ({w.retreats[0] * 100:g} cm beyond the lift's retreat) to a milestone")
+    walk = (f"walks {len(w.walk.steps)} steps to site {list(w.foothold.site)}" if w.walk.steps
+            else f"stays on site {list(w.foothold.site)}")
+    return (f"# robot {w.robot}: {dep}, {walk}, approaches its grip "
+            f"({(w.retreats[1] or 0.0) * 100:g} cm beyond)\n")
+
+
 def _first(out: list[GripConnection] | str) -> GripConnection | str:
     return out if isinstance(out, str) else out[0]
 
@@ -599,7 +609,7 @@ def plan_regrip_lift(
             walks, chosen, result = rg
             regrips.append(walks)
             programs.append(f"# regrip before leg {k + 1}\n" + "".join(
-                f"# robot {w.robot}: walk to site {list(w.foothold.site)}\n" for w in walks))
+                _regrip_comment(w) for w in walks))
             break
         if result is None or chosen is None:
             return done(LiftStatus.OUT_OF_REACH, why)

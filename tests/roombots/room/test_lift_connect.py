@@ -213,6 +213,10 @@ def test_two_legs_with_a_planned_departure_and_approach_between_them(roadmap: Ro
         assert w.retreats[0] is not None and w.retreats[1] is not None
     # leg 2 descends onto its grip from the approach's end (not holding at its start)
     assert [p.name for p in second.lift.phases][:2] == ["approach", "descend"]
+    # the program: the legs' lift programs, each regrip as comments between them
+    assert res.program.startswith("# leg 1\nlift 0.1\nturn -8\nput\n# regrip before leg 2\n")
+    assert "# robot 0: departs (" in res.program and "approaches its grip" in res.program
+    assert res.program.endswith("# leg 2\nlift 0.1\nturn -8\nput\n")
     view = regrip_result_to_dict(res, "rad", include_clouds=False)
     robot = view["regrips"][0]["robots"][0]  # type: ignore[index]
     assert np.asarray(robot["approach"]["path"]).shape[1] == 6
