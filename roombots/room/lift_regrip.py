@@ -73,6 +73,7 @@ from roombots.room.lift_program import parse_lift_program
 from roombots.room.room import Room
 from roombots.room.walk import (
     DEFAULT_WALK,
+    LockStep,
     WalkGoal,
     WalkResult,
     WalkSettings,
@@ -420,7 +421,6 @@ def _regrip(room: Room, roadmap: Roadmap, plate: LargePlate, program: str,
     from its grip (``grips[i]``; ``None``: it stands at a milestone already), the walk, the
     planned approach to the pose above its grip of the next leg; then the leg (its descent
     onto the grip included) from there, for the first stance whose whole plan is ``ok``."""
-    lying = plate.boxes()
     last = "no stance"
     departures: dict[tuple[int, bytes], GripConnection | str] = {}
     for stance in stances:
@@ -442,30 +442,13 @@ def _regrip(room: Room, roadmap: Roadmap, plate: LargePlate, program: str,
             if isinstance(dep, str) and dep:
                 last = f"robot {i}'s departure: {dep}"
                 break
-            apps = connect_grips(room, roadmap, stance[i].foothold, np.asarray(stance[i].q),
-                                 plate, str(stance[i].connector), other, APPROACH,
-                                 settings.lift, settings.connect,
-                                 max_options=settings.approach_options)
-            if isinstance(apps, str):
-                last = f"robot {i}'s approach at site {list(stance[i].foothold.site)}: {apps}"
-                break
             start_q = pose[i] if isinstance(dep, str) else dep.milestone
-            solid = np.concatenate([lying, other])
-            w = _walk_to(room, roadmap, i, where[i], start_q, stance[i].foothold,
-                         [a.milestone for a in apps], solid, settings)
-            if isinstance(w, str):
-                last = w
+            got = _arrive(room, roadmap, i, where[i], start_q, stance[i], plate, program,
+                          other, settings)
+            if isinstance(got, str):
+                last = got
                 break
-            # from the walk's last milestone, the milestone planner to an approach's start
-            link = roadmap_moves(room, roadmap, stance[i].foothold, w.q,
-                                 [a.milestone for a in apps], other, settings.lift, plate,
-                                 settings.connect)
-            if isinstance(link, str):
-                last = f"robot {i} at site {list(stance[i].foothold.site)}: {link}"
-                break
-            moves, j = link
-            app = apps[j]
-            samples, m_cloud = _roadmap_samples(stance[i].foothold, moves, settings.lift)
+            w, foot, samples, m_cloud, app = got
             back_q = np.zeros((0, 6)) if isinstance(dep, str) else dep.samples
             back_c = np.zeros((0, 3), dtype=np.int64) if isinstance(dep, str) else dep.cloud
             walks.append(replace(w, return_q=back_q, return_cloud=back_c,
@@ -475,7 +458,7 @@ def _regrip(room: Room, roadmap: Roadmap, plate: LargePlate, program: str,
                                  q=np.asarray(app.path[-1]),
                                  retreats=(None if isinstance(dep, str) else dep.retreat,
                                            app.retreat)))
-            where[i], pose[i] = stance[i].foothold, np.asarray(app.path[-1])
+            where[i], pose[i] = foot, np.asarray(app.path[-1])
         if len(walks) < 2:
             continue
         robots = (LiftRobot(where[0], tuple(pose[0]), stance[0].connector),
@@ -485,6 +468,67 @@ def _regrip(room: Room, roadmap: Roadmap, plate: LargePlate, program: str,
             return (walks[0], walks[1]), robots, r
         last = f"after the walks, {r.status.value}: {r.reason}"
     return last
+
+
+def _arrive(room: Room, roadmap: Roadmap, i: int, foothold: Foothold, q: FloatArray,
+            stance: LiftRobot, plate: LargePlate, program: str, other: IntArray,
+            settings: RegripSettings
+            ) -> tuple[RobotWalk, Foothold, FloatArray, IntArray, GripConnection] | str:
+    """Robot ``i`` from (foothold, milestone q) to 2 cm above its grip of the next leg: the
+    planned approaches at the stance, a walk to the stance's site ending at an approach's
+    milestone when it can, then the milestone planner to an approach's start. When no walk
+    reaches the stance's site at its roll, a walk to the same box with the same end at any
+    roll, the grip found again there (:func:`_arm_follows`) and its approaches planned.
+    Returns the walk, the foothold it ends on, the milestone planner's servo samples and
+    cloud, and the approach taken; or why not."""
+    lying = plate.boxes()
+    solid = np.concatenate([lying, other])
+    connector = str(stance.connector)
+    why = ""
+    targets: list[tuple[Foothold, FloatArray]] = [(stance.foothold, np.asarray(stance.q))]
+    tried_any_roll = False
+    while targets:
+        foot, q_grip = targets.pop(0)
+        apps = connect_grips(room, roadmap, foot, q_grip, plate, connector, other, APPROACH,
+                             settings.lift, settings.connect,
+                             max_options=settings.approach_options)
+        if isinstance(apps, str):
+            why = f"robot {i}'s approach at site {list(foot.site)}: {apps}"
+        else:
+            w = _walk_to(room, roadmap, i, foothold, q, foot, [a.milestone for a in apps],
+                         solid, settings)
+            if isinstance(w, str):
+                why = w
+            else:
+                link = roadmap_moves(room, roadmap, foot, w.q, [a.milestone for a in apps],
+                                     other, settings.lift, plate, settings.connect)
+                if not isinstance(link, str):
+                    moves, j = link
+                    samples, m_cloud = _roadmap_samples(foot, moves, settings.lift)
+                    return w, foot, samples, m_cloud, apps[j]
+                why = f"robot {i} at site {list(foot.site)}: {link}"
+        if tried_any_roll or foot == foothold:
+            continue
+        tried_any_roll = True
+        # the same box and end at whatever roll a walk reaches, the grip found there again
+        walk = plan_walk(room, WalkStart(foothold.fixed, foothold.site, q),
+                         WalkGoal(tuple(stance.foothold.site[:6]), stance.foothold.fixed),
+                         roadmap, settings.walk, settings.lift.cloud, extra_solid=solid)
+        locks = [st for st in walk.steps if isinstance(st, LockStep)]
+        if not walk.found or not locks:
+            why += (f"; no walk to box {list(stance.foothold.site[:3])} at any roll either "
+                    f"({walk.status.value})")
+            continue
+        arrived = Foothold(stance.foothold.fixed, locks[-1].site)
+        if arrived == stance.foothold:
+            continue
+        grip = _arm_follows(plate, arrived, connector, program,
+                            [np.asarray(stance.q), np.asarray(q)], settings.lift, full=True)
+        if grip is None:
+            why += f"; at site {list(arrived.site)} (the roll a walk reaches) no grip follows"
+            continue
+        targets.append((arrived, grip[1]))
+    return why
 
 
 def _walk_to(room: Room, roadmap: Roadmap, robot: int, foothold: Foothold, q: FloatArray,
