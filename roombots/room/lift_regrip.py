@@ -515,11 +515,12 @@ def _arrive(room: Room, roadmap: Roadmap, i: int, foothold: Foothold, q: FloatAr
                          WalkGoal(tuple(stance.foothold.site[:6]), stance.foothold.fixed),
                          roadmap, settings.walk, settings.lift.cloud, extra_solid=solid)
         locks = [st for st in walk.steps if isinstance(st, LockStep)]
-        if not walk.found or not locks:
+        if not walk.found:
             why += (f"; no walk to box {list(stance.foothold.site[:3])} at any roll either "
                     f"({walk.status.value})")
             continue
-        arrived = Foothold(stance.foothold.fixed, locks[-1].site)
+        # no lock: the robot stands on that box already (its own roll)
+        arrived = Foothold(stance.foothold.fixed, locks[-1].site) if locks else foothold
         if arrived == stance.foothold:
             continue
         grip = _arm_follows(plate, arrived, connector, program,
