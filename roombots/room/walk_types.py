@@ -77,7 +77,8 @@ class WalkSettings:
     """A phase goes on from where the one before stopped (its open states re-keyed with the
     new weight, its expanded states kept unless a cheaper path reopens them: ARA*'s reuse;
     the weighted bound holds all the same); ``False``: each phase starts again from the
-    start state (as before round 3; the walks found cost ~2 % more on average)."""
+    start state (as before round 3; in the 32 x 32 x 16 benchmark the walks found then cost
+    ~2 % more on average)."""
 
     def __post_init__(self) -> None:
         if not (isinstance(self.max_expansions, int) and self.max_expansions >= 1):
