@@ -455,15 +455,9 @@ def _graph_bound(graph: _RoomGraph, goal: WalkGoal, min_move_s: float,
     of the graph that are no sites of the room planned in (their free box made solid): their
     footholds and swaps are left out."""
     n = graph.n_footholds
-    fid = np.arange(n)
-    site = graph.sites[fid // 8]
-    roll = (fid // 2) % 4
-    full = np.concatenate([site, roll[:, None]], axis=1)
-    k = len(goal.site)
-    is_goal = (full[:, :k] == np.asarray(goal.site)[None]).all(axis=1)
-    if goal.fixed is not None:
-        is_goal &= (fid % 2) == _end_index(goal.fixed)
-    alive = np.ones(n, dtype=np.bool_) if removed is None else ~removed[fid // 8]
+    is_goal = _goal_mask(graph, goal)
+    alive = (np.ones(n, dtype=np.bool_) if removed is None
+             else ~removed[np.arange(n) // 8])
     if not (is_goal & alive).any():
         return np.full(n, np.inf)
     lock_s = model.LOCK_S
@@ -476,18 +470,21 @@ def _graph_bound(graph: _RoomGraph, goal: WalkGoal, min_move_s: float,
 def goal_footholds(graph: _RoomGraph, goal: WalkGoal, removed: BoolArray | None = None
                    ) -> BoolArray:
     """Which foothold ids hold the goal (and are alive), shape (n_footholds,)."""
-    n = graph.n_footholds
-    fid = np.arange(n)
-    site = graph.sites[fid // 8]
-    roll = (fid // 2) % 4
-    full = np.concatenate([site, roll[:, None]], axis=1)
-    k = len(goal.site)
-    is_goal = (full[:, :k] == np.asarray(goal.site)[None]).all(axis=1)
-    if goal.fixed is not None:
-        is_goal &= (fid % 2) == _end_index(goal.fixed)
+    is_goal = _goal_mask(graph, goal)
     if removed is not None:
-        is_goal &= ~removed[fid // 8]
-    out: BoolArray = is_goal
+        is_goal &= ~removed[np.arange(graph.n_footholds) // 8]
+    return is_goal
+
+
+def _goal_mask(graph: _RoomGraph, goal: WalkGoal) -> BoolArray:
+    """Which foothold ids (site id * 8 + roll * 2 + end) hold the goal site (its roll and
+    end when the goal names them), shape (n_footholds,)."""
+    fid = np.arange(graph.n_footholds)
+    full = np.concatenate([graph.sites[fid // 8], ((fid // 2) % 4)[:, None]], axis=1)
+    k = len(goal.site)
+    out: BoolArray = (full[:, :k] == np.asarray(goal.site)[None]).all(axis=1)
+    if goal.fixed is not None:
+        out &= (fid % 2) == _end_index(goal.fixed)
     return out
 
 
