@@ -84,11 +84,11 @@ class WalkIn(Strict):
     room: RoomIn
     start: WalkStartIn
     goal: WalkGoalIn
-    max_ms: Annotated[float, Field(gt=0, le=MAX_WALK_MS)] | None = Field(
+    max_ms: Annotated[float, Field(gt=0, le=MAX_WALK_MS, strict=True)] | None = Field(
         None, description=f"search time limit (ms), default {DEFAULT_WALK_MS:g}")
-    max_expansions: Annotated[int, Field(ge=1, le=1_000_000)] | None = Field(
+    max_expansions: Annotated[int, Field(ge=1, le=1_000_000, strict=True)] | None = Field(
         None, description="limit on (foothold, milestone) states expanded")
-    max_cost_s: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = Field(
+    max_cost_s: Annotated[float, Field(gt=0, allow_inf_nan=False, strict=True)] | None = Field(
         None, description="only walks cheaper than this (search cost, s): none is "
         "cost_limit (a costlier walk may exist), and the search stays near the start")
 

@@ -132,6 +132,9 @@ def test_statuses(walk_client: httpx.Client) -> None:
     ({"start__q": [0, 0, 1, 1, 0, 1e9]}, "q"),
     ({"max_cost_s": 0}, "max_cost_s"),
     ({"max_cost_s": -3.5}, "max_cost_s"),
+    ({"max_cost_s": True}, "max_cost_s"),
+    ({"max_ms": "500"}, "max_ms"),
+    ({"max_expansions": 2.5}, "max_expansions"),
 ])
 def test_422_names_the_field(walk_client: httpx.Client, change: dict[str, object],
                              field: str) -> None:
