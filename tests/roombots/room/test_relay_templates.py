@@ -6,7 +6,7 @@ and a key that does not match (another plate method) is not served from the stor
 from __future__ import annotations
 
 from roombots.model.constants import Connection
-from roombots.room.relay import (
+from roombots.room.relay_legs import (
     DEFAULT_VARIANTS,
     LegVariant,
     _stored_template,
