@@ -65,7 +65,10 @@ from roombots.room.lift_connect import (
     DEPART,
     ConnectSettings,
     GripConnection,
+    _subdivided,
     connect_grips,
+    move_samples,
+    plate_gaps,
     roadmap_moves,
 )
 from roombots.room.lift_plate import LargePlate, turn_about_z
@@ -74,6 +77,7 @@ from roombots.room.room import Room
 from roombots.room.walk import (
     DEFAULT_WALK,
     LockStep,
+    MoveStep,
     WalkGoal,
     WalkResult,
     WalkSettings,
@@ -108,6 +112,10 @@ class RegripSettings:
     approach_options: int = 6
     """Approach connections (to different milestones) planned per stance; the milestone
     planner goes from the walk's last milestone to the first it reaches."""
+    exact_plate_walks: int = 8
+    """When no walk exists with the lying plate's boxes solid, walks are planned with the
+    plate checked exactly (:func:`plan_walk_near_plate`): up to this many walk queries, each
+    adding the plate boxes the previous walk's elements met the slab in (0: boxes only)."""
 
     def __post_init__(self) -> None:
         if not (0 < self.max_turn_per_leg <= math.pi and 0 < self.max_carry_per_leg <= 1):
@@ -115,6 +123,8 @@ class RegripSettings:
                              f"(0, 1] m, got {self.max_turn_per_leg}, {self.max_carry_per_leg}")
         if not 1 <= self.max_legs <= 64:
             raise ValueError(f"max_legs: expected 1..64, got {self.max_legs}")
+        if not 0 <= self.exact_plate_walks <= 64:
+            raise ValueError(f"exact_plate_walks: expected 0..64, got {self.exact_plate_walks}")
 
 
 DEFAULT_REGRIP = RegripSettings()
@@ -368,6 +378,77 @@ def _no_walk() -> WalkResult:
     return WalkResult(WalkStatus.FOUND, (), "", 0.0, 0.0, 0, 0, 0, 0.0, True, True)
 
 
+def walk_plate_gap(walk: WalkResult, plate: LargePlate, settings: LiftSettings,
+                   connect: ConnectSettings = DEFAULT_CONNECT
+                   ) -> tuple[float, set[tuple[int, int, int]]]:
+    """The exact clearance (m) of the lying plate's slab to every submodule over every move
+    of ``walk`` (servo samples subdivided below ``connect.clearance_step``, the motion bound
+    taken off, as :func:`roombots.room.lift_connect.plate_gaps` on a grip's connection), and
+    the room boxes of the element centres that meet it in the first move that does (empty
+    when none does)."""
+    worst = math.inf
+    for st in walk.steps:
+        if not isinstance(st, MoveStep):
+            continue
+        arm = L.Arm(Foothold(st.fixed, st.site), settings.connection)
+        dense = _subdivided(move_samples(np.asarray(st.q_path), settings),
+                            connect.clearance_step)
+        gaps = plate_gaps(plate, arm, dense, per_submodule=True) \
+            - 2 * BOX * connect.clearance_step
+        worst = min(worst, float(gaps.min()))
+        if worst <= 0:
+            _t, _rot, centre = arm.frames(dense)
+            cw = np.einsum("ab,tkb->tka", arm.base[:3, :3], centre) + arm.base[:3, 3]
+            hit = cw[gaps <= 0] / BOX
+            return worst, {(int(b[0]), int(b[1]), int(b[2])) for b in np.round(hit).tolist()}
+    return worst, set()
+
+
+def plan_walk_near_plate(room: Room, start: WalkStart, goal: WalkGoal, roadmap: Roadmap,
+                         plate: LargePlate, other: IntArray, settings: RegripSettings
+                         ) -> tuple[WalkResult, int]:
+    """A walk next to the lying plate, ``other`` (M, 3) (the other robot) solid, and the
+    number of walk queries it took.
+
+    First with every box of the plate solid (the walk's occupancy is boxes, so the 1.6 mm
+    slab takes its whole bottom row: a step next to the plate, whose elements swing low
+    over its boxes, is refused). If there is none (and ``settings.exact_plate_walks``), the
+    walk is planned with only the plate boxes solid that a previous walk's elements met
+    the slab in (none at first), its every move checked against the slab exactly
+    (:func:`walk_plate_gap`), the boxes its first clash met added, and so on, up to
+    ``exact_plate_walks`` queries: a walk returned is clear of the slab (gap > 0 with the
+    motion bound) and of every solid box; when none is found the first query's answer is
+    returned (its reason)."""
+    lying = plate.boxes()
+    other = np.asarray(other, dtype=np.int64).reshape(-1, 3)
+    first = plan_walk(room, start, goal, roadmap, settings.walk, settings.lift.cloud,
+                      extra_solid=np.concatenate([lying, other]))
+    if first.found or not settings.exact_plate_walks:
+        return first, 1
+    plate_boxes = {(int(b[0]), int(b[1]), int(b[2])) for b in lying.tolist()}
+    solid: set[tuple[int, int, int]] = set()
+    for k in range(settings.exact_plate_walks):
+        extra = np.concatenate([other, np.array(sorted(solid), dtype=np.int64).reshape(-1, 3)])
+        walk = plan_walk(room, start, goal, roadmap, settings.walk, settings.lift.cloud,
+                         extra_solid=extra)
+        if not walk.found:
+            return first, k + 2
+        gap, met = walk_plate_gap(walk, plate, settings.lift, settings.connect)
+        if gap > 0:
+            return walk, k + 2
+        new = (met & plate_boxes) - solid
+        if not new:  # an element centred outside the plate's boxes meets the slab
+            move = next(st for st in walk.steps if isinstance(st, MoveStep)
+                        and walk_plate_gap(replace(walk, steps=(st,)), plate, settings.lift,
+                                           settings.connect)[0] <= 0)
+            new = {(int(b[0]), int(b[1]), int(b[2]))
+                   for b in np.asarray(move.cloud).tolist()} & plate_boxes - solid
+        if not new:
+            break
+        solid |= new
+    return first, settings.exact_plate_walks + 1
+
+
 # --- The planner ----------------------------------------------------------------------------
 
 
@@ -481,8 +562,6 @@ def _arrive(room: Room, roadmap: Roadmap, i: int, foothold: Foothold, q: FloatAr
     roll, the grip found again there (:func:`_arm_follows`) and its approaches planned.
     Returns the walk, the foothold it ends on, the milestone planner's servo samples and
     cloud, and the approach taken; or why not."""
-    lying = plate.boxes()
-    solid = np.concatenate([lying, other])
     connector = str(stance.connector)
     why = ""
     targets: list[tuple[Foothold, FloatArray]] = [(stance.foothold, np.asarray(stance.q))]
@@ -496,7 +575,7 @@ def _arrive(room: Room, roadmap: Roadmap, i: int, foothold: Foothold, q: FloatAr
             why = f"robot {i}'s approach at site {list(foot.site)}: {apps}"
         else:
             w = _walk_to(room, roadmap, i, foothold, q, foot, [a.milestone for a in apps],
-                         solid, settings)
+                         plate, other, settings)
             if isinstance(w, str):
                 why = w
             else:
@@ -511,9 +590,10 @@ def _arrive(room: Room, roadmap: Roadmap, i: int, foothold: Foothold, q: FloatAr
             continue
         tried_any_roll = True
         # the same box and end at whatever roll a walk reaches, the grip found there again
-        walk = plan_walk(room, WalkStart(foothold.fixed, foothold.site, q),
-                         WalkGoal(tuple(stance.foothold.site[:6]), stance.foothold.fixed),
-                         roadmap, settings.walk, settings.lift.cloud, extra_solid=solid)
+        walk, _n = plan_walk_near_plate(
+            room, WalkStart(foothold.fixed, foothold.site, q),
+            WalkGoal(tuple(stance.foothold.site[:6]), stance.foothold.fixed), roadmap, plate,
+            other, settings)
         locks = [st for st in walk.steps if isinstance(st, LockStep)]
         if not walk.found:
             why += (f"; no walk to box {list(stance.foothold.site[:3])} at any roll either "
@@ -533,19 +613,21 @@ def _arrive(room: Room, roadmap: Roadmap, i: int, foothold: Foothold, q: FloatAr
 
 
 def _walk_to(room: Room, roadmap: Roadmap, robot: int, foothold: Foothold, q: FloatArray,
-             target: Foothold, q_goals: list[FloatArray], solid: IntArray,
+             target: Foothold, q_goals: list[FloatArray], plate: LargePlate, other: IntArray,
              settings: RegripSettings) -> RobotWalk | str:
     """A walk of ``robot`` from (foothold, milestone q) that ends with the target's held end
     locked on its site, then the other end unlocked (at the first of the milestones
-    ``q_goals`` when it can; no walk when it stands there already)."""
+    ``q_goals`` when it can; no walk when it stands there already), next to the lying plate
+    (:func:`plan_walk_near_plate`) with the other robot's boxes ``other`` solid."""
     empty_q, empty_c = np.zeros((0, 6)), np.zeros((0, 3), dtype=np.int64)
     if foothold == target:
         return RobotWalk(robot, empty_q, empty_c, _no_walk(), None, foothold, q)
     start = WalkStart(foothold.fixed, foothold.site, q)
     why = ""
     for gq in (*q_goals[:1], None):
-        walk = plan_walk(room, start, WalkGoal(tuple(target.site), target.fixed, gq), roadmap,
-                         settings.walk, settings.lift.cloud, extra_solid=solid)
+        walk, _n = plan_walk_near_plate(room, start, WalkGoal(tuple(target.site), target.fixed,
+                                                              gq), roadmap, plate, other,
+                                        settings)
         if walk.found and walk.final_q_rad is not None:
             return RobotWalk(robot, empty_q, empty_c, walk, target.fixed.other, target,
                              np.asarray(walk.final_q_rad, dtype=np.float64))

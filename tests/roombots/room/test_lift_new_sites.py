@@ -1,0 +1,99 @@
+"""Lift in legs on NEW sites (issue 16, round 4): walks next to the lying plate with its slab
+checked exactly, a leg gripped from sites the robots walked to."""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+import pytest
+
+from roombots.planning.roadmap import Roadmap
+from roombots.room.footholds import Fixed
+from roombots.room.lift_plate import turn_about_z
+from roombots.room.lift_regrip import (
+    DEFAULT_REGRIP,
+    RegripResult,
+    RegripSettings,
+    plan_regrip_lift,
+    plan_walk_near_plate,
+    plate_at_pose,
+    walk_plate_gap,
+)
+from roombots.room.lift_view import regrip_result_to_dict
+from roombots.room.walk import LockStep, WalkGoal, WalkStart, plan_walk
+
+from .test_lift import PLATE, ROOM, robots
+
+NO_BOXES = np.zeros((0, 3), dtype=np.int64)
+
+
+@pytest.fixture(scope="module")
+def roadmap(tmp_path_factory: pytest.TempPathFactory) -> Roadmap:
+    from db.store import open_store
+
+    from .test_walk import full_srs_db
+
+    return open_store(full_srs_db(tmp_path_factory)).roadmap("SRS")
+
+
+def test_a_walk_next_to_the_lying_plate_checked_exactly(roadmap: Roadmap) -> None:
+    """From the working set-up's site (the I shape), one box along, at the roll that takes
+    three locks: with the plate's boxes solid there is no walk; without the plate the
+    quickest walk lays an element in the slab; the exact walk is clear of it."""
+    plate = plate_at_pose(PLATE, turn_about_z(PLATE.rest2world(), math.radians(15)))
+    start = WalkStart(Fixed.C0X, (3, 3, 1, 0, 0, -1, 1), np.zeros(6))
+    goal = WalkGoal((3, 2, 1, 0, 0, -1, 1), Fixed.C3X)
+    boxes = plan_walk(ROOM, start, goal, roadmap, extra_solid=plate.boxes())
+    assert not boxes.found and boxes.status.value == "no_path"
+    plain = plan_walk(ROOM, start, goal, roadmap)
+    assert plain.found
+    gap, met = walk_plate_gap(plain, plate, DEFAULT_REGRIP.lift)
+    assert gap < -1e-3 and met  # through the 1.6 mm slab, in plate boxes
+    assert met <= {tuple(b) for b in plate.boxes().tolist()}
+    only_boxes, n = plan_walk_near_plate(ROOM, start, goal, roadmap, plate, NO_BOXES,
+                                         RegripSettings(exact_plate_walks=0))
+    assert not only_boxes.found and n == 1
+    walk, n = plan_walk_near_plate(ROOM, start, goal, roadmap, plate, NO_BOXES,
+                                   DEFAULT_REGRIP)
+    assert walk.found and walk.verified and n >= 2
+    assert walk_plate_gap(walk, plate, DEFAULT_REGRIP.lift)[0] > 0
+    locks = [st for st in walk.steps if isinstance(st, LockStep)]
+    assert locks[-1].site == goal.site and len(locks) == 3
+    # the other robot stays solid: a robot body over the goal's box blocks the walk
+    blocked, _n = plan_walk_near_plate(ROOM, start, goal, roadmap, plate,
+                                       np.array([[3, 2, 1], [3, 2, 2]]), DEFAULT_REGRIP)
+    assert not blocked.found
+
+
+@lru_cache(maxsize=1)
+def turn_30(roadmap: Roadmap) -> RegripResult:
+    return plan_regrip_lift(ROOM, PLATE, robots(), 0.1, (0.0, 0.0), math.radians(30), roadmap,
+                            RegripSettings(max_stances=24))
+
+
+def test_a_leg_gripped_from_new_sites_after_walks(roadmap: Roadmap) -> None:
+    """+30° in legs of 15°: leg 2 is gripped from sites two boxes off the robots' line,
+    reached by walks of several locks next to the plate lying at +15°."""
+    res = turn_30(roadmap)
+    assert res.ok, res.reason
+    assert len(res.legs) == 2 and len(res.regrips) == 2  # before leg 1 too (rolls change)
+    assert res.max_position_error <= 1e-3 and res.max_angle_error <= math.radians(0.5)
+    start = robots()
+    second = res.legs[1]
+    for i in range(2):
+        assert second.robots[i].foothold.site[:3] != start[i].foothold.site[:3]  # new box
+    for leg, regrip in zip(res.legs, res.regrips, strict=True):
+        for w in regrip:
+            # every walk step is clear of the room, the other robot and the plate's slab
+            assert w.walk.found and w.walk.verified
+            assert walk_plate_gap(w.walk, leg.plate, DEFAULT_REGRIP.lift)[0] > 0
+            locks = [st for st in w.walk.steps if isinstance(st, LockStep)]
+            assert locks and locks[-1].site == w.foothold.site
+            assert w.foothold == leg.robots[w.robot].foothold
+            assert np.allclose(w.q, np.asarray(leg.robots[w.robot].q))
+    view = regrip_result_to_dict(res, "rad", include_clouds=False)
+    assert view["status"] == "ok" and len(view["legs"]) == 2  # type: ignore[arg-type]
+    assert view["legs"][1]["robots"][0]["site"] == list(second.robots[0].foothold.site)  # type: ignore[index]
+    assert "walks" in res.program and "# leg 2\n" in res.program
