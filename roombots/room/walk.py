@@ -69,6 +69,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterable
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -145,93 +146,186 @@ def plan_walk(
     plates), as flat room keys ``(k*ny + j)*nx + i`` (K,) or boxes (K, 3): the same answer
     as planning in the room with those boxes solid (a site whose free box they take is no
     site then), but the base room's cached tables (its relaxed foothold graph) serve it.
-    Returns a :class:`WalkResult`; raises ``ValueError`` only for malformed arguments."""
-    t0 = time.perf_counter()
-    if not isinstance(room, Room):
-        raise ValueError(f"room: expected a Room, got {type(room).__name__}")
-    base = room
-    room, removed = _with_extra_solid(base, extra_solid)
-    if not room.is_site(start.site):
-        try:
-            Foothold.on(room, start.fixed, start.site)
-            reason = "start.site: not a site of the room"
-        except ValueError as exc:
-            reason = str(exc).replace("site:", "start.site:", 1)
-        return _result(WalkStatus.INVALID_START, t0, reason, start=start)
-    if not room.is_site(goal.site):
-        try:
-            Foothold.on(room, Fixed.C0X, (*goal.site[:6], 0))
-            reason = "goal.site: not a site of the room"
-        except ValueError as exc:
-            reason = str(exc).replace("site:", "goal.site:", 1)
-        return _result(WalkStatus.INVALID_GOAL, t0, reason, start=start)
-    index = default_index(roadmap)
-    f0 = start.foothold
-    row0 = index.row_of_q(cloud_q(f0, start.q_rad))
-    if row0 is None:
-        return _result(WalkStatus.INVALID_START, t0, f"start.q: the joint vector "
-                       f"{np.round(model.move_from_rad(start.q_rad), 6).tolist()} (move) is "
-                       f"not a milestone", start=start)
-    goal_rows: dict[Fixed, int] = {}
-    if goal.q_rad is not None:
-        for fixed in (Fixed.C0X, Fixed.C3X):
-            r = index.row_of_q(cloud_q(fixed, goal.q_rad))
-            if r is None:
-                return _result(WalkStatus.INVALID_GOAL, t0, f"goal.q: the joint vector "
-                               f"{np.round(model.move_from_rad(goal.q_rad), 6).tolist()} "
-                               f"(move) is not a milestone", start=start)
-            goal_rows[fixed] = r
-    search = _Search(room, roadmap, goal, goal_rows, base, removed)
-    t = search.t
-    fd0 = search.prepare(f0)
-    if not fd0.valid[row0]:
-        boxes = fd0.placement.apply(roadmap.element_boxes[row0])
-        bad = boxes[room.is_solid(boxes)]
-        return _result(WalkStatus.INVALID_START, t0, f"start.q: the start pose meets solid "
-                       f"room boxes {bad.tolist()}", 1, 1, search.clouds_checked, start)
-    h0 = max(walk_heuristic(_site_position(f0.site), search.free_position(f0, int(row0)),
-                            search.goal_pos, t.reach, t.min_duration, t.end_speed, True),
-             float(search.graph_h[search.graph.fid(f0)]) - t.min_duration)
-    if not math.isfinite(h0):
-        return _result(WalkStatus.NO_PATH, t0, "no walk reaches the goal: no chain of "
-                       "footholds joins the start to the goal site, even ignoring collisions",
-                       0, 1, search.clouds_checked, start)
-    capped = math.isfinite(settings.max_cost_s)
-    cap_reason = (f"no walk costs less than max_cost_s={settings.max_cost_s:g} s (a costlier "
-                  f"one may exist)")
-    if h0 >= settings.max_cost_s:
-        return _result(WalkStatus.COST_LIMIT, t0, f"{cap_reason}: the lower bound from the "
-                       f"start is {h0:.1f} s", 0, 1, search.clouds_checked, start)
+    Returns a :class:`WalkResult`; raises ``ValueError`` only for malformed arguments.
+    The same query in slices of time: :class:`WalkQuery`."""
+    out = WalkQuery(room, start, goal, roadmap, settings, cloud_settings, extra_solid).run()
+    assert out is not None
+    return out
 
-    def at_goal_foothold(f: Foothold) -> bool:
-        return goal.matches_site(f.site) and (goal.fixed is None or goal.fixed is f.fixed)
 
-    s0: State = (f0.fixed, f0.site, int(row0))
-    deadline = t0 + settings.max_ms / 1e3
-    budget = settings.max_expansions
-    expanded = 0
-    frontier = None
-    for n, weight in enumerate(settings.weights):
-        last = n == len(settings.weights) - 1
-        cap = budget - expanded if last else min(settings.phase_expansions[n],
-                                                 budget - expanded)
-        out = _astar(search, s0, h0, weight, cap, deadline, settings.max_cost_s,
-                     frontier if settings.resume_phases else None)
-        frontier = out.frontier
-        expanded += out.expanded
-        if not out.limited or time.perf_counter() > deadline or expanded >= budget:
-            break
-    prepared = len(search.cache)
-    if out.limited or out.record is None:
-        status = (WalkStatus.LIMIT_REACHED if out.limited else WalkStatus.COST_LIMIT if capped
-                  else WalkStatus.NO_PATH)
-        reason = (f"stopped after {expanded} states and "
-                  f"{(time.perf_counter() - t0) * 1e3:.0f} ms (max_expansions="
-                  f"{settings.max_expansions}, max_ms={settings.max_ms:g})"
-                  if out.limited else cap_reason if capped else "no walk reaches the goal")
-        return _result(status, t0, reason, expanded, prepared, search.clouds_checked, start)
-    return _build(search, start, goal, out.record, out.cost, out.parent, settings,
-                  cloud_settings, t0, expanded, weight == 1.0)
+class WalkQuery:
+    """One walk query that runs in **slices** of time: :meth:`run` with ``slice_ms`` plans
+    for at most that long and returns ``None`` when the slice ends before the query is
+    decided; the next :meth:`run` goes on where it stopped (the same search: its open and
+    expanded states, its phase, what it prepared), so a supervisor can answer every request
+    within a bound and plan a long walk over several requests. ``settings.max_ms`` and
+    ``max_expansions`` bound the whole query, over all its slices (then
+    ``limit_reached``). :meth:`run` without ``slice_ms`` is :func:`plan_walk`: one slice to
+    the end. The answer, once decided, is kept (:attr:`result`) and the search state
+    dropped. Not thread-safe: one :meth:`run` at a time."""
+
+    def __init__(self, room: Room, start: WalkStart, goal: WalkGoal, roadmap: Roadmap,
+                 settings: WalkSettings = DEFAULT_WALK,
+                 cloud_settings: CloudSettings = DEFAULT_CLOUD,
+                 extra_solid: npt.ArrayLike | Iterable[int] | None = None) -> None:
+        t0 = time.perf_counter()
+        self.settings = settings
+        self.cloud_settings = cloud_settings
+        self.start = start
+        self.goal = goal
+        self.result: WalkResult | None = None
+        """The answer once decided, else ``None``."""
+        self.slices = 0
+        """How many :meth:`run` calls planned so far."""
+        self.expanded = 0
+        """States expanded so far (all slices)."""
+        self._phase = 0
+        self._phase_expanded = 0
+        self._frontier: Any = None
+        self._search: _Search | None = None
+        self._s0: State | None = None
+        self._h0 = 0.0
+        self.result = self._setup(room, start, goal, roadmap, settings, extra_solid, t0)
+        self._spent_s = time.perf_counter() - t0
+        """Wall time planned so far (s), the set-up included."""
+
+    @property
+    def elapsed_ms(self) -> float:
+        """Wall time this query has planned (ms, over all its slices)."""
+        return self._spent_s * 1e3
+
+    def _setup(self, room: Room, start: WalkStart, goal: WalkGoal, roadmap: Roadmap,
+               settings: WalkSettings, extra_solid: npt.ArrayLike | Iterable[int] | None,
+               t0: float) -> WalkResult | None:
+        if not isinstance(room, Room):
+            raise ValueError(f"room: expected a Room, got {type(room).__name__}")
+        base = room
+        room, removed = _with_extra_solid(base, extra_solid)
+        if not room.is_site(start.site):
+            try:
+                Foothold.on(room, start.fixed, start.site)
+                reason = "start.site: not a site of the room"
+            except ValueError as exc:
+                reason = str(exc).replace("site:", "start.site:", 1)
+            return _result(WalkStatus.INVALID_START, t0, reason, start=start)
+        if not room.is_site(goal.site):
+            try:
+                Foothold.on(room, Fixed.C0X, (*goal.site[:6], 0))
+                reason = "goal.site: not a site of the room"
+            except ValueError as exc:
+                reason = str(exc).replace("site:", "goal.site:", 1)
+            return _result(WalkStatus.INVALID_GOAL, t0, reason, start=start)
+        index = default_index(roadmap)
+        f0 = start.foothold
+        row0 = index.row_of_q(cloud_q(f0, start.q_rad))
+        if row0 is None:
+            return _result(WalkStatus.INVALID_START, t0, f"start.q: the joint vector "
+                           f"{np.round(model.move_from_rad(start.q_rad), 6).tolist()} (move) "
+                           f"is not a milestone", start=start)
+        goal_rows: dict[Fixed, int] = {}
+        if goal.q_rad is not None:
+            for fixed in (Fixed.C0X, Fixed.C3X):
+                r = index.row_of_q(cloud_q(fixed, goal.q_rad))
+                if r is None:
+                    return _result(WalkStatus.INVALID_GOAL, t0, f"goal.q: the joint vector "
+                                   f"{np.round(model.move_from_rad(goal.q_rad), 6).tolist()}"
+                                   f" (move) is not a milestone", start=start)
+                goal_rows[fixed] = r
+        search = _Search(room, roadmap, goal, goal_rows, base, removed)
+        t = search.t
+        fd0 = search.prepare(f0)
+        if not fd0.valid[row0]:
+            boxes = fd0.placement.apply(roadmap.element_boxes[row0])
+            bad = boxes[room.is_solid(boxes)]
+            return _result(WalkStatus.INVALID_START, t0, f"start.q: the start pose meets "
+                           f"solid room boxes {bad.tolist()}", 1, 1, search.clouds_checked,
+                           start)
+        h0 = max(walk_heuristic(_site_position(f0.site), search.free_position(f0, int(row0)),
+                                search.goal_pos, t.reach, t.min_duration, t.end_speed, True),
+                 float(search.graph_h[search.graph.fid(f0)]) - t.min_duration)
+        if not math.isfinite(h0):
+            return _result(WalkStatus.NO_PATH, t0, "no walk reaches the goal: no chain of "
+                           "footholds joins the start to the goal site, even ignoring "
+                           "collisions", 0, 1, search.clouds_checked, start)
+        if h0 >= settings.max_cost_s:
+            return _result(WalkStatus.COST_LIMIT, t0, f"{self._cap_reason()}: the lower "
+                           f"bound from the start is {h0:.1f} s", 0, 1,
+                           search.clouds_checked, start)
+        self._search = search
+        self._s0 = (f0.fixed, f0.site, int(row0))
+        self._h0 = h0
+        return None
+
+    def _cap_reason(self) -> str:
+        return (f"no walk costs less than max_cost_s={self.settings.max_cost_s:g} s (a "
+                f"costlier one may exist)")
+
+    def run(self, slice_ms: float | None = None) -> WalkResult | None:
+        """Plan for at most ``slice_ms`` (ms; ``None``: to the end of the query's own
+        budget): the :class:`WalkResult` once decided (the same one on every later call),
+        ``None`` when this slice ended first (call again to go on)."""
+        if slice_ms is not None and not (math.isfinite(slice_ms) and slice_ms > 0):
+            raise ValueError(f"slice_ms: expected a finite number > 0 or None, got "
+                             f"{slice_ms!r}")
+        if self.result is not None:
+            return self.result
+        search, s0 = self._search, self._s0
+        assert search is not None and s0 is not None
+        settings = self.settings
+        t_run = time.perf_counter()
+        t0 = t_run - self._spent_s  # the query's clock: elapsed_ms counts every slice
+        deadline = t0 + settings.max_ms / 1e3
+        stop = deadline if slice_ms is None else min(deadline, t_run + slice_ms / 1e3)
+        budget = settings.max_expansions
+        self.slices += 1
+        out = None
+        weight = settings.weights[0]
+        while True:
+            n = self._phase
+            weight = settings.weights[n]
+            last = n == len(settings.weights) - 1
+            cap = budget if last else min(self.expanded + settings.phase_expansions[n]
+                                          - self._phase_expanded, budget)
+            resume = (self._frontier if settings.resume_phases or self._phase_expanded
+                      else None)
+            out = _astar(search, s0, self._h0, weight, cap - self.expanded, stop,
+                         settings.max_cost_s, resume)
+            self._frontier = out.frontier
+            self.expanded += out.expanded
+            self._phase_expanded += out.expanded
+            now = time.perf_counter()
+            if not out.limited or now > deadline or self.expanded >= budget:
+                break
+            if self.expanded < cap:  # stopped by the slice, not by the phase's budget
+                self._spent_s = now - t0
+                return None
+            if last:
+                break
+            self._phase += 1
+            self._phase_expanded = 0
+        self._search = None
+        self._frontier = None
+        self.result = self._finish(search, out, weight, t0)
+        self._spent_s = time.perf_counter() - t0
+        return self.result
+
+    def _finish(self, search: _Search, out: Any, weight: float, t0: float) -> WalkResult:
+        settings = self.settings
+        expanded = self.expanded
+        prepared = len(search.cache)
+        capped = math.isfinite(settings.max_cost_s)
+        if out.limited or out.record is None:
+            status = (WalkStatus.LIMIT_REACHED if out.limited else WalkStatus.COST_LIMIT
+                      if capped else WalkStatus.NO_PATH)
+            reason = (f"stopped after {expanded} states and "
+                      f"{(time.perf_counter() - t0) * 1e3:.0f} ms (max_expansions="
+                      f"{settings.max_expansions}, max_ms={settings.max_ms:g})"
+                      if out.limited else self._cap_reason() if capped else
+                      "no walk reaches the goal")
+            return _result(status, t0, reason, expanded, prepared, search.clouds_checked,
+                           self.start)
+        return _build(search, self.start, self.goal, out.record, out.cost, out.parent,
+                      settings, self.cloud_settings, t0, expanded, weight == 1.0)
 
 
 __all__ = [
@@ -246,6 +340,7 @@ __all__ = [
     "MoveStep",
     "UnlockStep",
     "WalkGoal",
+    "WalkQuery",
     "WalkResult",
     "WalkSettings",
     "WalkStart",

@@ -19,6 +19,7 @@ from roombots.room.room import Room
 from roombots.room.walk import (
     MoveStep,
     WalkGoal,
+    WalkQuery,
     WalkResult,
     WalkSettings,
     WalkStart,
@@ -199,3 +200,52 @@ def test_phases_resumed_or_restarted_keep_the_weighted_bound(store: Store, name:
                 multi += r.footholds_expanded > 5
         found += best.found
     assert found >= 5 and multi >= 2  # walks, and walks that went past the first phases
+
+
+@pytest.mark.parametrize("name,seed", [("bridge-8x6x4", 11), ("furniture-8x8x4", 12)])
+def test_walk_query_in_slices_decides_as_one_query(store: Store, name: str, seed: int
+                                                   ) -> None:
+    """A query run in slices of 0.3 ms (``WalkQuery.run(slice_ms)``, going on where the last
+    slice stopped) decides as :func:`plan_walk` does in one go: the same status, and a
+    found walk within the last phase's weight of the least cost, verified; the answer is
+    kept once decided, and a long walk takes several slices."""
+    rm = store.roadmap("SRS")
+    room = preset(name)
+    rng = np.random.default_rng(seed)
+    sites = room.sites()
+    optimal = WalkSettings(weights=(1.0,), phase_expansions=(), max_ms=1e9)
+    s = WalkSettings(phase_expansions=(3, 5), max_ms=1e9)
+    found = sliced = cases = 0
+    while (found < 4 or sliced < 2) and cases < 80:
+        cases += 1
+        start = _random_start(room, store, rng)
+        goal = WalkGoal(tuple(sites[rng.integers(len(sites))].tolist()))
+        one = plan_walk(room, start, goal, rm, s, store.cloud_settings)
+        best = plan_walk(room, start, goal, rm, optimal, store.cloud_settings)
+        q = WalkQuery(room, start, goal, rm, s, store.cloud_settings)
+        r = None
+        for _ in range(100_000):
+            r = q.run(slice_ms=0.3)
+            if r is not None:
+                break
+        assert r is not None and q.result is r and q.run(0.3) is r
+        assert r.status == one.status == best.status
+        assert r.footholds_expanded == q.expanded
+        if r.found:
+            assert r.verified
+            assert best.cost_s - 1e-9 <= r.cost_s <= 8.0 * best.cost_s + 1e-9
+            if r.optimal:
+                assert r.cost_s == pytest.approx(best.cost_s)
+        found += r.found
+        sliced += q.slices > 2
+    assert found >= 4 and sliced >= 2
+
+
+def test_walk_query_slice_errors(store: Store) -> None:
+    rm = store.roadmap("SRS")
+    room = preset("wall-5x5x4")
+    start = _random_start(room, store, np.random.default_rng(3))
+    q = WalkQuery(room, start, WalkGoal(tuple(room.sites()[0].tolist())), rm)
+    for bad in (0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="slice_ms: expected a finite number > 0"):
+            q.run(bad)
