@@ -478,6 +478,9 @@ class LiftTargetIn(Strict):
     allow_regrip: bool | None = Field(
         None, description="with {lift, carry?, turn?}: when the robots' footholds cannot do "
         "it, plan it in legs with walks between them (docs/lift.md, 'Lift in legs')")
+    max_stances: Annotated[int, Field(ge=1, le=64)] | None = Field(
+        None, description="with allow_regrip: full plans of stance pairs tried per leg "
+        "(default 8)")
 
     @model_validator(mode="after")
     def _one_kind(self) -> LiftTargetIn:

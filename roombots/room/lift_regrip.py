@@ -102,6 +102,9 @@ class RegripSettings:
     """Sites searched: box centres this far (boxes, horizontally) from a plate connector."""
     max_stances: int = 8
     """Full plans (clouds on) tried per leg."""
+    max_ok_stances: int = 3
+    """The stance search stops at this many ``ok`` pairs; the regrip tries them in order
+    (walks and approaches) until one is reached."""
     min_sites: int = 2
     """Per robot, sites are also tried with :func:`solve_ik` (slower) until this many
     follow the leg."""
@@ -123,6 +126,8 @@ class RegripSettings:
                              f"(0, 1] m, got {self.max_turn_per_leg}, {self.max_carry_per_leg}")
         if not 1 <= self.max_legs <= 64:
             raise ValueError(f"max_legs: expected 1..64, got {self.max_legs}")
+        if not 1 <= self.max_ok_stances <= 64:
+            raise ValueError(f"max_ok_stances: expected 1..64, got {self.max_ok_stances}")
         if not 0 <= self.exact_plate_walks <= 64:
             raise ValueError(f"exact_plate_walks: expected 0..64, got {self.exact_plate_walks}")
 
@@ -314,9 +319,9 @@ def find_stances(room: Room, plate: LargePlate, end_pose: FloatArray, program: s
                 current_fixed: tuple[Fixed, Fixed] = (Fixed.C0X, Fixed.C0X)
                 ) -> list[tuple[LiftRobot, LiftRobot]] | str:
     """Pairs of stances (robots holding the plate at the leg's start) whose full plan
-    (clouds on) is ``ok`` (at most 3), or why none was found. Each stance holds the end
-    :func:`stance_end` says (the one a walk from the robot's current foothold can lock
-    there)."""
+    (clouds on) is ``ok`` (at most ``max_ok_stances``), or why none was found. Each stance
+    holds the end :func:`stance_end` says (the one a walk from the robot's current foothold
+    can lock there)."""
     per_arm: list[list[tuple[float, LiftRobot]]] = []
     for i in range(2):
         found: list[tuple[float, LiftRobot]] = []
@@ -352,7 +357,7 @@ def find_stances(room: Room, plate: LargePlate, end_pose: FloatArray, program: s
         r = plan_lift(room, plate, (ra, rb), program, settings.lift)
         if r.ok:
             ok.append((ra, rb))
-            if len(ok) >= 3:
+            if len(ok) >= settings.max_ok_stances:
                 break
         else:
             last = f"{r.status.value}: {r.reason}"

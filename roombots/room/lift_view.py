@@ -163,6 +163,11 @@ def plan_lift_json(body: dict[str, Any], cloud: CloudSettings = DEFAULT_CLOUD,
     regrip = bool(target.get("allow_regrip", False))
     if regrip and ("program" in target or "poses" in target):
         raise ValueError("target.allow_regrip: expected with {lift, carry?, turn?} only")
+    max_stances = target.get("max_stances")
+    if max_stances is not None and (not regrip or isinstance(max_stances, bool) or not
+                                    isinstance(max_stances, int) or not 1 <= max_stances <= 64):
+        raise ValueError(f"target.max_stances: expected 1..64 with allow_regrip: true, got "
+                         f"{max_stances!r}")
     h = carry = turn = None
     if "program" in target:
         program = str(target["program"])
@@ -193,5 +198,6 @@ def plan_lift_json(body: dict[str, Any], cloud: CloudSettings = DEFAULT_CLOUD,
         (0.0, 0.0) if carry is None else (float(carry[0]), float(carry[1])),
         0.0 if turn is None else float(turn),
         None if roadmap is None else roadmap(conn),
-        replace(DEFAULT_REGRIP, lift=settings))
+        replace(DEFAULT_REGRIP, lift=settings) if max_stances is None else
+        replace(DEFAULT_REGRIP, lift=settings, max_stances=max_stances))
     return regrip_result_to_dict(reg, units)

@@ -153,3 +153,23 @@ def test_allow_regrip_plans_legs_with_a_planned_departure_and_approach(
             assert np.allclose(approach[-1], leg["trajectory"]["q"][0][i], atol=1e-8)
             assert w["back"]["retreat_m"] is not None and w["approach"]["cloud"]
         assert leg["phases"][0]["name"] == "approach"
+
+
+def test_allow_regrip_grips_a_leg_from_new_sites_after_walks(walk_client: httpx.Client) -> None:
+    """+30° in legs of 15° with 24 stance pairs per leg (``target.max_stances``): leg 2 is
+    gripped from other boxes than the robots started on, reached by walks next to the lying
+    plate (its slab checked exactly); ``max_stances`` without ``allow_regrip`` is a 422."""
+    r = walk_client.post("/v1/lifts", json=body({"lift": 0.1, "turn": math.radians(30),
+                                                 "allow_regrip": True, "max_stances": 24}))
+    assert r.status_code == 200, r.text[:300]
+    out = r.json()
+    assert out["status"] == "ok", out["reason"]
+    assert len(out["legs"]) == 2 and out["max_constraint_error"]["position_m"] <= 1e-3
+    start = [s["site"][:3] for s in body({})["robots"]]  # type: ignore[index]
+    sites = [rb["site"][:3] for rb in out["legs"][1]["robots"]]
+    assert sites[0] != start[0] and sites[1] != start[1]
+    walks = [w for g in out["regrips"] for w in g["robots"] if g["before_leg"] == 2]
+    assert len(walks) == 2 and all(w["walk"] and w["walk"]["steps"] for w in walks)
+    assert [w["foothold"]["site"][:3] for w in walks] == sites
+    r = walk_client.post("/v1/lifts", json=body({"lift": 0.1, "max_stances": 24}))
+    assert r.status_code == 422 and "target.max_stances" in r.text
