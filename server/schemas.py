@@ -481,6 +481,12 @@ class LiftTargetIn(Strict):
     max_stances: Annotated[int, Field(ge=1, le=64)] | None = Field(
         None, description="with allow_regrip: full plans of stance pairs tried per leg "
         "(default 8)")
+    carry_step: Annotated[float, Field(gt=0, le=0.06, allow_inf_nan=False)] | None = Field(
+        None, description="with allow_regrip: carry legs of exactly this length (m; the "
+        "remainder last), e.g. 0.055 (half a box); default: equal legs of at most 5 cm")
+    walk_filter: bool | None = Field(
+        None, description="with allow_regrip: skip stance pairs no walk reaches before "
+        "planning them in full")
 
     @model_validator(mode="after")
     def _one_kind(self) -> LiftTargetIn:

@@ -370,8 +370,8 @@ def move_samples(steps: FloatArray, settings: LiftSettings) -> FloatArray:
 
 def roadmap_moves(room: Room, roadmap: Roadmap, foothold: Foothold, q_from: FloatArray,
                   goals: Sequence[FloatArray], solid: IntArray, settings: LiftSettings,
-                  plate: LargePlate | None = None, connect: ConnectSettings = DEFAULT_CONNECT
-                  ) -> tuple[FloatArray, int] | str:
+                  plate: LargePlate | None = None, connect: ConnectSettings = DEFAULT_CONNECT,
+                  exact_milestones: bool = False) -> tuple[FloatArray, int] | str:
     """The milestone planner in one foothold: the quickest roadmap path (edge durations) from
     the milestone ``q_from`` to the nearest of ``goals`` (milestones), the room with
     ``solid`` (M, 3) solid as well, in the foothold's cloud frame.
@@ -383,7 +383,10 @@ def roadmap_moves(room: Room, roadmap: Roadmap, foothold: Foothold, q_from: Floa
     the bottom row lies in the slab), edges whose cloud misses the plate's boxes are taken as
     the bitsets say (:func:`~roombots.planning.planner.free_edges`), and the others are
     checked against the slab exactly when the search first relaxes them
-    (:func:`plate_gaps` on the servo samples, subdivided, the motion bound taken off).
+    (:func:`plate_gaps` on the servo samples, subdivided, the motion bound taken off). With
+    ``exact_milestones`` a milestone with an element in a plate box is entered too when its
+    body clears the slab (:func:`plate_gaps` > 0; e.g. an element on the floor in a box the
+    plate only partly covers, beside the plate).
     Returns the joint path (K, 6) (rad, from ``q_from``) and which goal, or why none."""
     index = default_index(roadmap)
     start = index.row_of_q(np.ascontiguousarray(cloud_q(foothold, q_from)))
@@ -409,6 +412,8 @@ def roadmap_moves(room: Room, roadmap: Roadmap, foothold: Foothold, q_from: Floa
     usable = free_edges(roadmap, occ_free)
     clear = free_edges(roadmap, occ_plate)
     valid = valid_milestones(roadmap, occ_plate)
+    valid_free = valid_milestones(roadmap, occ_free) if exact_milestones else valid
+    milestone_clear: dict[int, bool] = {}
     goal_of = {int(r): j for j, r in enumerate(rows) if r is not None}
     if not goal_of:
         return "no goal is a milestone"
@@ -436,8 +441,14 @@ def roadmap_moves(room: Room, roadmap: Roadmap, foothold: Foothold, q_from: Floa
             return cloud_q(foothold, steps), j
         for e in order[offsets[u]:offsets[u + 1]]:
             v = int(roadmap.dst[e])
-            if v in done or not usable[e] or not valid[v]:
+            if v in done or not usable[e] or not valid_free[v]:
                 continue
+            if not valid[v]:
+                if v not in milestone_clear:
+                    qv = cloud_q(foothold, roadmap.q_rad[v])
+                    milestone_clear[v] = bool(plate_gaps(plate, arm, qv[None])[0] > 0)
+                if not milestone_clear[v]:
+                    continue
             nd = d + float(roadmap.duration[e])
             if nd >= dist.get(v, math.inf):
                 continue

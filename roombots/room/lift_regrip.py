@@ -39,11 +39,12 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from roombots import model
 from roombots.clouds.api import compute_clouds
 from roombots.model.constants import BOX, FloatArray, IntArray
 from roombots.model.motion import simulate_moves
@@ -65,6 +66,8 @@ from roombots.room.lift_connect import (
     DEPART,
     ConnectSettings,
     GripConnection,
+    _bad_boxes,
+    _moves,
     _subdivided,
     connect_grips,
     move_samples,
@@ -95,6 +98,11 @@ class RegripSettings:
     max_carry_per_leg: float = 0.05
     """Largest carry of one leg (m)."""
     max_legs: int = 16
+    carry_step: float | None = None
+    """When set (m, at most ``max_carry_per_leg``): carry legs of exactly this length, the
+    remainder in the last one, instead of equal shares (e.g. ``BOX / 2``: every second leg
+    starts with the plate a whole box further, where the stances of two legs before, shifted
+    by a box, fit again)."""
     heights: tuple[float, ...] = (0.1, 0.05)
     """Lift heights tried (after the task's own) when a leg fails at the task's height."""
     reach_min: float = 1.0
@@ -102,6 +110,10 @@ class RegripSettings:
     """Sites searched: box centres this far (boxes, horizontally) from a plate connector."""
     max_stances: int = 8
     """Full plans (clouds on) tried per leg."""
+    walk_filter: bool = False
+    """Before a pair of stances is planned in full, ask whether a walk reaches each stance
+    (from the I shape on the robot's foothold, the lying plate exact and the other robot
+    solid, :func:`plan_walk_near_plate`; cached per leg) and skip the pair if not."""
     max_ok_stances: int = 3
     """The stance search stops at this many ``ok`` pairs; the regrip tries them in order
     (walks and approaches) until one is reached."""
@@ -124,6 +136,10 @@ class RegripSettings:
         if not (0 < self.max_turn_per_leg <= math.pi and 0 < self.max_carry_per_leg <= 1):
             raise ValueError("max_turn_per_leg / max_carry_per_leg: expected (0, π] rad and "
                              f"(0, 1] m, got {self.max_turn_per_leg}, {self.max_carry_per_leg}")
+        if self.carry_step is not None and not (
+                0 < self.carry_step <= self.max_carry_per_leg):
+            raise ValueError(f"carry_step: expected (0, max_carry_per_leg = "
+                             f"{self.max_carry_per_leg}] m, got {self.carry_step}")
         if not 1 <= self.max_legs <= 64:
             raise ValueError(f"max_legs: expected 1..64, got {self.max_legs}")
         if not 1 <= self.max_ok_stances <= 64:
@@ -194,18 +210,24 @@ class RegripResult:
 def split_task(carry: tuple[float, float], turn: float, settings: RegripSettings
                ) -> list[tuple[FloatArray, float]]:
     """The legs' (carry (2,), turn) shares: first the turn in equal legs of at most
-    ``max_turn_per_leg``, then the carry in equal legs of at most ``max_carry_per_leg`` (a
+    ``max_turn_per_leg``, then the carry in equal legs of at most ``max_carry_per_leg`` (or
+    legs of ``carry_step``, the remainder last) (a
     carry is done once the plate is turned, so that a carry across the robots' axis at the
     end stays across it; at least one leg)."""
     c = np.asarray(carry, dtype=np.float64)
+    length = float(np.linalg.norm(c))
+    step = settings.carry_step or settings.max_carry_per_leg
     n_t = math.ceil(abs(turn) / settings.max_turn_per_leg - 1e-9) if turn else 0
-    n_c = math.ceil(float(np.linalg.norm(c)) / settings.max_carry_per_leg - 1e-9) \
-        if np.abs(c).max() > 0 else 0
+    n_c = math.ceil(length / step - 1e-9) if np.abs(c).max() > 0 else 0
     if n_t + n_c > settings.max_legs:
         raise ValueError(f"target: expected at most max_legs = {settings.max_legs} legs, the "
                          f"carry and turn need {n_t + n_c}")
     out: list[tuple[FloatArray, float]] = [(np.zeros(2), turn / n_t) for _ in range(n_t)]
-    out += [(c / n_c, 0.0) for _ in range(n_c)]
+    if settings.carry_step is None:
+        out += [(c / n_c, 0.0) for _ in range(n_c)]
+    else:
+        unit = c / max(length, 1e-300)
+        out += [(unit * min(step, length - k * step), 0.0) for k in range(n_c)]
     return out or [(np.zeros(2), 0.0)]
 
 
@@ -316,12 +338,15 @@ def find_stances(room: Room, plate: LargePlate, end_pose: FloatArray, program: s
                 settings: RegripSettings,
                 avoid: tuple[set[tuple[int, int]], set[tuple[int, int]]] = (set(), set()),
                 current_sites: tuple[tuple[int, ...], tuple[int, ...]] = ((), ()),
-                current_fixed: tuple[Fixed, Fixed] = (Fixed.C0X, Fixed.C0X)
+                current_fixed: tuple[Fixed, Fixed] = (Fixed.C0X, Fixed.C0X),
+                reaches: Callable[[int, Foothold], bool] | None = None
                 ) -> list[tuple[LiftRobot, LiftRobot]] | str:
     """Pairs of stances (robots holding the plate at the leg's start) whose full plan
     (clouds on) is ``ok`` (at most ``max_ok_stances``), or why none was found. Each stance
     holds the end :func:`stance_end` says (the one a walk from the robot's current foothold
-    can lock there)."""
+    can lock there). With ``reaches`` (robot, foothold) -> whether a walk gets it there,
+    pairs with a stance no walk reaches are skipped before their full plan (they do not
+    count against ``max_stances``)."""
     per_arm: list[list[tuple[float, LiftRobot]]] = []
     for i in range(2):
         found: list[tuple[float, LiftRobot]] = []
@@ -350,10 +375,18 @@ def find_stances(room: Room, plate: LargePlate, end_pose: FloatArray, program: s
                     for ib, b in enumerate(per_arm[1])), key=lambda p: p[0])
     last = "no pair of stances tried"
     ok: list[tuple[LiftRobot, LiftRobot]] = []
-    for _s, ia, ib in pairs[:settings.max_stances]:
+    tried = skipped = 0
+    for _s, ia, ib in pairs if reaches else pairs[:settings.max_stances]:
         ra, rb = per_arm[0][ia][1], per_arm[1][ib][1]
         if ra.foothold.site[:2] == rb.foothold.site[:2]:
             continue
+        if reaches is not None:
+            if tried >= settings.max_stances:
+                break
+            if not (reaches(0, ra.foothold) and reaches(1, rb.foothold)):
+                skipped += 1
+                continue
+            tried += 1
         r = plan_lift(room, plate, (ra, rb), program, settings.lift)
         if r.ok:
             ok.append((ra, rb))
@@ -363,6 +396,9 @@ def find_stances(room: Room, plate: LargePlate, end_pose: FloatArray, program: s
             last = f"{r.status.value}: {r.reason}"
     if ok:
         return ok
+    if reaches is not None:
+        return (f"no pair of stances works ({tried} tried, {skipped} skipped: a stance no "
+                f"walk reaches; last: {last})")
     return f"no pair of stances works ({min(len(pairs), settings.max_stances)} tried; " \
            f"last: {last})"
 
@@ -452,6 +488,30 @@ def plan_walk_near_plate(room: Room, start: WalkStart, goal: WalkGoal, roadmap: 
             break
         solid |= new
     return first, settings.exact_plate_walks + 1
+
+
+def _walk_reach(room: Room, roadmap: Roadmap, plate: LargePlate,
+                current: tuple[LiftRobot, LiftRobot], q_now: tuple[FloatArray, FloatArray],
+                settings: RegripSettings) -> Callable[[int, Foothold], bool]:
+    """Whether robot ``i`` can walk from its foothold (starting at the I shape) to a
+    foothold, next to the lying plate with the other robot solid where it stands now
+    (cached): the stance filter of :attr:`RegripSettings.walk_filter`."""
+    cache: dict[tuple[int, Foothold], bool] = {}
+    bodies = [body_boxes(current[i].foothold, q_now[i], settings.lift) for i in range(2)]
+
+    def reaches(i: int, foot: Foothold) -> bool:
+        here = current[i].foothold
+        if foot == here:
+            return True
+        if (i, foot) not in cache:
+            walk, _n = plan_walk_near_plate(
+                room, WalkStart(here.fixed, here.site, np.zeros(6)),
+                WalkGoal(tuple(foot.site), foot.fixed), roadmap, plate, bodies[1 - i],
+                settings)
+            cache[(i, foot)] = walk.found
+        return cache[(i, foot)]
+
+    return reaches
 
 
 # --- The planner ----------------------------------------------------------------------------
@@ -586,6 +646,16 @@ def _arrive(room: Room, roadmap: Roadmap, i: int, foothold: Foothold, q: FloatAr
             else:
                 link = roadmap_moves(room, roadmap, foot, w.q, [a.milestone for a in apps],
                                      other, settings.lift, plate, settings.connect)
+                if isinstance(link, str) and settings.exact_plate_walks:
+                    link = roadmap_moves(room, roadmap, foot, w.q,
+                                         [a.milestone for a in apps], other, settings.lift,
+                                         plate, settings.connect, exact_milestones=True)
+                if isinstance(link, str) and settings.exact_plate_walks:
+                    got = _undock_link(room, roadmap, foot, w.q, [a.milestone for a in apps],
+                                       plate, other, settings)
+                    if got is not None:
+                        samples, m_cloud, j = got
+                        return w, foot, samples, m_cloud, apps[j]
                 if not isinstance(link, str):
                     moves, j = link
                     samples, m_cloud = _roadmap_samples(foot, moves, settings.lift)
@@ -638,6 +708,52 @@ def _walk_to(room: Room, roadmap: Roadmap, robot: int, foothold: Foothold, q: Fl
                              np.asarray(walk.final_q_rad, dtype=np.float64))
         why = f"{walk.status.value}{': ' + walk.reason if walk.reason else ''}"
     return f"robot {robot}: no walk to site {list(target.site)} ({why})"
+
+
+def _undock_link(room: Room, roadmap: Roadmap, foot: Foothold, q_docked: FloatArray,
+                 goals: list[FloatArray], plate: LargePlate, other: IntArray,
+                 settings: RegripSettings) -> tuple[FloatArray, IntArray, int] | None:
+    """When the milestone planner finds no free roadmap edge out of the walk's docking pose
+    (the end just unlocked rests on its site, and every cloud of a move lifting it off takes
+    the site's solid box: clouds are conservative by 2 mm, and the end is flush on it): the
+    roadmap edges out of the docking milestone with that one box exempt, each checked
+    against the rest of the room, the other robot, self-collision and the plate's slab
+    exactly, then the milestone planner (milestones beside the plate checked exactly) from
+    the edge's end to one of ``goals``. Returns the servo samples (S, 6) from the docking
+    pose, their room cloud and which goal, or ``None``."""
+    index = default_index(roadmap)
+    q0 = np.asarray(q_docked, dtype=np.float64)
+    start = index.row_of_q(np.ascontiguousarray(cloud_q(foot, q0)))
+    if start is None:
+        return None
+    arm = L.Arm(foot, settings.lift.connection)
+    frame = arm.frames(q0[None])[0][0]
+    site_box = tuple(np.round((frame[:3, 3] + frame[:3, 0] * BOX / 2) / BOX).astype(int))
+    taken = {tuple(b) for b in np.asarray(other).reshape(-1, 3).tolist()}
+    margin = 2 * BOX * settings.connect.clearance_step
+    edges = np.nonzero(roadmap.src == start)[0]
+    for e in edges[np.argsort(roadmap.duration[edges], kind="stable")]:
+        q1 = q0 + model.wrap_angle(cloud_q(foot, roadmap.q_rad[int(roadmap.dst[e])]) - q0)
+        samples, clouds, clean = _moves(foot, np.stack([q0, q1]), settings.lift)
+        if not all(clean):
+            continue
+        cloud = np.unique(np.concatenate(clouds), axis=0)
+        rest = np.array([b for b in cloud.tolist() if tuple(b) != site_box],
+                        dtype=np.int64).reshape(-1, 3)
+        if _bad_boxes(room, rest, taken):
+            continue
+        dense = _subdivided(samples, settings.connect.clearance_step)
+        if (plate_gaps(plate, arm, dense) - margin).min() <= 0:
+            continue
+        link = roadmap_moves(room, roadmap, foot, q1, goals, other, settings.lift, plate,
+                             settings.connect, exact_milestones=True)
+        if isinstance(link, str):
+            continue
+        steps, j = link
+        more, m_cloud = _roadmap_samples(foot, steps, settings.lift)
+        return (np.concatenate([samples, more[1:]]),
+                np.unique(np.concatenate([rest, m_cloud]), axis=0), j)
+    return None
 
 
 def _roadmap_samples(foothold: Foothold, path: FloatArray, settings: LiftSettings
@@ -724,11 +840,13 @@ def plan_regrip_lift(
                             "of the plate (they cannot walk)")
                     continue
             seeds = [np.asarray(r.q, dtype=np.float64) for r in current]
+            reach = (_walk_reach(room, roadmap, leg_plate, current, q_now, settings)
+                     if settings.walk_filter else None)
             found = find_stances(room, leg_plate, poses[k + 1], program, connectors, seeds,
                                  settings, current_sites=(current[0].foothold.site,
                                                           current[1].foothold.site),
                                  current_fixed=(current[0].foothold.fixed,
-                                                current[1].foothold.fixed))
+                                                current[1].foothold.fixed), reaches=reach)
             if isinstance(found, str):
                 why = f"leg {k + 1} (lift {h:g}): {found}"
                 continue

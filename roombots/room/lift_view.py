@@ -163,11 +163,28 @@ def plan_lift_json(body: dict[str, Any], cloud: CloudSettings = DEFAULT_CLOUD,
     regrip = bool(target.get("allow_regrip", False))
     if regrip and ("program" in target or "poses" in target):
         raise ValueError("target.allow_regrip: expected with {lift, carry?, turn?} only")
+    options: dict[str, Any] = {}
     max_stances = target.get("max_stances")
-    if max_stances is not None and (not regrip or isinstance(max_stances, bool) or not
-                                    isinstance(max_stances, int) or not 1 <= max_stances <= 64):
-        raise ValueError(f"target.max_stances: expected 1..64 with allow_regrip: true, got "
-                         f"{max_stances!r}")
+    if max_stances is not None:
+        if not regrip or isinstance(max_stances, bool) or not isinstance(max_stances, int) \
+                or not 1 <= max_stances <= 64:
+            raise ValueError(f"target.max_stances: expected 1..64 with allow_regrip: true, "
+                             f"got {max_stances!r}")
+        options["max_stances"] = max_stances
+    carry_step = target.get("carry_step")
+    if carry_step is not None:
+        if not regrip or isinstance(carry_step, bool) or not isinstance(
+                carry_step, int | float) or not 0 < carry_step <= 0.06:
+            raise ValueError(f"target.carry_step: expected (0, 0.06] m with allow_regrip: "
+                             f"true, got {carry_step!r}")
+        options["carry_step"] = float(carry_step)
+        options["max_carry_per_leg"] = max(DEFAULT_REGRIP.max_carry_per_leg, float(carry_step))
+    walk_filter = target.get("walk_filter")
+    if walk_filter is not None:
+        if not regrip or not isinstance(walk_filter, bool):
+            raise ValueError(f"target.walk_filter: expected true or false with allow_regrip: "
+                             f"true, got {walk_filter!r}")
+        options["walk_filter"] = walk_filter
     h = carry = turn = None
     if "program" in target:
         program = str(target["program"])
@@ -198,6 +215,5 @@ def plan_lift_json(body: dict[str, Any], cloud: CloudSettings = DEFAULT_CLOUD,
         (0.0, 0.0) if carry is None else (float(carry[0]), float(carry[1])),
         0.0 if turn is None else float(turn),
         None if roadmap is None else roadmap(conn),
-        replace(DEFAULT_REGRIP, lift=settings) if max_stances is None else
-        replace(DEFAULT_REGRIP, lift=settings, max_stances=max_stances))
+        replace(DEFAULT_REGRIP, lift=settings, **options))
     return regrip_result_to_dict(reg, units)

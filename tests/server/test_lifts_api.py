@@ -171,5 +171,11 @@ def test_allow_regrip_grips_a_leg_from_new_sites_after_walks(walk_client: httpx.
     walks = [w for g in out["regrips"] for w in g["robots"] if g["before_leg"] == 2]
     assert len(walks) == 2 and all(w["walk"] and w["walk"]["steps"] for w in walks)
     assert [w["foothold"]["site"][:3] for w in walks] == sites
-    r = walk_client.post("/v1/lifts", json=body({"lift": 0.1, "max_stances": 24}))
-    assert r.status_code == 422 and "target.max_stances" in r.text
+    for extra, field in [({"max_stances": 24}, "target.max_stances"),
+                         ({"carry_step": 0.055}, "target.carry_step"),
+                         ({"walk_filter": True}, "target.walk_filter")]:
+        r = walk_client.post("/v1/lifts", json=body({"lift": 0.1, **extra}))
+        assert r.status_code == 422 and field in r.text, (field, r.text[:200])
+    r = walk_client.post("/v1/lifts", json=body({"lift": 0.1, "allow_regrip": True,
+                                                 "carry_step": 0.07}))
+    assert r.status_code == 422 and "carry_step" in r.text
