@@ -720,7 +720,8 @@ def _undock_link(room: Room, roadmap: Roadmap, foot: Foothold, q_docked: FloatAr
     against the rest of the room, the other robot, self-collision and the plate's slab
     exactly, then the milestone planner (milestones beside the plate checked exactly) from
     the edge's end to one of ``goals``. Returns the servo samples (S, 6) from the docking
-    pose, their room cloud and which goal, or ``None``."""
+    pose, their room cloud (without the released end's site box) and which goal, or
+    ``None``."""
     index = default_index(roadmap)
     q0 = np.asarray(q_docked, dtype=np.float64)
     start = index.row_of_q(np.ascontiguousarray(cloud_q(foot, q0)))

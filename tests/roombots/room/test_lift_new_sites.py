@@ -9,19 +9,25 @@ from functools import lru_cache
 import numpy as np
 import pytest
 
+from roombots import model
 from roombots.planning.roadmap import Roadmap
-from roombots.room.footholds import Fixed
-from roombots.room.lift_plate import turn_about_z
+from roombots.room import builders
+from roombots.room.footholds import Fixed, Foothold
+from roombots.room.lift_chain import Arm
+from roombots.room.lift_connect import _subdivided, plate_gaps, roadmap_moves
+from roombots.room.lift_plate import LargePlate, turn_about_z
 from roombots.room.lift_regrip import (
     DEFAULT_REGRIP,
     RegripResult,
     RegripSettings,
+    _undock_link,
     plan_regrip_lift,
     plan_walk_near_plate,
     plate_at_pose,
     walk_plate_gap,
 )
 from roombots.room.lift_view import regrip_result_to_dict
+from roombots.room.room import Room
 from roombots.room.walk import LockStep, WalkGoal, WalkStart, plan_walk
 
 from .test_lift import PLATE, ROOM, robots
@@ -97,3 +103,35 @@ def test_a_leg_gripped_from_new_sites_after_walks(roadmap: Roadmap) -> None:
     assert view["status"] == "ok" and len(view["legs"]) == 2  # type: ignore[arg-type]
     assert view["legs"][1]["robots"][0]["site"] == list(second.robots[0].foothold.site)  # type: ignore[index]
     assert "walks" in res.program and "# leg 2\n" in res.program
+
+
+def test_out_of_a_walks_docking_pose_beside_the_plate(roadmap: Roadmap) -> None:
+    """A one-lock walk along the long edge of a plate turned 90° ends as a U with both ends
+    on the floor: every roadmap edge out of it takes the floor box under the end just
+    released (conservative clouds, flush contact), so the milestone planner reaches nothing;
+    with that box exempt on the first edge it goes on to the I shape, clear of the slab."""
+    room = builders.floor(Room.empty((15, 11, 6)))
+    plate = LargePlate((0.44, 0.22, 0.0016), (8.0, 5, 1), 0, math.pi / 2)
+    walk, _n = plan_walk_near_plate(room, WalkStart(Fixed.C0X, (7, 2, 1, 0, 0, -1, 3),
+                                                    np.zeros(6)),
+                                    WalkGoal((8, 2, 1, 0, 0, -1, 1), Fixed.C3X), roadmap,
+                                    plate, NO_BOXES, DEFAULT_REGRIP)
+    assert walk.found and walk.final_q_rad is not None
+    foot = Foothold(Fixed.C3X, (8, 2, 1, 0, 0, -1, 1))
+    docked = np.asarray(walk.final_q_rad)
+    for exact in (False, True):
+        why = roadmap_moves(room, roadmap, foot, docked, [np.zeros(6)], NO_BOXES,
+                            DEFAULT_REGRIP.lift, plate, DEFAULT_REGRIP.connect,
+                            exact_milestones=exact)
+        assert isinstance(why, str) and "1 milestones reached" in why
+    got = _undock_link(room, roadmap, foot, docked, [np.zeros(6)], plate, NO_BOXES,
+                       DEFAULT_REGRIP)
+    assert got is not None
+    samples, cloud, j = got
+    assert j == 0 and np.allclose(samples[0], docked)
+    assert np.abs(model.wrap_angle(samples[-1])).max() < 1e-9  # the I shape
+    # its cloud (the released end's floor box left out) takes no solid box
+    assert len(cloud) and not (room.is_solid(cloud) | ~room.contains(cloud)).any()
+    gaps = plate_gaps(plate, Arm(foot, DEFAULT_REGRIP.lift.connection),
+                      _subdivided(samples, DEFAULT_REGRIP.connect.clearance_step))
+    assert gaps.min() > 0
