@@ -84,7 +84,7 @@ from roombots.room.footholds import (
     cloud_q,
 )
 from roombots.room.room import Room
-from roombots.room.walk_build import _build
+from roombots.room.walk_build import BuildPaused, _build
 from roombots.room.walk_program import (
     run_walk_program,
     shell_boxes,
@@ -183,6 +183,7 @@ class WalkQuery:
         self._phase_expanded = 0
         self._frontier: Any = None
         self._search: _Search | None = None
+        self._decided: tuple[Any, float] | None = None  # the search's walk, to build
         self._s0: State | None = None
         self._h0 = 0.0
         self.result = self._setup(room, start, goal, roadmap, settings, extra_solid, t0)
@@ -252,7 +253,7 @@ class WalkQuery:
                            f"bound from the start is {h0:.1f} s", 0, 1,
                            search.clouds_checked, start)
         self._search = search
-        self._s0 = (f0.fixed, f0.site, int(row0))
+        self._s0 = (f0.fixed.value, f0.site, int(row0))
         self._h0 = h0
         return None
 
@@ -278,6 +279,8 @@ class WalkQuery:
         stop = deadline if slice_ms is None else min(deadline, t_run + slice_ms / 1e3)
         budget = settings.max_expansions
         self.slices += 1
+        if self._decided is not None:  # the search has its walk: go on building it
+            return self._end(search, *self._decided, t0, None if slice_ms is None else stop)
         out = None
         weight = settings.weights[0]
         while True:
@@ -303,13 +306,26 @@ class WalkQuery:
                 break
             self._phase += 1
             self._phase_expanded = 0
-        self._search = None
         self._frontier = None
-        self.result = self._finish(search, out, weight, t0)
+        return self._end(search, out, weight, t0, None if slice_ms is None else stop)
+
+    def _end(self, search: _Search, out: Any, weight: float, t0: float,
+             stop: float | None) -> WalkResult | None:
+        """The search decided: its result (a found walk built, or ``None`` when the slice
+        ended before its approaches were planned: the next slice goes on building)."""
+        try:
+            self.result = self._finish(search, out, weight, t0, stop)
+        except BuildPaused:
+            self._decided = (out, weight)
+            self._spent_s = time.perf_counter() - t0
+            return None
+        self._search = None
+        self._decided = None
         self._spent_s = time.perf_counter() - t0
         return self.result
 
-    def _finish(self, search: _Search, out: Any, weight: float, t0: float) -> WalkResult:
+    def _finish(self, search: _Search, out: Any, weight: float, t0: float,
+                stop: float | None = None) -> WalkResult:
         settings = self.settings
         expanded = self.expanded
         prepared = len(search.cache)
@@ -325,7 +341,7 @@ class WalkQuery:
             return _result(status, t0, reason, expanded, prepared, search.clouds_checked,
                            self.start)
         return _build(search, self.start, self.goal, out.record, out.cost, out.parent,
-                      settings, self.cloud_settings, t0, expanded, weight == 1.0)
+                      settings, self.cloud_settings, t0, expanded, weight == 1.0, stop)
 
 
 __all__ = [

@@ -34,6 +34,7 @@ from roombots.room.walk_program import (
     verify_walk,
 )
 from roombots.room.walk_search import (
+    FIXED_OF,
     State,
     _Search,
 )
@@ -55,6 +56,27 @@ from roombots.room.walk_types import (
 
 _APPROACH_CACHE: dict[tuple[Any, ...], tuple[str, FloatArray, list[Any]]] = {}
 _APPROACH_CACHE_MAX: Final = 4096
+
+
+APPROACH_MARGIN_S: Final = 0.012
+"""A build with a deadline plans a docking approach only with this much time left (s): a
+direct one takes ~3 ms, a virtual-connector one 10 ms (p50) to 50 ms."""
+
+
+class BuildPaused(Exception):
+    """:func:`_build` reached its deadline before an approach not planned yet: nothing is
+    lost (the approaches planned so far are cached); build again to go on."""
+
+
+def _approach_known(conn: Connection, backward: bool, a_move: IntArray, b_move: IntArray,
+                    cloud_settings: CloudSettings) -> bool:
+    return (conn, backward, tuple(a_move.tolist()), tuple(b_move.tolist()),
+            cloud_settings) in _APPROACH_CACHE
+
+
+def clear_approach_cache() -> None:
+    """Forget the docking approaches planned so far (benchmarks that start cold)."""
+    _APPROACH_CACHE.clear()
 
 
 def _approach(conn: Connection, backward: bool, a_move: IntArray, b_move: IntArray,
@@ -106,7 +128,11 @@ def _build(search: _Search, start: WalkStart, goal: WalkGoal,
            record: tuple[State, int, str], cost: float,
            parent: dict[State, tuple[State, int] | None], settings: WalkSettings,
            cloud_settings: CloudSettings, t0: float, expanded: int,
-           optimal: bool) -> WalkResult:
+           optimal: bool, deadline: float | None = None) -> WalkResult:
+    """The walk of the search's answer (``record``, ``parent``) as steps and a program,
+    verified. ``deadline`` (``time.perf_counter()`` seconds): :class:`BuildPaused` when less
+    than :data:`APPROACH_MARGIN_S` is left before a docking approach not planned yet, once
+    this call has planned one (each planned one is cached: the next call goes on)."""
     rm, t, room = search.rm, search.t, search.room
     conn = rm.connection
     final_state, final_row, how = record
@@ -135,8 +161,10 @@ def _build(search: _Search, start: WalkStart, goal: WalkGoal,
         lines += ["# the robot is held at C3X: make the runner's root C3X (no-ops for it)",
                   "lock 1 C3X", "unlock 0 C0X"]
     duration = 0.0
+    planned_here = False  # an approach planned by this call
     for state, row, kind in segments:
-        fixed, site, m = state
+        fixed_name, site, m = state
+        fixed = FIXED_OF[fixed_name]
         f = Foothold(fixed, site)
         fd = search.prepare(f)
         p = fd.placement
@@ -161,8 +189,14 @@ def _build(search: _Search, start: WalkStart, goal: WalkGoal,
         if lock_follows and len(edges):
             approach = "direct_fallback"
             if settings.approach:
-                used, wp, acl = _approach(conn, backward, np.rint(q_path_move[-2]).astype(
-                    np.int64), np.rint(q_path_move[-1]).astype(np.int64), cloud_settings)
+                a_move = np.rint(q_path_move[-2]).astype(np.int64)
+                b_move = np.rint(q_path_move[-1]).astype(np.int64)
+                known = _approach_known(conn, backward, a_move, b_move, cloud_settings)
+                if deadline is not None and not known and planned_here and \
+                        time.perf_counter() + APPROACH_MARGIN_S > deadline:
+                    raise BuildPaused  # (one approach per build at least: it goes on)
+                planned_here = planned_here or not known
+                used, wp, acl = _approach(conn, backward, a_move, b_move, cloud_settings)
                 search.clouds_checked += len(acl)
                 if used == "direct":  # the rule goes direct: the roadmap's edge, checked
                     approach = used

@@ -143,7 +143,10 @@ class _FootholdBase:
     dock_rows: IntArray  # (D,) docking milestones (cloud-frame rows)
     dock_sites: IntArray  # (D, 7) the room site each one's free connector is on
     dock_fid: IntArray  # (D,) the foothold id (relaxed graph) after lock + unlock
-    dock_states: list[tuple[Fixed, Site, int]]  # (D,) the state after lock + unlock
+    dock_site_keys: list[Site]  # (D,) the docking sites as tuples, and ...
+    dock_rev: list[int]  # (D,) ... the milestone after lock + unlock: the state after it is
+    # (fixed.other, site, rev), made when pushed (integers only here: no objects for the
+    # garbage collector to scan in the long-lived cache)
     dock_pos: FloatArray  # (D, 3) the docking sites' origins (m)
 
 
@@ -158,7 +161,9 @@ class _FootholdData:
     valid: BoolArray  # (M,)
     dock_rows: IntArray  # (D,) docking milestones (cloud-frame rows)
     dock_sites: IntArray  # (D, 7) the room site each one's free connector is on
-    dock_states: list[tuple[Fixed, Site, int]]  # (D,) the state after lock + unlock
+    dock_site_keys: list[Site]  # (D,) the same as tuples
+    dock_rev: list[int]  # (D,) the milestone after lock + unlock (the state: (fixed.other,
+    # site, rev))
     dock_h: FloatArray  # (D,) heuristic of each of those states
     dock_goal: BoolArray  # (D,) locking there reaches the goal
     key: tuple[Foothold, tuple[int, ...]]  # the foothold and the added boxes in its reach
@@ -330,12 +335,11 @@ class _Search:
         rows = rows[hit]
         fid = (self.graph.site_id[dock_sites[:, 0], dock_sites[:, 1], dock_sites[:, 2],
                                   side[hit]] * 4 + dock_sites[:, 6]) * 2 + (1 - e)
-        other = f.fixed.other
-        states = [(other, tuple(v), r) for v, r in
-                  zip(dock_sites.tolist(), t.rev_row[rows].tolist(), strict=True)]
+        keys = [tuple(v) for v in dock_sites.tolist()]
         pos = (dock_sites[:, :3] + 0.5 * dock_sites[:, 3:6]) * BOX
         return _FootholdBase(p, np.packbits(free, bitorder="little"), valid, rows,
-                             dock_sites, fid, states, pos)  # type: ignore[arg-type]
+                             dock_sites, fid, keys,  # type: ignore[arg-type]
+                             t.rev_row[rows].tolist(), pos)
 
     def prepare(self, f: Foothold) -> _FootholdData:
         fd = self.cache.get(f)
@@ -370,7 +374,7 @@ class _Search:
         if goal.q_rad is not None:
             dock_goal &= fb.dock_rows == self.goal_rows[f.fixed]
         fd = _FootholdData(f, p, free, fb.valid, fb.dock_rows, fb.dock_sites,
-                           fb.dock_states, dock_h, dock_goal, key)
+                           fb.dock_site_keys, fb.dock_rev, dock_h, dock_goal, key)
         self.cache[f] = fd
         return fd
 
@@ -431,8 +435,14 @@ class _Search:
 # --- The planner --------------------------------------------------------------------------
 
 
-State = tuple[Fixed, Site, int]
-"""(fixed end, site, cloud-frame milestone row)."""
+State = tuple[str, Site, int]
+"""(fixed end's name ``"C0X"`` | ``"C3X"``, site, cloud-frame milestone row): strings and
+integers only, so that the cyclic garbage collector untracks a search's states (a long
+search makes hundreds of thousands; with the :class:`Fixed` member in them every full
+collection scanned each one: pauses of 50-100 ms)."""
+
+FIXED_OF: Final = {f.value: f for f in Fixed}
+"""A state's fixed-end name -> the :class:`Fixed` member."""
 
 
 def _result(status: WalkStatus, t0: float, reason: str = "", expanded: int = 0,
@@ -518,6 +528,11 @@ class _Frontier:
     closed: set[State]
     goal_best: float
     goal_record: tuple[State, int, str] | None
+    heap: list[tuple[float, int, int, Any]] | None = None
+    """The open list as it was (the state popped last pushed back), for going on with the
+    same weight (a search run in slices of time: exactly the search run at once)."""
+    counter: int = 0
+    weight: float = math.nan
 
 
 def _astar(search: _Search, s0: State, h0: float, weight: float, max_expansions: int,
@@ -545,6 +560,10 @@ def _astar(search: _Search, s0: State, h0: float, weight: float, max_expansions:
         heap = [(weight * h0, 0, counter, s0)]
         goal_best = max_cost
         goal_record: tuple[State, int, str] | None = None
+    elif resume.heap is not None and resume.weight == weight:  # the same phase, going on
+        g_cost, parent, h_of, closed = resume.g_cost, resume.parent, resume.h, resume.closed
+        goal_best, goal_record = resume.goal_best, resume.goal_record
+        heap, counter = resume.heap, resume.counter
     else:
         g_cost, parent, h_of, closed = resume.g_cost, resume.parent, resume.h, resume.closed
         goal_best, goal_record = resume.goal_best, resume.goal_record
@@ -560,7 +579,8 @@ def _astar(search: _Search, s0: State, h0: float, weight: float, max_expansions:
     expanded = 0
     limited = False
     while heap:
-        _, is_goal, _, item = heapq.heappop(heap)
+        entry = heapq.heappop(heap)
+        _, is_goal, _, item = entry
         if is_goal:
             break  # the cheapest goal entry: every open state costs at least as much
         s: State = item
@@ -568,10 +588,12 @@ def _astar(search: _Search, s0: State, h0: float, weight: float, max_expansions:
             continue
         if expanded >= max_expansions or time.perf_counter() > deadline:
             limited = True
+            heapq.heappush(heap, entry)  # not expanded: open for whoever goes on
             break
         closed.add(s)
         expanded += 1
-        fixed, site, m = s
+        fixed_name, site, m = s
+        fixed = FIXED_OF[fixed_name]
         f = Foothold(fixed, site)
         g = g_cost[s]
         first = s == s0
@@ -607,8 +629,9 @@ def _astar(search: _Search, s0: State, h0: float, weight: float, max_expansions:
         c2s = g + dd + 2 * lock_s
         f2s = c2s + fd.dock_h
         keys = c2s + weight * fd.dock_h
+        other = fixed.other.value
         for i in np.nonzero(reach_ok & (f2s < goal_best))[0].tolist():
-            s2 = fd.dock_states[i]
+            s2 = (other, fd.dock_site_keys[i], fd.dock_rev[i])
             c2 = float(c2s[i])
             if c2 < g_cost.get(s2, math.inf):
                 g_cost[s2] = c2
@@ -619,5 +642,6 @@ def _astar(search: _Search, s0: State, h0: float, weight: float, max_expansions:
                 heapq.heappush(heap, (float(keys[i]), 0, counter, s2))
     if limited:  # the state popped last was not expanded: it is open for the next phase
         return _Outcome(goal_record, goal_best, parent, expanded, limited,
-                        _Frontier(g_cost, parent, h_of, closed, goal_best, goal_record))
+                        _Frontier(g_cost, parent, h_of, closed, goal_best, goal_record,
+                                  heap, counter, weight))
     return _Outcome(goal_record, goal_best, parent, expanded, limited)

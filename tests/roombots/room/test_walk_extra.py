@@ -206,9 +206,9 @@ def test_phases_resumed_or_restarted_keep_the_weighted_bound(store: Store, name:
 def test_walk_query_in_slices_decides_as_one_query(store: Store, name: str, seed: int
                                                    ) -> None:
     """A query run in slices of 0.3 ms (``WalkQuery.run(slice_ms)``, going on where the last
-    slice stopped) decides as :func:`plan_walk` does in one go: the same status, and a
-    found walk within the last phase's weight of the least cost, verified; the answer is
-    kept once decided, and a long walk takes several slices."""
+    slice stopped: the same open list) gives exactly the answer of :func:`plan_walk` in one
+    go (bounded by states, not time), within the last phase's weight of the least cost;
+    the answer is kept once decided, and a long walk takes several slices."""
     rm = store.roadmap("SRS")
     room = preset(name)
     rng = np.random.default_rng(seed)
@@ -230,7 +230,8 @@ def test_walk_query_in_slices_decides_as_one_query(store: Store, name: str, seed
                 break
         assert r is not None and q.result is r and q.run(0.3) is r
         assert r.status == one.status == best.status
-        assert r.footholds_expanded == q.expanded
+        assert r.footholds_expanded == q.expanded == one.footholds_expanded
+        assert _view(r) == _view(one)
         if r.found:
             assert r.verified
             assert best.cost_s - 1e-9 <= r.cost_s <= 8.0 * best.cost_s + 1e-9
