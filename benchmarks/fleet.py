@@ -27,6 +27,7 @@ Interrupt with Ctrl-C: the figures so far are printed.
 from __future__ import annotations
 
 import argparse
+import gc
 import heapq
 import json
 import os
@@ -59,10 +60,19 @@ from roombots.room.fleet import (
     robot_boxes,
     snapshot_planner,
 )
+from roombots.room.fleet_plans import DEFAULT_REQUEST_MS as REQUEST_MS
+from roombots.room.fleet_plans import FleetPlans
 from roombots.room.footholds import Fixed
 from roombots.room.reservations import box_keys, replay_events
 from roombots.room.room import Room
-from roombots.room.walk import WalkSettings, WalkStart, plan_walk, prepare_room
+from roombots.room.walk import (
+    WalkSettings,
+    WalkStart,
+    clear_room_caches,
+    plan_walk,
+    prepare_room,
+)
+from roombots.room.walk_build import clear_approach_cache
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT_JSON = ROOT / "benchmarks" / "out" / "fleet.json"
@@ -130,11 +140,15 @@ def place(room: Room, n: int, rng: random.Random, rm: Any = None, goal_dist: int
 
 
 def run(n: int, seed: int, rm: Any, goal_dist: int, max_ms: float,
-        preset: str = "furniture-32x32x16", walk: WalkSettings | None = None
-        ) -> dict[str, Any]:
+        preset: str = "furniture-32x32x16", walk: WalkSettings | None = None,
+        request_ms: float | None = REQUEST_MS) -> dict[str, Any]:
     """The in-process part for ``n`` robots (one random goal each), planned as the server
-    plans a walk request (``FleetSettings()`` with ``max_ms``; ``walk``: other walk planner
-    settings)."""
+    plans a walk request (``FleetSettings()`` with ``max_ms`` and ``request_ms`` (the
+    server's ``ROOMBOTS_FLEET_REQUEST_MS``; ``None``: every request plans to the end), one
+    ``FleetPlans`` like a server worker; ``walk``: other walk planner settings). A
+    ``planning`` answer is asked again ``retry_after_ms`` of simulated time later; besides
+    each request's time, ``decide_*`` is the planning a robot waited for per answer that
+    decided (the requests of a run of ``planning`` answers and the one that ended it)."""
     rng = random.Random(seed)
     room = builders.preset(preset)
     clock = SimClock()
@@ -152,9 +166,13 @@ def run(n: int, seed: int, rm: Any, goal_dist: int, max_ms: float,
         goals[rid] = rng.choice(cand)
     cache = RoomCache()
     fleet = FleetSettings(walk=walk if walk is not None else
-                          replace(FleetSettings().walk, max_ms=max_ms))
+                          replace(FleetSettings().walk, max_ms=max_ms),
+                          request_ms=request_ms)
+    plans_kept = FleetPlans()
     plan_ms: list[float] = []
-    waits = replans = failed = 0
+    decide_ms: list[float] = []
+    pending: dict[int, float] = {}  # a robot's planning time over its 'planning' answers
+    waits = replans = failed = planning = 0
     solo_s = 0.0
     finish: dict[int, float] = {}
     queue: list[tuple[float, int, int, str, int]] = [(0.0, i, rid, "walk", 0)
@@ -169,11 +187,20 @@ def run(n: int, seed: int, rm: Any, goal_dist: int, max_ms: float,
         if what == "walk":
             attempts[rid] = attempts.get(rid, 0) + 1
             planner = snapshot_planner(parse_goal({"site": goals[rid]}), lambda c: rm, cache,
-                                       fleet)
+                                       fleet, plans=plans_kept)
             t0 = time.perf_counter()
             ans = w.request_walk("bench", rid, {"site": goals[rid]}, planner)
             plan_ms.append((time.perf_counter() - t0) * 1e3)
             replans += ans.replans
+            if ans.status == "planning":
+                planning += 1
+                attempts[rid] -= 1  # not a wait: the same request, going on
+                pending[rid] = pending.get(rid, 0.0) + plan_ms[-1]
+                counter += 1
+                heapq.heappush(queue, (t + ans.extra["retry_after_ms"] / 1e3, counter, rid,
+                                       "walk", 0))
+                continue
+            decide_ms.append(pending.pop(rid, 0.0) + plan_ms[-1])
             if ans.status == "found" and ans.steps:
                 plans[rid] = list(ans.steps)
                 solo_s += sum(step_time(s) for s in ans.steps)
@@ -199,22 +226,31 @@ def run(n: int, seed: int, rm: Any, goal_dist: int, max_ms: float,
     problems = replay_events(events)
     w.close()
     arr = np.array(plan_ms) if plan_ms else np.zeros(1)
+    dec = np.array(decide_ms) if decide_ms else np.zeros(1)
     makespan = max(finish.values(), default=0.0)
     return {"robots": len(robots), "arrived": len(finish), "failed": failed,
             "requests": len(plan_ms), "p50_ms": float(np.percentile(arr, 50)),
-            "p99_ms": float(np.percentile(arr, 99)), "waits": waits, "replans": replans,
+            "p99_ms": float(np.percentile(arr, 99)), "max_ms": float(arr.max()),
+            "planning": planning, "request_ms": request_ms,
+            "decide_p50_ms": float(np.percentile(dec, 50)),
+            "decide_p99_ms": float(np.percentile(dec, 99)), "decide_max_ms": float(dec.max()),
+            "waits": waits, "replans": replans,
             "makespan_s": makespan, "solo_s": solo_s,
             "speedup": solo_s / makespan if makespan > 0 else float("nan"),
             "events": len(events), "violations": len(problems)}
 
 
-INPROC_HEAD = ("| robots | arrived | failed | requests | plan p50 ms | plan p99 ms | waits | "
-               "replans | makespan s | one at a time s | speed-up | events | violations |")
+INPROC_HEAD = ("| request_ms | robots | arrived | failed | requests | request p50 / p99 / max "
+               "ms | planning answers | per decision p50 / p99 / max ms | waits | replans | "
+               "makespan s | one at a time s | speed-up | events | violations |")
 
 
 def inproc_line(r: dict[str, Any]) -> str:
-    return (f"| {r['robots']} | {r['arrived']} | {r['failed']} | {r['requests']} | "
-            f"{r['p50_ms']:.1f} | {r['p99_ms']:.1f} | {r['waits']} | {r['replans']} | "
+    rq = "none" if r.get("request_ms") is None else f"{r['request_ms']:g}"
+    return (f"| {rq} | {r['robots']} | {r['arrived']} | {r['failed']} | {r['requests']} | "
+            f"{r['p50_ms']:.1f} / {r['p99_ms']:.1f} / {r['max_ms']:.0f} | {r['planning']} | "
+            f"{r['decide_p50_ms']:.1f} / {r['decide_p99_ms']:.1f} / {r['decide_max_ms']:.0f} | "
+            f"{r['waits']} | {r['replans']} | "
             f"{r['makespan_s']:.1f} | {r['solo_s']:.1f} | {r['speedup']:.2f} | "
             f"{r['events']} | {r['violations']} |")
 
@@ -277,6 +313,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--goal-dist", type=int, default=4,
                     help="goals within this many boxes (L1 on the floor) of the start")
     ap.add_argument("--max-ms", type=float, default=3000.0, help="walk planner budget")
+    ap.add_argument("--request-ms", type=float, nargs="+", default=[REQUEST_MS, 0.0],
+                    help="planning time per walk request (the server's "
+                    "ROOMBOTS_FLEET_REQUEST_MS; 0: every request plans to the end, the "
+                    "baseline); the in-process part runs once per value")
     ap.add_argument("--db", default=str(DEFAULT_DB_PATH))
     ap.add_argument("--json", default=str(OUT_JSON), help="write every figure here")
     ap.add_argument("--out", default=None, help="write the tables (markdown) here")
@@ -305,14 +345,21 @@ def main(argv: list[str] | None = None) -> int:
             print(f"in process (room prepared in {res['inproc_prepare_s']} s), load "
                   f"{os.getloadavg()}", file=sys.stderr)
             print(INPROC_HEAD, file=sys.stderr)
-            for n in a.robots:
-                r = run(n, a.seed, rm, a.goal_dist, a.max_ms, a.room)
-                r["load"] = [round(v, 2) for v in os.getloadavg()]
-                res["inproc"].append(r)
-                print(inproc_line(r), r["load"], file=sys.stderr, flush=True)
-                if r["violations"]:
-                    bad.append(f"in process, {n} robots: {r['violations']} violations")
-            md += [INPROC_HEAD, "|" + "---|" * 13, *map(inproc_line, res["inproc"]), ""]
+            for req in a.request_ms:
+                for n in a.robots:
+                    clear_room_caches()  # each run from the same cold start
+                    clear_approach_cache()
+                    prepare_room(builders.preset(a.room), rm)
+                    gc.collect()  # as the server does once a room is prepared
+                    gc.freeze()
+                    r = run(n, a.seed, rm, a.goal_dist, a.max_ms, a.room,
+                            request_ms=req or None)
+                    r["load"] = [round(v, 2) for v in os.getloadavg()]
+                    res["inproc"].append(r)
+                    print(inproc_line(r), r["load"], file=sys.stderr, flush=True)
+                    if r["violations"]:
+                        bad.append(f"in process, {n} robots: {r['violations']} violations")
+            md += [INPROC_HEAD, "|" + "---|" * 15, *map(inproc_line, res["inproc"]), ""]
         if {"http", "restart"} & set(a.parts):
             rm = open_store(db).roadmap(Connection.SRS)
             prepare_room(builders.preset(a.room), rm)

@@ -176,6 +176,9 @@ class Stats:
     status: Counter[str] = field(default_factory=Counter)
     walk_status: Counter[str] = field(default_factory=Counter)
     planning_ms: list[float] = field(default_factory=list)
+    decide_ms: list[float] = field(default_factory=list)
+    """Per decided walk answer: from the first request of its run of 'planning' answers
+    (or from itself) to it, client side (ms)."""
     replans: int = 0
     attempts_failed: int = 0
     """Attempts that met no server (killed, or not back yet)."""
@@ -292,7 +295,10 @@ class Client(threading.Thread):
     def walk_to(self, goal: list[int]) -> None:
         st = self.run_.stats
         waits = 0
+        t_dec: float | None = None
         while True:
+            t_req = time.perf_counter()
+            t_dec = t_req if t_dec is None else t_dec
             resp = self.call("walk", "POST", f"{self.base}/walk", {"goal": {"site": goal}})
             if resp.status_code != 200:
                 self.error(f"walk: {resp.status_code} {resp.text[:200]}")
@@ -304,6 +310,14 @@ class Client(threading.Thread):
                 st.replans += int(ans["replans"])
                 if ans.get("planning_ms") is not None:
                     st.planning_ms.append(float(ans["planning_ms"]))
+            if ans["status"] == "planning":  # the same request, planned further: ask again
+                if self.run_.stopping():
+                    return
+                time.sleep(float(ans["retry_after_ms"]) / 1e3)  # real time: planning time
+                continue
+            with st.lock:
+                st.decide_ms.append((time.perf_counter() - t_dec) * 1e3)
+            t_dec = None
             if ans["status"] == "found":
                 self.fails = 0
                 if ans["steps"]:
@@ -557,6 +571,7 @@ def http_run(db: Path, room_preset: str, starts: list[tuple[str, list[int], list
         "throughput_rps": round(answered / wall, 2) if wall > 0 else 0.0,
         "latency": {k: percentiles(v) for k, v in sorted(st.lat.items())},
         "server_planning": percentiles(st.planning_ms),
+        "decide": percentiles(st.decide_ms),
         "http_status": dict(sorted(st.status.items())),
         "walk_status": dict(sorted(st.walk_status.items())),
         "arrived": st.arrived, "gave_up": st.gave_up,

@@ -160,8 +160,9 @@ class Proposal:
     """What a planner proposes for one robot (see ``roombots.room.fleet``).
 
     Attributes:
-        status: ``found`` | ``wait`` | ``no_path`` | ``limit_reached`` | ``invalid_goal`` |
-            ``invalid_start``.
+        status: ``found`` | ``wait`` | ``planning`` (not decided within the request's
+            planning time: ask again) | ``no_path`` | ``limit_reached`` | ``invalid_goal``
+            | ``invalid_start``.
         steps: the walk's steps (JSON objects); each carries ``boxes`` (flat keys it sweeps)
             and ``after`` (``{fixed, site, q, boxes}``: the robot after it).
         waiting_for: for ``wait``, the robots whose reservations are in the way.
@@ -618,8 +619,16 @@ class World:
                 if prop.status == "wait":
                     return self._wait(c, cur, robot, prop.waiting_for, replans, now,
                                       prop.reason, prop.extra)
-                c.execute("DELETE FROM waits WHERE robot=?", (robot,))
                 self._renew(c, robot, now)
+                if prop.status == "planning":  # not decided yet: it stays as it was
+                    return WalkAnswer("planning", (), None, (), replans, None, prop.reason,
+                                      None, prop.extra)
+                c.execute("DELETE FROM waits WHERE robot=?", (robot,))
+                if me.state == "waiting" and not any(v.robot == robot
+                                                     for v in cur.reservations):
+                    # it waits no more (no walk, or another answer): others may count on
+                    # it staying where it is
+                    c.execute("UPDATE robots SET state='idle' WHERE id=?", (robot,))
                 return WalkAnswer(prop.status, (), None, tuple(prop.waiting_for), replans,
                                   None, prop.reason, None, prop.extra)
 

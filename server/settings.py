@@ -12,6 +12,7 @@ from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from db import DEFAULT_DB_PATH
+from roombots.room.fleet_plans import DEFAULT_REQUEST_MS
 
 DEFAULT_DB = DEFAULT_DB_PATH
 """The default database: ``db/roombots.sqlite`` in the installed package."""
@@ -63,3 +64,9 @@ class ServerSettings(BaseSettings):
     room_walk_ms: float = Field(
         default=5_000.0, gt=0, le=600_000,
         description="time budget (ms) of one walk plan of POST /v1/rooms/{room}/robots/{id}/walk")
+    fleet_request_ms: float = Field(
+        default=DEFAULT_REQUEST_MS, ge=0, le=600_000,
+        description="planning time (ms) one POST .../robots/{id}/walk may take: a walk that "
+                    "needs more is planned over the robot's next requests (status 'planning', "
+                    "ask again after retry_after_ms); 0: every request plans to the end "
+                    "(room_walk_ms)")

@@ -601,9 +601,10 @@ class RoomState:
 
 @dataclass(frozen=True)
 class RoomWalkReply:
-    """``POST .../robots/{id}/walk``: ``status`` (``found``, ``wait``, ``yield``, ``no_path``,
-    ...), the plan's steps (the raw step objects of ``POST /v1/walk``, move units), the
-    reservation (or ``None``), the robots waited for, the plan id and the reason."""
+    """``POST .../robots/{id}/walk``: ``status`` (``found``, ``wait``, ``yield``,
+    ``planning``, ``no_path``, ...), the plan's steps (the raw step objects of ``POST
+    /v1/walk``, move units), the reservation (or ``None``), the robots waited for, the plan
+    id, the reason, and with ``planning`` when to ask again (``retry_after_ms``)."""
 
     status: str
     steps: tuple[dict[str, Any], ...]
@@ -613,6 +614,7 @@ class RoomWalkReply:
     plan: int | None
     reason: str
     deadlock: tuple[int, ...] | None
+    retry_after_ms: float | None = None
 
 
 @dataclass(frozen=True)
@@ -754,7 +756,8 @@ class RoomClient:
             None if res is None else _room_reservation(res, f"{what}: reservation.boxes"),
             tuple(int(x) for x in data.get("waiting_for") or []), int(data.get("replans", 0)),
             None if data.get("plan") is None else int(data["plan"]),
-            str(data.get("reason", "")), None if dl is None else tuple(int(x) for x in dl))
+            str(data.get("reason", "")), None if dl is None else tuple(int(x) for x in dl),
+            None if data.get("retry_after_ms") is None else float(data["retry_after_ms"]))
 
     def progress(self, room: str, robot: int, token: str | None, step: int,
                  status: str = "done") -> dict[str, Any]:

@@ -256,6 +256,11 @@ class FleetSimulator:
                 ans = self.client.walk(self.room, rb.id, rb.token, rb.goal, s.horizon)
                 rb.walks += 1
                 rb.last = ans
+                if ans.status == "planning":  # the supervisor goes on planning: ask again
+                    rb.message = "planning"
+                    if self._sleep((ans.retry_after_ms or 50.0) / 1e3):
+                        return
+                    continue
                 if ans.status != "found" or ans.reservation is None:
                     misses += 1
                     rb.message = f"{ans.status}: {ans.reason}"

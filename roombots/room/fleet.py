@@ -46,6 +46,7 @@ from roombots import model
 from roombots.clouds.api import DEFAULT_CLOUD, CloudSettings
 from roombots.model.constants import Connection, IntArray
 from roombots.planning.roadmap import Roadmap
+from roombots.room.fleet_plans import FleetPlans
 from roombots.room.footholds import Fixed, Foothold, check_site, element_boxes_world
 from roombots.room.reservations import box_keys, boxes_of_keys
 from roombots.room.room import Room
@@ -54,11 +55,11 @@ from roombots.room.walk import (
     LockStep,
     MoveStep,
     WalkGoal,
+    WalkQuery,
     WalkResult,
     WalkSettings,
     WalkStart,
     WalkStatus,
-    plan_walk,
     walk_view,
 )
 
@@ -79,8 +80,31 @@ class FleetSettings:
     detour_ms: float = 250.0
     """Time for the search of that detour (ms, within ``walk.max_ms``): not found by then,
     the robot waits (it asks again when they move; waiting is always safe)."""
+    request_ms: float | None = None
+    """Planning time one request may take (ms), with a :class:`FleetPlans` to keep what is
+    not decided: the first search goes on at the robot's next request (status
+    ``planning``, ask again after ``retry_after_ms``), the detour search has what is left
+    of the request (else ``wait``). ``None``: each request plans to the end (at most
+    ``walk.max_ms`` and ``detour_ms``)."""
+    retry_after_ms: float = 50.0
+    """When a ``planning`` robot should ask again (ms)."""
+    min_slice_ms: float = 5.0
+    """A bounded request plans at least this long (ms) in each search it runs, so that every
+    request moves a long query on (the search expands at least one state, the build plans
+    at least one approach), even when the request's time went on the rest."""
 
     def __post_init__(self) -> None:
+        if self.request_ms is not None and not (
+                isinstance(self.request_ms, int | float) and math.isfinite(self.request_ms)
+                and self.request_ms > 0):
+            raise ValueError(f"request_ms: expected a finite number > 0 or None, got "
+                             f"{self.request_ms!r}")
+        if not (math.isfinite(self.min_slice_ms) and self.min_slice_ms > 0):
+            raise ValueError(f"min_slice_ms: expected a finite number > 0, got "
+                             f"{self.min_slice_ms!r}")
+        if not (math.isfinite(self.retry_after_ms) and self.retry_after_ms >= 0):
+            raise ValueError(f"retry_after_ms: expected a finite number >= 0, got "
+                             f"{self.retry_after_ms!r}")
         if not (math.isfinite(self.detour_s) and self.detour_s >= 0):
             raise ValueError(f"detour_s: expected a finite number >= 0, got "
                              f"{self.detour_s!r}")
@@ -241,16 +265,23 @@ def goal_blockers(room: Room, goal: WalkGoal, me: RobotLike, others: Sequence[Ro
 def propose(room: Room, me: RobotLike, others: Sequence[RobotLike],
             reservations: Sequence[ReservationLike], plates: Iterable[frozenset[int]],
             goal: WalkGoal, roadmap: Roadmap, settings: FleetSettings = DEFAULT_FLEET,
-            cloud_settings: CloudSettings = DEFAULT_CLOUD) -> FleetProposal:
+            cloud_settings: CloudSettings = DEFAULT_CLOUD, plans: FleetPlans | None = None
+            ) -> FleetProposal:
     """Plan ``me`` to ``goal`` around ``others`` (their current boxes), the others'
-    ``reservations`` and the lying ``plates`` (see the module docstring)."""
+    ``reservations`` and the lying ``plates`` (see the module docstring); with ``plans``
+    and ``settings.request_ms``, within that planning time (``planning`` when the first
+    search needs more: it goes on at the next request, :mod:`roombots.room.fleet_plans`)."""
     t0 = time.perf_counter()
     current: set[int] = set()
     for r in others:
         if r.id != me.id:
             current.update(r.boxes)
+    # Moving: robots holding a reservation, and robots waiting to move (they will, once
+    # those they wait for have passed). Parked: the others (idle, nothing reserved): their
+    # boxes stay solid, they will not leave by themselves.
     reserving = {v.robot for v in reservations}
-    parked: set[int] = set()  # robots holding no reservation: their boxes stay solid
+    reserving |= {r.id for r in others if getattr(r, "state", "idle") == "waiting"}
+    parked: set[int] = set()
     for r in others:
         if r.id != me.id and r.id not in reserving:
             parked.update(r.boxes)
@@ -271,12 +302,62 @@ def propose(room: Room, me: RobotLike, others: Sequence[RobotLike],
         p.extra.update(planning_ms=(time.perf_counter() - t0) * 1e3)
         return p
 
-    def plan(solid: set[int], walk: WalkSettings) -> WalkResult:
-        r = plan_walk(room, start, goal, roadmap, walk, cloud_settings,
+    bounded = plans is not None and settings.request_ms is not None
+    end = t0 + (settings.request_ms or 0.0) / 1e3
+
+    def plan(solid: set[int], walk: WalkSettings) -> WalkResult | None:
+        """A search to its end (``None``: bounded, and the request's time ran out while
+        the walk found was being built; the approaches planned so far are cached)."""
+        q = WalkQuery(room, start, goal, roadmap, walk, cloud_settings,
                       extra_solid=sorted(solid - set(me.boxes)))
+        left = (end - time.perf_counter()) * 1e3
+        r = q.run(max(left, settings.min_slice_ms) if bounded else None)
         extra["plans"] += 1
-        extra["walk_ms"] += r.elapsed_ms
+        extra["walk_ms"] += q.elapsed_ms
+        if r is None:
+            extra.update(slices=q.slices, expanded=q.expanded)
         return r
+
+    def plan_kept(solid: set[int], walk: WalkSettings) -> tuple[WalkResult | None, Any]:
+        """The first search as a kept query: its answer, or ``None`` when this request's
+        time ran out first (the query goes on at the next request with the same inputs)."""
+        assert plans is not None
+        keys = sorted(solid - set(me.boxes))
+        key = ("static", me.id, start.fixed, tuple(start.site), tuple(me.q),
+               tuple(goal.site), goal.fixed,
+               None if goal.q_rad is None else tuple(np.asarray(goal.q_rad).tolist()),
+               walk, cloud_settings, id(roadmap), tuple(keys))
+        job = plans.job(key, room, lambda: WalkQuery(room, start, goal, roadmap, walk,
+                                                     cloud_settings, extra_solid=keys))
+        q = job.query
+        if q.result is None:
+            if not job.lock.acquire(blocking=False):
+                return None, q  # another request is planning it right now
+            try:
+                before = q.elapsed_ms
+                left = (end - time.perf_counter()) * 1e3
+                r = q.run(slice_ms=max(left, settings.min_slice_ms))
+                extra["walk_ms"] += q.elapsed_ms - before
+            finally:
+                job.lock.release()
+        else:
+            r = q.result
+        extra["plans"] += 1
+        extra.update(slices=q.slices, expanded=q.expanded)
+        if r is not None and r.status is WalkStatus.LIMIT_REACHED:
+            plans.drop(key)  # out of its own budget: the next request starts again
+        return r, q
+
+    def planning(q: WalkQuery | None) -> FleetProposal:
+        extra.update(retry_after_ms=settings.retry_after_ms)
+        what = (f"the walk ({q.expanded} states, {q.elapsed_ms:.0f} ms over {q.slices} "
+                f"request(s) so far" if q is not None else
+                "the docking approaches of a walk around the moving robots (those planned "
+                "so far are kept")
+        return done(FleetProposal(
+            "planning", (), (), f"still planning {what}, request_ms="
+            f"{settings.request_ms:g}); stay where you are and ask again (the same goal) "
+            f"after retry_after_ms={settings.retry_after_ms:g}", extra))
 
     def granted(r: WalkResult) -> FleetProposal:
         extra.update(duration_s=r.duration_s)
@@ -303,7 +384,11 @@ def propose(room: Room, me: RobotLike, others: Sequence[RobotLike],
                                   "move); ask again when they give it up", extra))
     # 1. Around what does not move by itself: plates, robots holding no reservation.
     static = parked | plate_keys
-    r0 = plan(static, settings.walk)
+    got, q0 = plan_kept(static, settings.walk) if bounded else (
+        plan(static, settings.walk), None)
+    if got is None:
+        return planning(q0)
+    r0 = got
     if not r0.found:  # nothing the moving robots do opens a walk: the planner's answer
         return done(FleetProposal(r0.status.value, (), (), r0.reason, extra))
     moving = dict(reserved)  # the moving robots' reservations and boxes
@@ -321,15 +406,22 @@ def propose(room: Room, me: RobotLike, others: Sequence[RobotLike],
     # 2. Around the moving robots as well, but only a detour worth it: cheaper than the
     #    walk through them plus ``detour_s``; else wait for them.
     cap = r0.cost_s + settings.detour_s
-    r1 = plan(static | current | res_keys,
-              replace(settings.walk, max_cost_s=cap,
-                      max_ms=min(settings.walk.max_ms, settings.detour_ms))
-              if settings.decide_wait else settings.walk)
+    detour_ms = min(settings.walk.max_ms, settings.detour_ms)
+    if bounded:  # what is left of this request (the moving robots change by the next one)
+        detour_ms = min(detour_ms, max((end - time.perf_counter()) * 1e3, 1.0))
+    got = plan(static | current | res_keys,
+               replace(settings.walk, max_cost_s=cap, max_ms=detour_ms)
+               if settings.decide_wait else settings.walk)
+    if got is None:
+        return planning(None)
+    r1 = got
     if r1.found:
         return granted(r1)
     if not settings.decide_wait:
         return done(FleetProposal(r1.status.value, (), (), r1.reason, extra))
-    why = (f"no walk around them was found in detour_ms={settings.detour_ms:g} ms"
+    limits = f"detour_ms={settings.detour_ms:g}" + (
+        f", what was left of request_ms={settings.request_ms:g}" if bounded else "")
+    why = (f"no walk around them was found in {detour_ms:g} ms ({limits})"
            if r1.status == WalkStatus.LIMIT_REACHED else
            f"no walk around them costs less than {cap:.1f} s (the walk through them: "
            f"{r0.cost_s:.1f} s, plus detour_s={settings.detour_s:g} s)")
@@ -372,7 +464,8 @@ class SnapshotLike(Protocol):
 
 def snapshot_planner(goal: WalkGoal, roadmaps: Callable[[str], Roadmap],
                      rooms: RoomCache, settings: FleetSettings = DEFAULT_FLEET,
-                     cloud_settings: CloudSettings = DEFAULT_CLOUD
+                     cloud_settings: CloudSettings = DEFAULT_CLOUD,
+                     plans: FleetPlans | None = None
                      ) -> Callable[[Any, Any], FleetProposal]:
     """A planner for ``db.world.World.request_walk``: (snapshot, robot) -> proposal."""
 
@@ -380,7 +473,7 @@ def snapshot_planner(goal: WalkGoal, roadmaps: Callable[[str], Roadmap],
         room = rooms.get(snap.room, snap.version, snap.room_json)
         return propose(room, me, list(snap.robots), list(snap.reservations),
                        snap.lying_plates().values(), goal, roadmaps(me.connection), settings,
-                       cloud_settings)
+                       cloud_settings, plans)
 
     return plan
 

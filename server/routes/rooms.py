@@ -21,6 +21,7 @@ robot token of the room. The guard middleware leaves ``/v1/rooms`` to these chec
 
 from __future__ import annotations
 
+import gc
 import hmac
 import threading
 from collections.abc import Iterator
@@ -43,6 +44,7 @@ from roombots.room.fleet import (
     robot_boxes,
     snapshot_planner,
 )
+from roombots.room.fleet_plans import FleetPlans
 from roombots.room.reservations import box_keys
 from roombots.room.room import Room
 from roombots.room.walk import prepare_room
@@ -76,6 +78,7 @@ def world_of(app: Any) -> World:
             w.start_grace()  # no lease expires in this process's first lease_s
             app.state.world = w
             app.state.room_cache = RoomCache()
+            app.state.fleet_plans = FleetPlans()
     return w
 
 
@@ -256,6 +259,8 @@ class WalkOut(BaseModel):
     deadlock: list[int] | None = None
     planning_ms: float | None = None
     duration_s: float | None = None
+    retry_after_ms: float | None = Field(None, description="with status 'planning': ask "
+                                         "again (the same goal) after this long (ms)")
     units: str = "move"
 
 
@@ -340,6 +345,10 @@ def _prepare_once(room: Room, roadmap: Any) -> None:
     with _prepare_lock:
         if key not in _prepared:
             prepare_room(room, roadmap)
+            # What it built (and the kernels it loaded) lives as long as the process: out of
+            # the collector's full passes, as at start-up (server/app.py).
+            gc.collect()
+            gc.freeze()
             if len(_prepared) >= 64:
                 _prepared.clear()
             _prepared.add(key)
@@ -460,10 +469,12 @@ def walk(room: str, robot: RobotId, body: WalkIn, world: WorldDep, settings: Set
     r, snap = _room(request, room, world, alive=robot)
     with _mapped():
         _prepare_once(r, sup.connection(snap.robot(robot).connection).roadmap)
-    # The fleet's walk settings (FAST_WALK phases) with this server's time budget.
-    fleet = FleetSettings(walk=replace(FleetSettings().walk, max_ms=settings.room_walk_ms))
+    # The fleet's walk settings (FAST_WALK phases) with this server's time budgets.
+    fleet = FleetSettings(walk=replace(FleetSettings().walk, max_ms=settings.room_walk_ms),
+                          request_ms=settings.fleet_request_ms or None)
     planner = snapshot_planner(goal, lambda c: sup.connection(c).roadmap,
-                               request.app.state.room_cache, fleet, sup.cloud_settings)
+                               request.app.state.room_cache, fleet, sup.cloud_settings,
+                               request.app.state.fleet_plans)
     with _mapped():
         ans = world.request_walk(room, robot, body.goal.model_dump(exclude_none=True),
                                  planner, body.horizon)
@@ -472,7 +483,9 @@ def walk(room: str, robot: RobotId, body: WalkIn, world: WorldDep, settings: Set
             "waiting_for": list(ans.waiting_for), "replans": ans.replans, "plan": ans.plan,
             "reason": ans.reason, "deadlock": None if ans.deadlock is None else list(
                 ans.deadlock), "planning_ms": ans.extra.get("planning_ms"),
-            "duration_s": ans.extra.get("duration_s"), "units": body.units}
+            "duration_s": ans.extra.get("duration_s"),
+            "retry_after_ms": ans.extra.get("retry_after_ms") if ans.status == "planning"
+            else None, "units": body.units}
 
 
 @router.post("/{room}/robots/{robot}/progress", response_model=ProgressOut)

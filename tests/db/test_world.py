@@ -196,6 +196,27 @@ def test_deadlock_is_detected_and_broken(world: World) -> None:
     assert safe(world) == [] and replay_events(world.all_events()) == []
 
 
+def test_planning_changes_nothing(world: World) -> None:
+    """A ``planning`` answer (the planner needs more requests) keeps the robot as it was:
+    its state stays, nothing is reserved or logged; a later decided answer replaces the
+    wait (``no_path``: the robot waits no more, idle)."""
+    a, _ = world.add_robot("r", "a", "SRS", "C0X", [0, 0, 0, 0, 0, -1, 0], [0] * 6, {0})
+    b, _ = world.add_robot("r", "b", "SRS", "C0X", [0, 0, 0, 0, 0, -1, 0], [0] * 6, {20})
+    world.request_walk("r", b, {}, fixed_planner(Proposal("found", (step({21}, {21}),))))
+    world.request_walk("r", a, {}, fixed_planner(Proposal("wait", waiting_for=(b,))))
+    n_events = len(world.events("r"))
+    ans = world.request_walk("r", a, {}, fixed_planner(Proposal(
+        "planning", reason="still planning", extra={"retry_after_ms": 30.0})))
+    assert ans.status == "planning" and ans.reservation is None and ans.steps == ()
+    assert ans.extra["retry_after_ms"] == 30.0 and ans.reason == "still planning"
+    snap = world.snapshot("r")
+    assert snap.robot(a).state == "waiting"
+    assert len(world.events("r")) == n_events
+    ans = world.request_walk("r", a, {}, fixed_planner(Proposal("no_path", reason="none")))
+    assert ans.status == "no_path" and world.snapshot("r").robot(a).state == "idle"
+    assert safe(world) == [] and replay_events(world.all_events()) == []
+
+
 def test_a_stale_wait_edge_makes_no_false_deadlock(world: World) -> None:
     a, _ = world.add_robot("r", "a", "SRS", "C0X", [0, 0, 0, 0, 0, -1, 0], [0] * 6, {0})
     b, _ = world.add_robot("r", "b", "SRS", "C0X", [0, 0, 0, 0, 0, -1, 0], [0] * 6, {20})

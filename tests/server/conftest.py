@@ -78,3 +78,15 @@ def live(db_path: Path) -> Iterator[LiveServer]:
 def client(live: LiveServer) -> Iterator[httpx.Client]:
     with httpx.Client(base_url=live.url, timeout=60) as c:
         yield c
+
+
+def post_walk(http: httpx.Client, url: str, **kw: object) -> httpx.Response:
+    """``POST`` a walk request as a robot does: while the answer is ``planning`` (the
+    supervisor plans a walk over several requests, ``ROOMBOTS_FLEET_REQUEST_MS``), ask again
+    after its ``retry_after_ms``; the first other answer (or error) is returned."""
+    for _ in range(2_000):
+        r = http.post(url, **kw)  # type: ignore[arg-type]
+        if r.status_code != 200 or r.json().get("status") != "planning":
+            return r
+        time.sleep(float(r.json()["retry_after_ms"]) / 1e3)
+    raise AssertionError(f"{url}: still planning after 2000 requests: {r.text}")

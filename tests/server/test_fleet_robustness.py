@@ -20,7 +20,7 @@ from db.world import World
 from roombots.room.reservations import replay_events
 from server.settings import ServerSettings
 from tests.roombots.room.test_walk import full_srs_db
-from tests.server.conftest import LiveServer, free_port, start_server
+from tests.server.conftest import LiveServer, free_port, post_walk, start_server
 
 ADMIN = {"Authorization": "Bearer admin-secret"}
 
@@ -71,7 +71,7 @@ def room_with(http: httpx.Client, room: str, *robots: tuple[str, list[int]],
 def test_a_goal_another_robot_takes_is_never_invalid_goal(http: httpx.Client) -> None:
     (a, ta), (b, tb) = room_with(http, "occ", ("a", site(3, 3)), ("b", site(1, 1)))
     # a stands on b's goal site holding no reservation: goal_occupied, naming a
-    r = http.post(f"/v1/rooms/occ/robots/{b}/walk", headers=tb,
+    r = post_walk(http, f"/v1/rooms/occ/robots/{b}/walk", headers=tb,
                   json={"goal": {"site": site(3, 3)}})
     assert r.status_code == 200, r.text
     ans = r.json()
@@ -79,15 +79,15 @@ def test_a_goal_another_robot_takes_is_never_invalid_goal(http: httpx.Client) ->
     assert "solid" not in ans["reason"] and "standing" in ans["reason"], ans
     assert ans["reservation"] is None
     # the robot's own boxes never block it: its own site is no invalid goal
-    r = http.post(f"/v1/rooms/occ/robots/{b}/walk", headers=tb,
+    r = post_walk(http, f"/v1/rooms/occ/robots/{b}/walk", headers=tb,
                   json={"goal": {"site": site(1, 1, 0)}})
     assert r.status_code == 200 and r.json()["status"] == "found", r.text
     # a moves off (reserved): b's goal is then a wait for a, and a's progress wakes b
-    r = http.post(f"/v1/rooms/occ/robots/{a}/walk", headers=ta,
+    r = post_walk(http, f"/v1/rooms/occ/robots/{a}/walk", headers=ta,
                   json={"goal": {"site": site(5, 3)}})
     wa = r.json()
     assert wa["status"] == "found", r.text
-    r = http.post(f"/v1/rooms/occ/robots/{b}/walk", headers=tb,
+    r = post_walk(http, f"/v1/rooms/occ/robots/{b}/walk", headers=tb,
                   json={"goal": {"site": site(3, 3)}})
     assert r.status_code == 200, r.text
     assert r.json()["status"] == "wait" and r.json()["waiting_for"] == [a], r.json()
@@ -104,7 +104,7 @@ def test_a_goal_another_robot_takes_is_never_invalid_goal(http: httpx.Client) ->
                       json={"step": i, "status": "done"})
         assert r.status_code == 200, r.text
     # a now lies across (2..5, 3, 1), still over b's goal, parked: goal_occupied again
-    r = http.post(f"/v1/rooms/occ/robots/{b}/walk", headers=tb,
+    r = post_walk(http, f"/v1/rooms/occ/robots/{b}/walk", headers=tb,
                   json={"goal": {"site": site(3, 3)}})
     assert r.json()["status"] == "goal_occupied" and r.json()["waiting_for"] == [a], r.text
     evs = http.get("/v1/rooms/occ/events", headers=ADMIN, params={"format": "json"}).json()
@@ -113,7 +113,7 @@ def test_a_goal_another_robot_takes_is_never_invalid_goal(http: httpx.Client) ->
 
 def test_progress_reports_are_idempotent(http: httpx.Client) -> None:
     ((a, ta),) = room_with(http, "idem", ("a", site(3, 3)))
-    wa = http.post(f"/v1/rooms/idem/robots/{a}/walk", headers=ta,
+    wa = post_walk(http, f"/v1/rooms/idem/robots/{a}/walk", headers=ta,
                    json={"goal": {"site": site(5, 3)}}).json()
     assert wa["status"] == "found"
     first = http.post(f"/v1/rooms/idem/robots/{a}/progress", headers=ta,
@@ -142,7 +142,7 @@ def test_heartbeat_renews_the_lease_and_needs_the_robots_token(http: httpx.Clien
     assert http.post("/v1/rooms/beat/robots/999999/heartbeat", headers=ta).status_code == 404
     r = http.post(f"/v1/rooms/beat/robots/{a}/heartbeat", headers=ta)
     assert r.status_code == 200 and r.json()["expires_at"] is None, r.text
-    wa = http.post(f"/v1/rooms/beat/robots/{a}/walk", headers=ta,
+    wa = post_walk(http, f"/v1/rooms/beat/robots/{a}/walk", headers=ta,
                    json={"goal": {"site": site(5, 3)}}).json()
     assert wa["status"] == "found"
     for _ in range(5):  # 5 s of a long step with the 3 s lease, a heartbeat each second
@@ -194,7 +194,7 @@ def test_a_resend_after_a_sigkill_between_commit_and_answer(srs_db: Path,
     try:
         with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=120) as c:
             ((a, ta),) = room_with(c, "lab", ("a", site(3, 3)))
-            wa = c.post(f"/v1/rooms/lab/robots/{a}/walk", headers=ta,
+            wa = post_walk(c, f"/v1/rooms/lab/robots/{a}/walk", headers=ta,
                         json={"goal": {"site": site(5, 3)}}).json()
             assert wa["status"] == "found"
             w = World(world, lease_s=600)

@@ -14,7 +14,7 @@ from db.world import World
 from roombots.room.reservations import replay_events
 from server.settings import ServerSettings
 from tests.roombots.room.test_walk import full_srs_db
-from tests.server.conftest import LiveServer, start_server
+from tests.server.conftest import LiveServer, post_walk, start_server
 
 ADMIN = {"Authorization": "Bearer admin-secret"}
 FLOOR = [0, 0, -1]
@@ -88,12 +88,12 @@ def test_room_robots_tokens_walk_wait_progress(http: httpx.Client,
     assert state["reservations"] == []
     # walking needs the robot's own token
     walk = {"goal": {"site": site(5, 3)}}
-    assert http.post(f"/v1/rooms/lab/robots/{a}/walk", json=walk).status_code == 401
-    assert http.post(f"/v1/rooms/lab/robots/{a}/walk", json=walk,
+    assert post_walk(http, f"/v1/rooms/lab/robots/{a}/walk", json=walk).status_code == 401
+    assert post_walk(http, f"/v1/rooms/lab/robots/{a}/walk", json=walk,
                      headers=bearer("nope")).status_code == 401
-    assert http.post(f"/v1/rooms/lab/robots/{a}/walk", json=walk,
+    assert post_walk(http, f"/v1/rooms/lab/robots/{a}/walk", json=walk,
                      headers=bearer(tb)).status_code == 403
-    r = http.post(f"/v1/rooms/lab/robots/{a}/walk", json=walk, headers=bearer(ta))
+    r = post_walk(http, f"/v1/rooms/lab/robots/{a}/walk", json=walk, headers=bearer(ta))
     assert r.status_code == 200, r.text
     wa = r.json()
     assert wa["status"] == "found" and wa["reservation"] is not None
@@ -105,7 +105,7 @@ def test_room_robots_tokens_walk_wait_progress(http: httpx.Client,
             assert {tuple(x) for x in s["cloud"]} <= reserved
     assert wa["reservation"]["steps"] == [0, len(wa["steps"])]
     # b's way to a's start site is through a's reservation: wait for a
-    r = http.post(f"/v1/rooms/lab/robots/{b}/walk", json={"goal": {"site": site(3, 3)}},
+    r = post_walk(http, f"/v1/rooms/lab/robots/{b}/walk", json={"goal": {"site": site(3, 3)}},
                   headers=bearer(tb))
     assert r.status_code == 200, r.text
     assert r.json()["status"] == "wait" and r.json()["waiting_for"] == [a]
@@ -126,7 +126,7 @@ def test_room_robots_tokens_walk_wait_progress(http: httpx.Client,
     assert wa["steps"][-1]["site"][:6] == site(5, 3)  # the walk ends locked on the goal
     assert ra["boxes"] == wa_boxes_after(wa) and ra["boxes"] != [[3, 3, k] for k in range(1, 5)]
     # a now lies across (2..5, 3, 1), over b's first goal: b goes elsewhere
-    r = http.post(f"/v1/rooms/lab/robots/{b}/walk", json={"goal": {"site": site(3, 1)},
+    r = post_walk(http, f"/v1/rooms/lab/robots/{b}/walk", json={"goal": {"site": site(3, 1)},
                                                           "horizon": 2}, headers=bearer(tb))
     assert r.status_code == 200, r.text
     wb = r.json()
@@ -147,7 +147,7 @@ def test_room_robots_tokens_walk_wait_progress(http: httpx.Client,
     state = http.get("/v1/rooms/lab", headers=ADMIN).json()
     assert state["robots"][1]["state"] == "stale"
     assert state["reservations"][0]["state"] == "stale"
-    r = http.post(f"/v1/rooms/lab/robots/{b}/walk", json={"goal": {"site": site(3, 3)}},
+    r = post_walk(http, f"/v1/rooms/lab/robots/{b}/walk", json={"goal": {"site": site(3, 3)}},
                   headers=bearer(tb))
     assert r.status_code == 409 and "stale" in r.json()["detail"]
     assert http.post(f"/v1/rooms/lab/robots/{b}/clear", headers=bearer(tb)).status_code == 401
@@ -170,7 +170,7 @@ def test_bad_input_is_422_and_unknown_is_404(http: httpx.Client) -> None:
                   json={"name": "x", "site": [3, 3, 3, 0, 0, -1, 0]})
     assert r.status_code == 422 and "not a site" in r.json()["detail"]
     rid, tok = add(http, "small", "y", site(2, 2))
-    r = http.post(f"/v1/rooms/small/robots/{rid}/walk", headers=bearer(tok),
+    r = post_walk(http, f"/v1/rooms/small/robots/{rid}/walk", headers=bearer(tok),
                   json={"goal": {"site": [1, 2, 3]}})
     assert r.status_code == 422 and "goal.site" in r.json()["detail"]
     r = http.post(f"/v1/rooms/small/robots/{rid}/progress", headers=bearer(tok),
@@ -181,3 +181,33 @@ def test_bad_input_is_422_and_unknown_is_404(http: httpx.Client) -> None:
     assert r.status_code == 409 and "no active reservation" in r.json()["detail"]
 
 
+
+
+def test_walk_requests_bounded_or_not(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """``ROOMBOTS_FLEET_REQUEST_MS``: with 0 every walk request plans to the end (never
+    ``planning``); bounded, a ``planning`` answer reserves nothing and says when to ask
+    again, and asking again reaches the same walk as the unbounded server."""
+    db = full_srs_db(tmp_path_factory)
+    answers = {}
+    for ms in (0.0, 0.001):
+        world = tmp_path_factory.mktemp("world") / "world.sqlite"
+        srv = start_server(ServerSettings(db=db, world_db=world, token="admin-secret",
+                                          preload=False, fleet_request_ms=ms))
+        try:
+            with httpx.Client(base_url=srv.url, timeout=120) as c:
+                c.put("/v1/rooms/far", headers=ADMIN, json={"preset": "furniture-8x8x4"})
+                rid, tok = add(c, "far", "a", site(1, 1))
+                body = {"goal": {"site": site(6, 6)}}
+                url = f"/v1/rooms/far/robots/{rid}/walk"
+                first = c.post(url, headers=bearer(tok), json=body).json()
+                if ms == 0.0:
+                    assert first["status"] == "found" and first["retry_after_ms"] is None
+                elif first["status"] == "planning":
+                    assert first["steps"] == [] and first["reservation"] is None
+                    assert first["retry_after_ms"] > 0 and "ask again" in first["reason"]
+                r = post_walk(c, url, headers=bearer(tok), json=body)
+                assert r.status_code == 200 and r.json()["status"] == "found", r.text
+                answers[ms] = [(s["kind"], s.get("q")) for s in r.json()["steps"]]
+        finally:
+            srv.stop()
+    assert answers[0.0] == answers[0.001]

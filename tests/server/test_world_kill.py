@@ -18,7 +18,7 @@ import pytest
 from db.world import World
 from roombots.room.reservations import replay_events
 from tests.roombots.room.test_walk import full_srs_db
-from tests.server.conftest import free_port
+from tests.server.conftest import free_port, post_walk
 
 DB: list[Path] = []
 """The full SRS database the servers of this module serve (set by the fixture below)."""
@@ -66,7 +66,7 @@ def test_sigkill_loses_no_acknowledged_change(tmp_path: Path) -> None:
             assert r.status_code == 200, r.text
             robots[name] = r.json()
         ta = {"Authorization": f"Bearer {robots['a']['token']}"}
-        wa = c.post(f"/v1/rooms/lab/robots/{robots['a']['id']}/walk", headers=ta,
+        wa = post_walk(c, f"/v1/rooms/lab/robots/{robots['a']['id']}/walk", headers=ta,
                     json={"goal": {"site": [5, 3, 1, 0, 0, -1]}}).json()
         assert wa["status"] == "found"
         r = c.post(f"/v1/rooms/lab/robots/{robots['a']['id']}/progress", headers=ta,

@@ -28,7 +28,7 @@ from roombots.room.footholds import Foothold, submodule_poses_world
 from roombots.room.reservations import replay_events
 from server.settings import ServerSettings
 from tests.roombots.room.test_walk import full_srs_db
-from tests.server.conftest import LiveServer, start_server
+from tests.server.conftest import LiveServer, post_walk, start_server
 from tests.viewer.conftest import Browser, colour_fraction, free_port, rgb_of, wait_for
 from viewer.app import ViewerSettings, start_viewer
 from viewer.client import RoomState, SupervisorClient
@@ -128,7 +128,8 @@ def test_the_panel_follows_the_event_stream(panel: FleetPanel,
         # the viewer does not hold a's token: it only shows a's walk
         with pytest.raises(ValueError, match="not driven by this viewer"):
             panel.walk(a, tuple(site(5, 3)))
-        r = http.post(f"/v1/rooms/follow/robots/{a}/walk", json={"goal": {"site": site(5, 3)}},
+        r = post_walk(http, f"/v1/rooms/follow/robots/{a}/walk",
+                      json={"goal": {"site": site(5, 3)}},
                       headers={"Authorization": f"Bearer {token}"})
         assert r.status_code == 200, r.text
         walk = r.json()
