@@ -41,6 +41,10 @@ def main() -> int:
     ap.add_argument("--room", default="furniture-32x32x16")
     ap.add_argument("--phases", nargs="+", default=["fast", "default"],
                     choices=["fast", "default"])
+    ap.add_argument("--request-ms", type=float, default=0.0,
+                    help="planning time per walk request (0: each plans to the end, so that "
+                    "the phases are compared on whole searches; the server's default is "
+                    "bounded: benchmarks/fleet.py measures both)")
     ap.add_argument("--db", default=str(REPO / "db" / "roombots.sqlite"))
     ap.add_argument("--out", default=str(REPO / "benchmarks" / "out" / "walk_fleet.json"))
     args = ap.parse_args()
@@ -70,7 +74,8 @@ def main() -> int:
             load0 = os.getloadavg()
             cpu_ms.clear()
             r = fleet_bench.run(n, args.seed, rm, args.goal_dist, args.max_ms, args.room,
-                                WalkSettings(max_ms=args.max_ms, phase_expansions=budget))
+                                WalkSettings(max_ms=args.max_ms, phase_expansions=budget),
+                                request_ms=args.request_ms or None)
             cpu = np.array(cpu_ms) if cpu_ms else np.zeros(1)
             row = {"phases": phases, "prepare_ms": prepare_ms, "load_start": load0,
                    "load_end": os.getloadavg(), "cpu_p50_ms": float(np.percentile(cpu, 50)),
