@@ -58,6 +58,7 @@ TASKS: list[dict[str, Any]] = [
     {"room": [13, 7], "plate": [6, 3], "lift": 0.1, "turn_deg": 45},
     {"room": [13, 7], "plate": [6, 3], "lift": 0.1, "turn_deg": -45},
     {"room": [15, 11], "plate": [7, 5], "lift": 0.1, "turn_deg": 90},
+    {"room": [15, 11], "plate": [7, 5], "lift": 0.1, "turn_deg": 90, "backtrack": 4},
     {"room": [15, 11], "plate": [7, 5], "yaw_deg": 90, "feet": [[7, 2, 1, 0, 0, -1, 3],
                                                                   [7, 8, 1, 0, 0, -1, 1]],
      "lift": 0.1, "carry": [0.3, 0.0], "carry_step": 0.055, "walk_filter": True},
@@ -107,6 +108,8 @@ def name_of(task: dict[str, Any]) -> str:
         extra.append(f"carry legs {task['carry_step'] * 100:g} cm")
     if task.get("walk_filter"):
         extra.append("walk filter")
+    if task.get("backtrack"):
+        extra.append(f"backtrack {task['backtrack']}")
     return ", ".join(parts) + f" (room {nx}×{ny}{'; ' if extra else ''}{', '.join(extra)})"
 
 
@@ -120,6 +123,8 @@ def run(task: dict[str, Any], tree: str, roadmap: Any, max_stances: int) -> dict
             kw["carry_step"] = task["carry_step"]
     if mod is None and task.get("walk_filter"):
         kw["walk_filter"] = True
+    if mod is None and task.get("backtrack"):
+        kw["backtrack"] = task["backtrack"]
     settings = (mod.RegripSettings if mod else RegripSettings)(**kw)
     fn = mod.plan_regrip_lift if mod else plan_regrip_lift
     load = os.getloadavg()[0]

@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -110,6 +110,9 @@ class RegripSettings:
     """Sites searched: box centres this far (boxes, horizontally) from a plate connector."""
     max_stances: int = 8
     """Full plans (clouds on) tried per leg."""
+    backtrack: int = 0
+    """When a leg finds no plan, go back and take the earlier legs' next plans (other
+    stances, or heights), at most this many times over the task (0: greedy, leg by leg)."""
     walk_filter: bool = False
     """Before a pair of stances is planned in full, ask whether a walk reaches each stance
     (from the I shape on the robot's foothold, the lying plate exact and the other robot
@@ -142,6 +145,8 @@ class RegripSettings:
                              f"{self.max_carry_per_leg}] m, got {self.carry_step}")
         if not 1 <= self.max_legs <= 64:
             raise ValueError(f"max_legs: expected 1..64, got {self.max_legs}")
+        if not 0 <= self.backtrack <= 64:
+            raise ValueError(f"backtrack: expected 0..64, got {self.backtrack}")
         if not 1 <= self.max_ok_stances <= 64:
             raise ValueError(f"max_ok_stances: expected 1..64, got {self.max_ok_stances}")
         if not 0 <= self.exact_plate_walks <= 64:
@@ -558,15 +563,19 @@ def _grip_of(result: LiftResult) -> tuple[FloatArray, FloatArray]:
     return np.asarray(result.q[unlock.start, 0]), np.asarray(result.q[unlock.start, 1])
 
 
-def _regrip(room: Room, roadmap: Roadmap, plate: LargePlate, program: str,
-            current: tuple[LiftRobot, LiftRobot], q_now: tuple[FloatArray, FloatArray],
-            grips: tuple[FloatArray | None, FloatArray | None],
-            stances: list[tuple[LiftRobot, LiftRobot]], settings: RegripSettings
-            ) -> tuple[tuple[RobotWalk, RobotWalk], tuple[LiftRobot, LiftRobot], LiftResult] | str:
+Regripped = tuple[tuple[RobotWalk, RobotWalk], tuple[LiftRobot, LiftRobot], LiftResult]
+
+
+def _regrips(room: Room, roadmap: Roadmap, plate: LargePlate, program: str,
+             current: tuple[LiftRobot, LiftRobot], q_now: tuple[FloatArray, FloatArray],
+             grips: tuple[FloatArray | None, FloatArray | None],
+             stances: list[tuple[LiftRobot, LiftRobot]], settings: RegripSettings,
+             why: list[str]) -> Iterator[Regripped]:
     """Each robot in turn (robot 0 first, the other standing still): the planned departure
     from its grip (``grips[i]``; ``None``: it stands at a milestone already), the walk, the
     planned approach to the pose above its grip of the next leg; then the leg (its descent
-    onto the grip included) from there, for the first stance whose whole plan is ``ok``."""
+    onto the grip included) from there, for each stance in order whose whole plan is ``ok``
+    (lazily; ``why[0]`` says why the last one tried was not)."""
     last = "no stance"
     departures: dict[tuple[int, bytes], GripConnection | str] = {}
     for stance in stances:
@@ -611,9 +620,11 @@ def _regrip(room: Room, roadmap: Roadmap, plate: LargePlate, program: str,
                   LiftRobot(where[1], tuple(pose[1]), stance[1].connector))
         r = plan_lift(room, plate, robots, program, settings.lift)
         if r.ok:
-            return (walks[0], walks[1]), robots, r
+            why[0] = last
+            yield (walks[0], walks[1]), robots, r
+            continue
         last = f"after the walks, {r.status.value}: {r.reason}"
-    return last
+    why[0] = last
 
 
 def _arrive(room: Room, roadmap: Roadmap, i: int, foothold: Foothold, q: FloatArray,
@@ -814,23 +825,37 @@ def plan_regrip_lift(
         return RegripResult(status, reason, tuple(legs), tuple(regrips), pe, ae,
                             "".join(programs), time.perf_counter() - t0)
 
-    for k in range(n):
+    Option = tuple[LiftResult, tuple[LiftRobot, LiftRobot], tuple[RobotWalk, ...] | None, str]
+    failure = [""]
+    deepest = [-1]
+
+    def options(k: int, current: tuple[LiftRobot, LiftRobot],
+                q_now: tuple[FloatArray, FloatArray],
+                grips: tuple[FloatArray | bool | None, ...]) -> Iterator[Option]:
+        """Leg ``k``'s plans in order (the first is the greedy choice), lazily; the reason
+        the last failed attempt gave in ``failure[0]`` when ``k`` is the deepest leg yet."""
         leg_plate = plate if k == 0 else plate_at_pose(plate, poses[k])
         heights = [lift, *[h for h in settings.heights if h < lift]]
-        result: LiftResult | None = None
-        chosen: tuple[LiftRobot, LiftRobot] | None = None
         why = ""
+
+        def fail(text: str) -> None:
+            if k >= deepest[0]:
+                deepest[0], failure[0] = k, text
+
         for h in heights:
             program = leg_program(h, shares[k][0], shares[k][1])
             if k == 0:
                 r0 = plan_lift(room, leg_plate, current, program, settings.lift)
                 if r0.ok:
-                    result, chosen = r0, current
-                    break
-                why = f"leg 1 from the robots' footholds: {r0.status.value}: {r0.reason}"
+                    yield r0, current, None, program
+                    if not settings.backtrack:
+                        return
+                else:
+                    why = f"leg 1 from the robots' footholds: {r0.status.value}: {r0.reason}"
             if roadmap is None:
                 why = (why + "; " if why else "") + (
                     f"leg {k + 1}: needs a regrip (walks) and no roadmap was given")
+                fail(why)
                 continue
             if k == 0:
                 grips = tuple(None if is_milestone(roadmap, r.foothold, q) else (
@@ -839,6 +864,7 @@ def plan_regrip_lift(
                 if any(g is False for g in grips):
                     why += ("; leg 1: the robots' joints are neither milestones nor a grip "
                             "of the plate (they cannot walk)")
+                    fail(why)
                     continue
             seeds = [np.asarray(r.q, dtype=np.float64) for r in current]
             reach = (_walk_reach(room, roadmap, leg_plate, current, q_now, settings)
@@ -849,25 +875,54 @@ def plan_regrip_lift(
                                  current_fixed=(current[0].foothold.fixed,
                                                 current[1].foothold.fixed), reaches=reach)
             if isinstance(found, str):
-                why = f"leg {k + 1} (lift {h:g}): {found}"
+                fail(f"leg {k + 1} (lift {h:g}): {found}")
                 continue
-            rg = _regrip(room, roadmap, leg_plate, program, current, q_now,
-                         grips,  # type: ignore[arg-type]
-                         found, settings)
-            if isinstance(rg, str):
-                why = f"leg {k + 1} (lift {h:g}): {rg}"
+            reason = ["no stance"]
+            any_ok = False
+            for walks, chosen, result in _regrips(room, roadmap, leg_plate, program, current,
+                                                  q_now, grips,  # type: ignore[arg-type]
+                                                  found, settings, reason):
+                any_ok = True
+                yield result, chosen, walks, program
+                if not settings.backtrack:
+                    return
+            if not any_ok:
+                fail(f"leg {k + 1} (lift {h:g}): {reason[0]}")
+            elif settings.backtrack:
                 continue
-            walks, chosen, result = rg
-            regrips.append(walks)
-            programs.append(f"# regrip before leg {k + 1}\n" + "".join(
-                _regrip_comment(w) for w in walks))
-            break
-        if result is None or chosen is None:
-            return done(LiftStatus.OUT_OF_REACH, why)
-        legs.append(RegripLeg(leg_plate, chosen, program, result))
-        programs.append(f"# leg {k + 1}\n" + program)
-        current = chosen
-        q_now = (np.asarray(result.q[-1, 0]), np.asarray(result.q[-1, 1]))
-        grips = _grip_of(result)
+            return
+
+    budget = [settings.backtrack]
+
+    def solve(k: int, current: tuple[LiftRobot, LiftRobot],
+              q_now: tuple[FloatArray, FloatArray],
+              grips: tuple[FloatArray | bool | None, ...]) -> bool:
+        if k == n:
+            return True
+        first = True
+        for result, chosen, walks, program in options(k, current, q_now, grips):
+            if not first:
+                if budget[0] <= 0:
+                    return False
+                budget[0] -= 1
+            first = False
+            leg_plate = plate if k == 0 else plate_at_pose(plate, poses[k])
+            mark = (len(legs), len(regrips), len(programs))
+            if walks is not None:
+                regrips.append(walks)
+                programs.append(f"# regrip before leg {k + 1}\n" + "".join(
+                    _regrip_comment(w) for w in walks))
+            legs.append(RegripLeg(leg_plate, chosen, program, result))
+            programs.append(f"# leg {k + 1}\n" + program)
+            if solve(k + 1, chosen, (np.asarray(result.q[-1, 0]), np.asarray(result.q[-1, 1])),
+                     _grip_of(result)):
+                return True
+            if not settings.backtrack:
+                return False
+            del legs[mark[0]:], regrips[mark[1]:], programs[mark[2]:]
+        return False
+
+    if not solve(0, current, q_now, grips):
+        return done(LiftStatus.OUT_OF_REACH, failure[0])
     return done(LiftStatus.OK, f"{n} legs, both connectors on their plate connectors in "
                                f"every leg")

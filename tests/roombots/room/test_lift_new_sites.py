@@ -21,9 +21,11 @@ from roombots.room.lift_regrip import (
     RegripResult,
     RegripSettings,
     _undock_link,
+    leg_poses,
     plan_regrip_lift,
     plan_walk_near_plate,
     plate_at_pose,
+    split_task,
     walk_plate_gap,
 )
 from roombots.room.lift_view import regrip_result_to_dict
@@ -135,3 +137,17 @@ def test_out_of_a_walks_docking_pose_beside_the_plate(roadmap: Roadmap) -> None:
     gaps = plate_gaps(plate, Arm(foot, DEFAULT_REGRIP.lift.connection),
                       _subdivided(samples, DEFAULT_REGRIP.connect.clearance_step))
     assert gaps.min() > 0
+
+
+def test_carry_legs_of_a_fixed_length_and_the_new_settings_checked() -> None:
+    half = RegripSettings(carry_step=0.055, max_carry_per_leg=0.055)
+    shares = split_task((0.3, 0.0), 0.0, half)
+    assert [round(float(c[0]), 6) for c, _t in shares] == [0.055] * 5 + [0.025]
+    poses = leg_poses(PLATE.rest2world(), shares)
+    assert poses[2][0, 3] - poses[0][0, 3] == pytest.approx(0.11)  # a whole box per 2 legs
+    assert len(split_task((0.3, 0.0), 0.0, DEFAULT_REGRIP)) == 6  # equal legs: unchanged
+    for bad, field in [({"carry_step": 0.06}, "carry_step"), ({"backtrack": -1}, "backtrack"),
+                       ({"max_ok_stances": 0}, "max_ok_stances"),
+                       ({"exact_plate_walks": 65}, "exact_plate_walks")]:
+        with pytest.raises(ValueError, match=field):
+            RegripSettings(**bad)  # type: ignore[arg-type]
