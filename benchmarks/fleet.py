@@ -256,7 +256,8 @@ def inproc_line(r: dict[str, Any]) -> str:
 
 
 HTTP_HEAD = ("| run | robots | wall s | requests | req/s | walk p50/p99 ms | progress p50/p99 ms "
-             "| server planning p50/p99 ms | walks found | waits | replans | arrived | "
+             "| server planning p50/p99 ms | planning answers | per decision p50/p99 ms "
+             "| walks found | waits | replans | arrived | "
              "grants | double grants | replay violations | lost acks | half-granted | "
              "misplaced | 5xx/errors | load before -> after |")
 
@@ -271,6 +272,7 @@ def http_line(name: str, r: dict[str, Any]) -> str:
     return (f"| {name} | {r['robots']} | {r['wall_s']:.0f} | {r['requests']} | "
             f"{r['throughput_rps']:.1f} | {pp(lat.get('walk', {}))} | "
             f"{pp(lat.get('progress', {}))} | {pp(r['server_planning'])} | "
+            f"{r['walk_status'].get('planning', 0)} | {pp(r.get('decide', {}))} | "
             f"{r['walk_status'].get('found', 0)} | {r['waits']} | {r['replans']} | "
             f"{r['arrived']} | {r['grants']} | {r['double_grants']} | "
             f"{len(r['replay_violations'])} | {len(r['lost_acknowledged'])} | "
@@ -364,22 +366,29 @@ def main(argv: list[str] | None = None) -> int:
             rm = open_store(db).roadmap(Connection.SRS)
             prepare_room(builders.preset(a.room), rm)
             starts, goals = http_starts(a.room, a.http_robots, a.seed, rm, a.goal_dist)
-        for part, kills in (("http", 0), ("restart", a.kills)):
+        runs = [(f"http, request_ms {req:g}" if len(a.request_ms) > 1 else "http", "http",
+                 0, req) for req in a.request_ms] + [("restart", "restart", a.kills,
+                                                      a.request_ms[0])]
+        names: list[str] = []
+        for name, part, kills, req in runs:
             if part not in a.parts:
                 continue
-            print(f"{part}: {len(starts)} clients, --workers {a.workers}, {a.duration} s, "
-                  f"{kills} SIGKILL", file=sys.stderr, flush=True)
+            print(f"{name}: {len(starts)} clients, --workers {a.workers}, {a.duration} s, "
+                  f"{kills} SIGKILL, ROOMBOTS_FLEET_REQUEST_MS={req:g}", file=sys.stderr,
+                  flush=True)
             r = http_run(db, a.room, starts, goals, workers=a.workers, accel=a.accel,
                          duration_s=a.duration, kills=kills, seed=a.seed,
-                         goal_dist=a.goal_dist, walk_ms=a.max_ms)
-            res[part] = r
+                         goal_dist=a.goal_dist, walk_ms=a.max_ms, request_ms=req)
+            r["request_ms"] = req
+            res[name] = r
+            names.append(name)
             print(json.dumps({k: v for k, v in r.items() if k != "http_status"}),
                   file=sys.stderr, flush=True)
             if not r["ok"]:
-                bad.append(f"{part}: the checkers found something (see the JSON)")
-        rows = [http_line(p, res[p]) for p in ("http", "restart") if res[p] is not None]
+                bad.append(f"{name}: the checkers found something (see the JSON)")
+        rows = [http_line(p, res[p]) for p in names]
         if rows:
-            md += [HTTP_HEAD, "|" + "---|" * 20, *rows, ""]
+            md += [HTTP_HEAD, "|" + "---|" * 22, *rows, ""]
             print("\n".join([HTTP_HEAD, *rows]), file=sys.stderr)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

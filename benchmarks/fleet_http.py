@@ -67,10 +67,12 @@ class Server:
     is the only one that stops or kills it)."""
 
     def __init__(self, db: Path, world: Path, port: int, workers: int, lease_s: float,
-                 walk_ms: float) -> None:
+                 walk_ms: float, request_ms: float | None = None) -> None:
         self.db, self.world, self.port, self.workers = db, world, port, workers
         self.env = {**os.environ, "ROOMBOTS_TOKEN": ADMIN, "ROOMBOTS_LEASE_S": str(lease_s),
                     "ROOMBOTS_ROOM_WALK_MS": str(walk_ms), "ROOMBOTS_PRELOAD": "true"}
+        if request_ms is not None:  # else the server's default
+            self.env["ROOMBOTS_FLEET_REQUEST_MS"] = str(request_ms)
         self.proc: subprocess.Popen[bytes] | None = None
         self.url = f"http://127.0.0.1:{port}"
         self.log = world.with_suffix(".serve.log")
@@ -496,7 +498,7 @@ def http_run(db: Path, room_preset: str, starts: list[tuple[str, list[int], list
              goal_sites: np.ndarray, *, workers: int = 2, accel: float = 20.0,
              duration_s: float = 60.0, kills: int = 0, seed: int = 1, goal_dist: int = 4,
              walk_ms: float = 5000.0, lease_s: float = 600.0, wait_s: float = 2.0,
-             max_waits: int = 20, tmp: Path | None = None,
+             max_waits: int = 20, tmp: Path | None = None, request_ms: float | None = None,
              log: Any = sys.stderr) -> dict[str, Any]:
     """One HTTP run (see the module docstring); ``kills`` SIGKILLs at random moments of the
     run's first ``duration_s`` (each followed by a restart)."""
@@ -504,7 +506,7 @@ def http_run(db: Path, room_preset: str, starts: list[tuple[str, list[int], list
 
     base = Path(tmp) if tmp is not None else Path(tempfile.mkdtemp(prefix="fleet-http-"))
     world = base / "world.sqlite"
-    server = Server(db, world, free_port(), workers, lease_s, walk_ms)
+    server = Server(db, world, free_port(), workers, lease_s, walk_ms, request_ms)
     rng = random.Random(seed)
     out: dict[str, Any] = {"robots": len(starts), "workers": workers, "accel": accel,
                            "duration_s": duration_s, "kills": kills, "room": room_preset,

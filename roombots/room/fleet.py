@@ -239,6 +239,19 @@ class FleetProposal:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
+def _still_holds(r: WalkResult, then: Any, now: frozenset[int], shape: Sequence[int]
+                 ) -> bool:
+    """Whether ``r``, decided around the static boxes ``then``, is the answer around
+    ``now`` as well: a found walk that meets none of the boxes added since (one around
+    fewer boxes is still a walk; it may no longer be the cheapest); any other status only
+    for the very same boxes."""
+    if not r.found:
+        return bool(then == now)
+    added = now - then
+    return not added or all(added.isdisjoint(box_keys(st.cloud, shape))
+                            for st in r.steps if isinstance(st, MoveStep))
+
+
 def goal_blockers(room: Room, goal: WalkGoal, me: RobotLike, others: Sequence[RobotLike],
                   reserved: Mapping[int, frozenset[int]], plate_keys: Iterable[int]
                   ) -> tuple[list[int], list[int], bool] | None:
@@ -320,17 +333,30 @@ def propose(room: Room, me: RobotLike, others: Sequence[RobotLike],
 
     def plan_kept(solid: set[int], walk: WalkSettings) -> tuple[WalkResult | None, Any]:
         """The first search as a kept query: its answer, or ``None`` when this request's
-        time ran out first (the query goes on at the next request with the same inputs)."""
+        time ran out first (the query goes on at the robot's next request for the same
+        walk). Kept by the robot, its start, goal and settings: when the static boxes have
+        changed since the query started (robots parked or left), it goes on all the same
+        (a cache of work: a grant is checked against the state anyway), and its answer
+        serves only if it still holds: a walk that meets none of the boxes parked since;
+        otherwise a new query with the boxes of now."""
         assert plans is not None
-        keys = sorted(solid - set(me.boxes))
+        keys = frozenset(solid - set(me.boxes))
         key = ("static", me.id, start.fixed, tuple(start.site), tuple(me.q),
                tuple(goal.site), goal.fixed,
                None if goal.q_rad is None else tuple(np.asarray(goal.q_rad).tolist()),
-               walk, cloud_settings, id(roadmap), tuple(keys))
-        job = plans.job(key, room, lambda: WalkQuery(room, start, goal, roadmap, walk,
-                                                     cloud_settings, extra_solid=keys))
+               walk, cloud_settings, id(roadmap))
+
+        def make() -> WalkQuery:
+            return WalkQuery(room, start, goal, roadmap, walk, cloud_settings,
+                             extra_solid=sorted(keys))
+
+        job = plans.job(key, room, make, keys)
+        r = job.query.result
+        if r is not None and job.tag != keys and not _still_holds(r, job.tag, keys, room.shape):
+            job = plans.replace(key, room, make, keys)
+            r = None
         q = job.query
-        if q.result is None:
+        if r is None:
             if not job.lock.acquire(blocking=False):
                 return None, q  # another request is planning it right now
             try:
@@ -340,8 +366,9 @@ def propose(room: Room, me: RobotLike, others: Sequence[RobotLike],
                 extra["walk_ms"] += q.elapsed_ms - before
             finally:
                 job.lock.release()
-        else:
-            r = q.result
+            if r is not None and job.tag != keys and not _still_holds(r, job.tag, keys, room.shape):
+                job = plans.replace(key, room, make, keys)  # decided for boxes of before
+                return None, job.query
         extra["plans"] += 1
         extra.update(slices=q.slices, expanded=q.expanded)
         if r is not None and r.status is WalkStatus.LIMIT_REACHED:

@@ -37,10 +37,12 @@ the footholds they prepared), the decided ones their answer only."""
 @dataclass(eq=False)
 class PlanJob:
     """One kept query: the room it plans in (a hit must be in the very same room object),
-    the query, and a lock (one request runs it at a time)."""
+    the query, what its caller made it for (``tag``: the static boxes it plans around),
+    and a lock (one request runs it at a time)."""
 
     room: Room
     query: WalkQuery
+    tag: Hashable = None
     lock: threading.Lock = field(default_factory=threading.Lock)
 
 
@@ -59,15 +61,22 @@ class FleetPlans:
         self.reused = 0
         """Requests served by a kept query (going on with it, or its answer)."""
 
-    def job(self, key: Hashable, room: Room, make: Callable[[], WalkQuery]) -> PlanJob:
-        """The kept query of ``key`` in ``room``, or a new one from ``make()`` (kept)."""
+    def job(self, key: Hashable, room: Room, make: Callable[[], WalkQuery],
+            tag: Hashable = None) -> PlanJob:
+        """The kept query of ``key`` in ``room``, or a new one from ``make()`` (kept, with
+        ``tag``)."""
         with self._lock:
             hit = self._jobs.get(key)
             if hit is not None and hit.room is room:
                 self._jobs.move_to_end(key)
                 self.reused += 1
                 return hit
-        job = PlanJob(room, make())  # outside the lock: the set-up plans (ms)
+        return self.replace(key, room, make, tag)
+
+    def replace(self, key: Hashable, room: Room, make: Callable[[], WalkQuery],
+                tag: Hashable = None) -> PlanJob:
+        """A new query from ``make()`` kept for ``key`` (in place of the one kept)."""
+        job = PlanJob(room, make(), tag)  # outside the lock: the set-up plans (ms)
         with self._lock:
             self._jobs[key] = job
             self._jobs.move_to_end(key)

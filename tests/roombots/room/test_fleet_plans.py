@@ -129,3 +129,28 @@ def test_plans_are_kept_per_room_object(store: Store) -> None:
     propose(room_a, me, [me], [], [], GOAL, rm, s, store.cloud_settings, plans)
     propose(room_b, me, [me], [], [], GOAL, rm, s, store.cloud_settings, plans)
     assert plans.created == 2 and plans.reused == 0
+
+
+def test_a_kept_walk_serves_while_what_parked_since_is_off_it(store: Store) -> None:
+    """The first search is kept by robot, start and goal: a robot that parks off the walk
+    found leaves the answer as it was (no new search); one that parks on it makes a new
+    search around it."""
+    rm, room = store.roadmap("SRS"), preset(ROOM)
+    me = _me(room.shape)
+    plans = FleetPlans()
+    s = FleetSettings(walk=WALK, request_ms=1e6)
+    first = propose(room, me, [me], [], [], GOAL, rm, s, store.cloud_settings, plans)
+    assert first.status == "found" and plans.created == 1
+    far = [v for v in room.sites().tolist() if v[2:] == [1, 0, 0, -1] and v[0] >= 6
+           and v[1] >= 6]
+    site = (*far[0], 0)
+    off = Robot(3, "SRS", "C0X", site, (0.0,) * 6,
+                frozenset(box_keys(robot_boxes("C0X", site, [0] * 6, "SRS"), room.shape)))
+    swept = set().union(*(set(st["boxes"]) for st in first.steps))
+    assert not off.boxes & swept
+    again = propose(room, me, [me, off], [], [], GOAL, rm, s, store.cloud_settings, plans)
+    assert again.steps == first.steps and plans.created == 1
+    other, _, _ = _blocker(store)  # idle, on the walk
+    around = propose(room, me, [me, other], [], [], GOAL, rm, s, store.cloud_settings, plans)
+    assert around.status == "found" and plans.created == 2
+    assert not set().union(*(set(st["boxes"]) for st in around.steps)) & other.boxes
