@@ -586,6 +586,12 @@ class World:
                                   "{id}/clear)" if me.state == "stale" else
                                   "report where it is first (progress failed with q)"))
             prop = planner(snap, me)
+            if prop.status == "planning" and not any(v.robot == robot
+                                                     for v in snap.reservations):
+                # not decided, and nothing of the robot's to renew: no write at all (a
+                # robot asks again every retry_after_ms while a long walk is planned)
+                return WalkAnswer("planning", (), None, (), replans, None, prop.reason,
+                                  None, prop.extra)
             now = self.clock()
             with self._tx() as c:
                 self._expire(c, room, now, alive=robot)
