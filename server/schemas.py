@@ -487,6 +487,9 @@ class LiftTargetIn(Strict):
     walk_filter: bool | None = Field(
         None, description="with allow_regrip: skip stance pairs no walk reaches before "
         "planning them in full")
+    backtrack: Annotated[int, Field(ge=0, le=16)] | None = Field(
+        None, description="with allow_regrip: how many times a leg with no plan may send "
+        "the planner back to the earlier legs' next plans (default 0: leg by leg)")
 
     @model_validator(mode="after")
     def _one_kind(self) -> LiftTargetIn:

@@ -185,6 +185,13 @@ def plan_lift_json(body: dict[str, Any], cloud: CloudSettings = DEFAULT_CLOUD,
             raise ValueError(f"target.walk_filter: expected true or false with allow_regrip: "
                              f"true, got {walk_filter!r}")
         options["walk_filter"] = walk_filter
+    backtrack = target.get("backtrack")
+    if backtrack is not None:
+        if not regrip or isinstance(backtrack, bool) or not isinstance(backtrack, int) \
+                or not 0 <= backtrack <= 16:
+            raise ValueError(f"target.backtrack: expected 0..16 with allow_regrip: true, got "
+                             f"{backtrack!r}")
+        options["backtrack"] = backtrack
     h = carry = turn = None
     if "program" in target:
         program = str(target["program"])

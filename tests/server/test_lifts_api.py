@@ -173,7 +173,8 @@ def test_allow_regrip_grips_a_leg_from_new_sites_after_walks(walk_client: httpx.
     assert [w["foothold"]["site"][:3] for w in walks] == sites
     for extra, field in [({"max_stances": 24}, "target.max_stances"),
                          ({"carry_step": 0.055}, "target.carry_step"),
-                         ({"walk_filter": True}, "target.walk_filter")]:
+                         ({"walk_filter": True}, "target.walk_filter"),
+                         ({"backtrack": 2}, "target.backtrack")]:
         r = walk_client.post("/v1/lifts", json=body({"lift": 0.1, **extra}))
         assert r.status_code == 422 and field in r.text, (field, r.text[:200])
     r = walk_client.post("/v1/lifts", json=body({"lift": 0.1, "allow_regrip": True,
