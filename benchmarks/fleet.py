@@ -37,6 +37,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import Counter
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -173,6 +174,7 @@ def run(n: int, seed: int, rm: Any, goal_dist: int, max_ms: float,
     decide_ms: list[float] = []
     pending: dict[int, float] = {}  # a robot's planning time over its 'planning' answers
     waits = replans = failed = planning = 0
+    failed_by: Counter[str] = Counter()
     solo_s = 0.0
     finish: dict[int, float] = {}
     queue: list[tuple[float, int, int, str, int]] = [(0.0, i, rid, "walk", 0)
@@ -214,6 +216,8 @@ def run(n: int, seed: int, rm: Any, goal_dist: int, max_ms: float,
                 heapq.heappush(queue, (t + 2.0, counter, rid, "walk", 0))
             else:
                 failed += 1
+                failed_by[ans.status if ans.status not in ("wait", "yield")
+                          else "40 waits"] += 1
         else:
             out = w.progress("bench", rid, k, "done")
             if out["reservation"] is None:
@@ -234,7 +238,7 @@ def run(n: int, seed: int, rm: Any, goal_dist: int, max_ms: float,
             "planning": planning, "request_ms": request_ms,
             "decide_p50_ms": float(np.percentile(dec, 50)),
             "decide_p99_ms": float(np.percentile(dec, 99)), "decide_max_ms": float(dec.max()),
-            "waits": waits, "replans": replans,
+            "failed_by": dict(failed_by), "waits": waits, "replans": replans,
             "makespan_s": makespan, "solo_s": solo_s,
             "speedup": solo_s / makespan if makespan > 0 else float("nan"),
             "events": len(events), "violations": len(problems)}
@@ -247,7 +251,9 @@ INPROC_HEAD = ("| request_ms | robots | arrived | failed | requests | request p5
 
 def inproc_line(r: dict[str, Any]) -> str:
     rq = "none" if r.get("request_ms") is None else f"{r['request_ms']:g}"
-    return (f"| {rq} | {r['robots']} | {r['arrived']} | {r['failed']} | {r['requests']} | "
+    why = ", ".join(f"{k} {v}" for k, v in sorted(r.get("failed_by", {}).items()))
+    failed = f"{r['failed']} ({why})" if why else f"{r['failed']}"
+    return (f"| {rq} | {r['robots']} | {r['arrived']} | {failed} | {r['requests']} | "
             f"{r['p50_ms']:.1f} / {r['p99_ms']:.1f} / {r['max_ms']:.0f} | {r['planning']} | "
             f"{r['decide_p50_ms']:.1f} / {r['decide_p99_ms']:.1f} / {r['decide_max_ms']:.0f} | "
             f"{r['waits']} | {r['replans']} | "
