@@ -5,9 +5,9 @@ about ±8° (docs/lift.md, the measured envelope): each robot's chain reaches 3 
 task (lift 20 cm, carry 30 cm, turn 90°) is done the way Roombots would: in **legs**. Each leg
 is one :func:`roombots.room.lift.plan_lift` (grip, lift, a part of the carry and of the turn,
 put the plate down on the floor at an intermediate pose); between legs each robot releases
-the plate and **walks** (:func:`roombots.room.walk.plan_walk`, with the lying plate and the
-other robot solid) to a new floor foothold from which the next leg is reachable, and the pair
-grips again.
+the plate and **walks** (:func:`plan_walk_near_plate`: the other robot solid, the lying
+plate's slab checked exactly) to a new floor foothold from which the next leg is reachable,
+and the pair grips again.
 
 1. **Legs**: the task's carry and turn are split evenly into ``n`` legs, ``n`` the least
    number for which each leg carries at most ``max_carry_per_leg`` and turns at most
@@ -20,14 +20,18 @@ grips again.
    plate, each of the 4 site rolls, kept if the arm alone follows the leg (grip and
    continuation, :func:`roombots.room.lift._candidates` / ``_continue``); then pairs, the
    robots' own sites and then the working set-up's 1.5 boxes first, are planned in full
-   (clouds and collisions on) with both robots already holding, until three are ``ok``.
+   (clouds and collisions on) with both robots already holding, until ``max_ok_stances``
+   are ``ok`` (``walk_filter``: pairs whose stances no walk reaches skipped first).
 3. **Regrips**: after a leg, each robot in turn (robot 0 first, the other standing still)
    departs from its grip by a planned connection to a milestone
    (:func:`roombots.room.lift_connect.connect_grip`: a retreat up the normal, one servo move,
    the lying plate's slab checked exactly), walks to its next stance site (the end
    :func:`stance_end` names locks there; then the other end unlocks), goes by the milestone
-   planner (:func:`roombots.room.lift_connect.roadmap_moves`) to the start of a planned
+   planner (:func:`roombots.room.lift_connect.roadmap_moves`; out of the walk's docking
+   pose by :func:`_undock_link` when it finds no free edge) to the start of a planned
    approach and along it to 2 cm above its next grip; the next leg descends from there.
+4. **Legs in order**: each leg takes the first plan that works (greedy); ``backtrack`` lets
+   a leg with no plan send the search back to the earlier legs' next plans.
 
 The result carries every leg (its :class:`~roombots.room.lift.LiftResult`: both
 trajectories, plate poses, clouds, constraint errors), every walk (the walk's steps), the
