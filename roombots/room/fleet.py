@@ -239,6 +239,12 @@ class FleetProposal:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
+def _result_limit(budget_ms: float) -> WalkResult:
+    """A detour search out of its budget over several queries."""
+    return WalkResult(WalkStatus.LIMIT_REACHED, (), "", 0.0, math.inf, 0, 0, 0, budget_ms,
+                      False, False, f"stopped after {budget_ms:g} ms")
+
+
 def _still_holds(r: WalkResult, then: Any, now: frozenset[int], shape: Sequence[int]
                  ) -> bool:
     """Whether ``r``, decided around the static boxes ``then``, is the answer around
@@ -375,6 +381,59 @@ def propose(room: Room, me: RobotLike, others: Sequence[RobotLike],
             plans.drop(key)  # out of its own budget: the next request starts again
         return r, q
 
+    def plan_detour(solid: frozenset[int], cap: float, budget_ms: float
+                    ) -> tuple[WalkResult | None, WalkQuery | None]:
+        """The detour search, bounded: ``budget_ms`` of search for this walk request over
+        the robot's requests (like the first search, kept by robot, start and goal; the
+        moving robots move between requests, so a query goes on around where they were
+        and its walk serves only if it meets none of the boxes they took since; else a new
+        query with what is left of the budget). Decided (found, or none: the robot waits)
+        or out of budget (``limit_reached``), the next request starts afresh."""
+        assert plans is not None
+        keys = frozenset(solid - set(me.boxes))
+        key = ("detour", me.id, start.fixed, tuple(start.site), tuple(me.q),
+               tuple(goal.site), goal.fixed,
+               None if goal.q_rad is None else tuple(np.asarray(goal.q_rad).tolist()),
+               settings.walk, cloud_settings, id(roadmap), cap)
+
+        def make(left_ms: float) -> Any:
+            return lambda: WalkQuery(room, start, goal, roadmap,
+                                     replace(settings.walk, max_cost_s=cap,
+                                             max_ms=max(left_ms, settings.min_slice_ms)),
+                                     cloud_settings, extra_solid=sorted(keys))
+
+        job = plans.job(key, room, make(budget_ms), keys)
+        held = job.lock
+        if not held.acquire(blocking=False):
+            return None, job.query
+        try:
+            q = job.query
+            r = q.result
+            if r is None:
+                before = q.elapsed_ms
+                left = (end - time.perf_counter()) * 1e3
+                r = q.run(slice_ms=max(left, settings.min_slice_ms))
+                job.spent_ms += q.elapsed_ms - before
+                extra["walk_ms"] += q.elapsed_ms - before
+            extra["plans"] += 1
+            extra.update(detour_slices=q.slices, detour_spent_ms=job.spent_ms)
+            if r is None:
+                return None, q
+            if r.found and job.tag != keys and not _still_holds(r, job.tag, keys,
+                                                                room.shape):
+                left_ms = budget_ms - job.spent_ms
+                if left_ms <= 0:
+                    plans.drop(key)
+                    return _result_limit(budget_ms), None
+                spent = job.spent_ms
+                job = plans.replace(key, room, make(left_ms), keys)
+                job.spent_ms = spent
+                return None, job.query
+            plans.drop(key)  # decided: the next request is another one
+            return r, q
+        finally:
+            held.release()
+
     def planning(q: WalkQuery | None) -> FleetProposal:
         extra.update(retry_after_ms=settings.retry_after_ms)
         what = (f"the walk ({q.expanded} states, {q.elapsed_ms:.0f} ms over {q.slices} "
@@ -434,20 +493,22 @@ def propose(room: Room, me: RobotLike, others: Sequence[RobotLike],
     #    walk through them plus ``detour_s``; else wait for them.
     cap = r0.cost_s + settings.detour_s
     detour_ms = min(settings.walk.max_ms, settings.detour_ms)
-    if bounded:  # what is left of this request (the moving robots change by the next one)
-        detour_ms = min(detour_ms, max((end - time.perf_counter()) * 1e3, 1.0))
-    got = plan(static | current | res_keys,
-               replace(settings.walk, max_cost_s=cap, max_ms=detour_ms)
-               if settings.decide_wait else settings.walk)
-    if got is None:
-        return planning(None)
+    if bounded and settings.decide_wait:
+        got, q1 = plan_detour(frozenset(static | current | res_keys), cap, detour_ms)
+        if got is None:
+            return planning(q1)
+    else:
+        got = plan(static | current | res_keys,
+                   replace(settings.walk, max_cost_s=cap, max_ms=detour_ms)
+                   if settings.decide_wait else settings.walk)
+        assert got is not None
     r1 = got
     if r1.found:
         return granted(r1)
     if not settings.decide_wait:
         return done(FleetProposal(r1.status.value, (), (), r1.reason, extra))
     limits = f"detour_ms={settings.detour_ms:g}" + (
-        f", what was left of request_ms={settings.request_ms:g}" if bounded else "")
+        " over the robot's requests" if bounded else "")
     why = (f"no walk around them was found in {detour_ms:g} ms ({limits})"
            if r1.status == WalkStatus.LIMIT_REACHED else
            f"no walk around them costs less than {cap:.1f} s (the walk through them: "

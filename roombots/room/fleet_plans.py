@@ -44,6 +44,8 @@ class PlanJob:
     query: WalkQuery
     tag: Hashable = None
     lock: threading.Lock = field(default_factory=threading.Lock)
+    spent_ms: float = 0.0
+    """Planning time its caller counted against a budget (over the queries it replaced)."""
 
 
 class FleetPlans:

@@ -154,3 +154,37 @@ def test_a_kept_walk_serves_while_what_parked_since_is_off_it(store: Store) -> N
     around = propose(room, me, [me, other], [], [], GOAL, rm, s, store.cloud_settings, plans)
     assert around.status == "found" and plans.created == 2
     assert not set().union(*(set(st["boxes"]) for st in around.steps)) & other.boxes
+
+
+def test_the_detour_search_goes_on_over_requests(store: Store) -> None:
+    """A moving robot on the walk and a detour allowed: bounded to slices of 0.05 ms the
+    detour search goes on over the requests (``planning``) to the walk an unbounded request
+    finds around it; with no detour allowed, ``wait`` for it."""
+    rm, room = store.roadmap("SRS"), preset(ROOM)
+    me = _me(room.shape)
+    other, _, _ = _blocker(store)
+    moving = [Reservation(other.id, other.boxes)]
+    free = FleetSettings(walk=WALK, detour_s=1e6, detour_ms=1e6)
+    ref = propose(room, me, [me, other], moving, [], GOAL, rm, free, store.cloud_settings)
+    assert ref.status == "found" and ref.extra["plans"] == 2
+    bounded = FleetSettings(walk=WALK, detour_s=1e6, detour_ms=1e6, request_ms=0.01,
+                            min_slice_ms=0.05)
+    plans = FleetPlans()
+    answers = []
+    for _ in range(5_000):
+        p = propose(room, me, [me, other], moving, [], GOAL, rm, bounded,
+                    store.cloud_settings, plans)
+        answers.append(p.status)
+        if p.status != "planning":
+            break
+    assert answers[-1] == "found" and "planning" in answers and p.steps == ref.steps
+    assert not set().union(*(set(st["boxes"]) for st in p.steps)) & other.boxes
+    assert len(plans) == 1  # the detour query is dropped once decided; the first is kept
+    no_detour = FleetSettings(walk=WALK, detour_s=0.0, request_ms=0.01, min_slice_ms=0.05)
+    plans = FleetPlans()
+    for _ in range(5_000):
+        p = propose(room, me, [me, other], moving, [], GOAL, rm, no_detour,
+                    store.cloud_settings, plans)
+        if p.status != "planning":
+            break
+    assert p.status == "wait" and p.waiting_for == (other.id,), p.reason
