@@ -62,6 +62,8 @@ TASKS: list[dict[str, Any]] = [
     {"room": [15, 11], "plate": [7, 5], "yaw_deg": 90, "feet": [[7, 2, 1, 0, 0, -1, 3],
                                                                   [7, 8, 1, 0, 0, -1, 1]],
      "lift": 0.1, "carry": [0.3, 0.0], "carry_step": 0.055, "walk_filter": True},
+    {"room": [15, 11], "plate": [7, 5], "lift": 0.1, "turn_deg": 90, "carry": [0.3, 0.0],
+     "carry_step": 0.055, "walk_filter": True, "backtrack": 4},
 ]
 
 
