@@ -476,15 +476,29 @@ def goal_footholds(graph: _RoomGraph, goal: WalkGoal, removed: BoolArray | None 
     return is_goal
 
 
+_FOOTHOLD_SITES: weakref.WeakKeyDictionary[_RoomGraph, IntArray] = weakref.WeakKeyDictionary()
+
+
+def _foothold_sites(graph: _RoomGraph) -> IntArray:
+    """Each foothold id's site with its roll, shape (n_footholds, 7) (once per graph)."""
+    out = _FOOTHOLD_SITES.get(graph)
+    if out is None:
+        fid = np.arange(graph.n_footholds)
+        out = np.ascontiguousarray(np.concatenate([graph.sites[fid // 8],
+                                                   ((fid // 2) % 4)[:, None]], axis=1))
+        out.setflags(write=False)
+        _FOOTHOLD_SITES[graph] = out
+    return out
+
+
 def _goal_mask(graph: _RoomGraph, goal: WalkGoal) -> BoolArray:
     """Which foothold ids (site id * 8 + roll * 2 + end) hold the goal site (its roll and
     end when the goal names them), shape (n_footholds,)."""
-    fid = np.arange(graph.n_footholds)
-    full = np.concatenate([graph.sites[fid // 8], ((fid // 2) % 4)[:, None]], axis=1)
+    full = _foothold_sites(graph)
     k = len(goal.site)
     out: BoolArray = (full[:, :k] == np.asarray(goal.site)[None]).all(axis=1)
     if goal.fixed is not None:
-        out &= (fid % 2) == _end_index(goal.fixed)
+        out &= (np.arange(graph.n_footholds) % 2) == _end_index(goal.fixed)
     return out
 
 
