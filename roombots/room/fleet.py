@@ -337,102 +337,66 @@ def propose(room: Room, me: RobotLike, others: Sequence[RobotLike],
             extra.update(slices=q.slices, expanded=q.expanded)
         return r
 
-    def plan_kept(solid: set[int], walk: WalkSettings) -> tuple[WalkResult | None, Any]:
-        """The first search as a kept query: its answer, or ``None`` when this request's
-        time ran out first (the query goes on at the robot's next request for the same
-        walk). Kept by the robot, its start, goal and settings: when the static boxes have
-        changed since the query started (robots parked or left), it goes on all the same
-        (a cache of work: a grant is checked against the state anyway), and its answer
-        serves only if it still holds: a walk that meets none of the boxes parked since;
-        otherwise a new query with the boxes of now."""
+    goal_key = (tuple(goal.site), goal.fixed,
+                None if goal.q_rad is None else tuple(np.asarray(goal.q_rad).tolist()))
+
+    def run_kept(kind: str, solid: set[int], walk: WalkSettings, budget_ms: float | None,
+                 keep: bool) -> tuple[WalkResult | None, WalkQuery | None]:
+        """A search as a kept query (:class:`FleetPlans`): its answer, or ``None`` when this
+        request's time ran out first (the query goes on at the robot's next request for the
+        same walk). Kept by the robot, its start, goal and settings, not by the boxes
+        around: when they have changed since the query started (robots parked, left or
+        moved on) it goes on all the same (a cache of work: a grant is checked against the
+        state anyway), and its answer serves only if it still holds (a walk that meets none
+        of the boxes added since); otherwise a new query with the boxes of now and what is
+        left of ``budget_ms`` (``None``: each query has ``walk.max_ms``). Decided, it is
+        kept for the same inputs if ``keep``, else dropped; out of its budget
+        (``limit_reached``) it is dropped."""
         assert plans is not None
         keys = frozenset(solid - set(me.boxes))
-        key = ("static", me.id, start.fixed, tuple(start.site), tuple(me.q),
-               tuple(goal.site), goal.fixed,
-               None if goal.q_rad is None else tuple(np.asarray(goal.q_rad).tolist()),
-               walk, cloud_settings, id(roadmap))
+        key = (kind, me.id, start.fixed, tuple(start.site), tuple(me.q), goal_key, walk,
+               cloud_settings, id(roadmap))
+        prefix = "" if kind == "static" else f"{kind}_"
 
-        def make() -> WalkQuery:
-            return WalkQuery(room, start, goal, roadmap, walk, cloud_settings,
-                             extra_solid=sorted(keys))
-
-        job = plans.job(key, room, make, keys)
-        r = job.query.result
-        if r is not None and job.tag != keys and not _still_holds(r, job.tag, keys, room.shape):
-            job = plans.replace(key, room, make, keys)
-            r = None
-        q = job.query
-        if r is None:
-            if not job.lock.acquire(blocking=False):
-                return None, q  # another request is planning it right now
-            try:
-                before = q.elapsed_ms
-                left = (end - time.perf_counter()) * 1e3
-                r = q.run(slice_ms=max(left, settings.min_slice_ms))
-                extra["walk_ms"] += q.elapsed_ms - before
-            finally:
-                job.lock.release()
-            if r is not None and job.tag != keys and not _still_holds(r, job.tag, keys, room.shape):
-                job = plans.replace(key, room, make, keys)  # decided for boxes of before
-                return None, job.query
-        extra["plans"] += 1
-        extra.update(slices=q.slices, expanded=q.expanded)
-        if r is not None and r.status is WalkStatus.LIMIT_REACHED:
-            plans.drop(key)  # out of its own budget: the next request starts again
-        return r, q
-
-    def plan_detour(solid: frozenset[int], cap: float, budget_ms: float
-                    ) -> tuple[WalkResult | None, WalkQuery | None]:
-        """The detour search, bounded: ``budget_ms`` of search for this walk request over
-        the robot's requests (like the first search, kept by robot, start and goal; the
-        moving robots move between requests, so a query goes on around where they were
-        and its walk serves only if it meets none of the boxes they took since; else a new
-        query with what is left of the budget). Decided (found, or none: the robot waits)
-        or out of budget (``limit_reached``), the next request starts afresh."""
-        assert plans is not None
-        keys = frozenset(solid - set(me.boxes))
-        key = ("detour", me.id, start.fixed, tuple(start.site), tuple(me.q),
-               tuple(goal.site), goal.fixed,
-               None if goal.q_rad is None else tuple(np.asarray(goal.q_rad).tolist()),
-               settings.walk, cloud_settings, id(roadmap), cap)
-
-        def make(left_ms: float) -> Any:
-            return lambda: WalkQuery(room, start, goal, roadmap,
-                                     replace(settings.walk, max_cost_s=cap,
-                                             max_ms=max(left_ms, settings.min_slice_ms)),
-                                     cloud_settings, extra_solid=sorted(keys))
+        def make(left_ms: float | None) -> Callable[[], WalkQuery]:
+            w = walk if left_ms is None else replace(
+                walk, max_ms=max(left_ms, settings.min_slice_ms))
+            return lambda: WalkQuery(room, start, goal, roadmap, w, cloud_settings,
+                                     extra_solid=sorted(keys))
 
         job = plans.job(key, room, make(budget_ms), keys)
-        held = job.lock
-        if not held.acquire(blocking=False):
-            return None, job.query
-        try:
-            q = job.query
-            r = q.result
-            if r is None:
-                before = q.elapsed_ms
-                left = (end - time.perf_counter()) * 1e3
-                r = q.run(slice_ms=max(left, settings.min_slice_ms))
-                job.spent_ms += q.elapsed_ms - before
-                extra["walk_ms"] += q.elapsed_ms - before
-            extra["plans"] += 1
-            extra.update(detour_slices=q.slices, detour_spent_ms=job.spent_ms)
-            if r is None:
-                return None, q
-            if r.found and job.tag != keys and not _still_holds(r, job.tag, keys,
-                                                                room.shape):
-                left_ms = budget_ms - job.spent_ms
-                if left_ms <= 0:
+        for _ in range(2):  # the kept one, then (if it no longer holds) a new one
+            held = job.lock
+            if not held.acquire(blocking=False):
+                return None, job.query  # another request is planning it right now
+            try:
+                q = job.query
+                r = q.result
+                if r is None:
+                    before = q.elapsed_ms
+                    r = q.run(slice_ms=max((end - time.perf_counter()) * 1e3,
+                                           settings.min_slice_ms))
+                    job.spent_ms += q.elapsed_ms - before
+                    extra["walk_ms"] += q.elapsed_ms - before
+                extra["plans"] += 1
+                extra.update({f"{prefix}slices": q.slices, f"{prefix}expanded": q.expanded,
+                              f"{prefix}spent_ms": job.spent_ms})
+                if r is None:
+                    return None, q
+                if job.tag == keys or _still_holds(r, job.tag, keys, room.shape):
+                    if not keep or r.status is WalkStatus.LIMIT_REACHED:
+                        plans.drop(key)
+                    return r, q
+                left = None if budget_ms is None else budget_ms - job.spent_ms
+                if left is not None and left <= 0:
                     plans.drop(key)
-                    return _result_limit(budget_ms), None
+                    return _result_limit(budget_ms or 0.0), None
                 spent = job.spent_ms
-                job = plans.replace(key, room, make(left_ms), keys)
+                job = plans.replace(key, room, make(left), keys)  # decided for before
                 job.spent_ms = spent
-                return None, job.query
-            plans.drop(key)  # decided: the next request is another one
-            return r, q
-        finally:
-            held.release()
+            finally:
+                held.release()
+        return None, job.query
 
     def planning(q: WalkQuery | None) -> FleetProposal:
         extra.update(retry_after_ms=settings.retry_after_ms)
@@ -470,7 +434,7 @@ def propose(room: Room, me: RobotLike, others: Sequence[RobotLike],
                                   "move); ask again when they give it up", extra))
     # 1. Around what does not move by itself: plates, robots holding no reservation.
     static = parked | plate_keys
-    got, q0 = plan_kept(static, settings.walk) if bounded else (
+    got, q0 = run_kept("static", static, settings.walk, None, True) if bounded else (
         plan(static, settings.walk), None)
     if got is None:
         return planning(q0)
@@ -494,7 +458,8 @@ def propose(room: Room, me: RobotLike, others: Sequence[RobotLike],
     cap = r0.cost_s + settings.detour_s
     detour_ms = min(settings.walk.max_ms, settings.detour_ms)
     if bounded and settings.decide_wait:
-        got, q1 = plan_detour(frozenset(static | current | res_keys), cap, detour_ms)
+        got, q1 = run_kept("detour", static | current | res_keys,
+                           replace(settings.walk, max_cost_s=cap), detour_ms, False)
         if got is None:
             return planning(q1)
     else:
